@@ -1,0 +1,5 @@
+import sys
+
+from crobo.cli import main
+
+sys.exit(main())

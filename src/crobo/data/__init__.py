@@ -1,0 +1,1 @@
+"""Frame sources, view sampling and the embedded CLEVR-style data."""

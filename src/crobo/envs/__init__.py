@@ -1,0 +1,1 @@
+"""Simulated environments: DeepMind Control Suite tasks and Franka Kitchen single-task kitchens."""

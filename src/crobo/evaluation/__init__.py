@@ -1,0 +1,1 @@
+"""Evaluations of frozen encoders: behavior cloning, straightness, reconstruction, probes."""

@@ -1,0 +1,1 @@
+"""Behavior cloning with a frozen encoder: one core, two suites (DMC, Franka Kitchen)."""

@@ -1,0 +1,1 @@
+"""Encoder (ViT), masking, decoder and the pre-training objective."""

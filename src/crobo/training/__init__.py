@@ -1,0 +1,1 @@
+"""Configs, optimisation, checkpoints, distributed set-up and the training loop."""
