@@ -27,3 +27,39 @@ def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600, check: bo
 @pytest.fixture
 def cli():
     return run_cli
+
+
+class ArraySource:
+    """An in-memory ClipSource for tests: clips of random-but-smooth frames (T, H, W, 3) uint8."""
+
+    def __init__(self, clips: int = 8, frames: int = 12, height: int = 48, width: int = 64, seed: int = 0):
+        import numpy as np
+
+        rng = np.random.default_rng(seed)
+        base = rng.integers(0, 256, (clips, 1, height // 8, width // 8, 3)).astype(np.float32)
+        drift = np.linspace(0, 40, frames, dtype=np.float32)[None, :, None, None, None]
+        small = np.clip(base + drift, 0, 255).astype(np.uint8)  # (C, T, h, w, 3)
+        self.clips = small.repeat(8, axis=2).repeat(8, axis=3)  # (C, T, H, W, 3)
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def describe(self, index: int) -> str:
+        return f"array clip {index}"
+
+    def read(self, index, rng, count, gap):
+        T = self.clips.shape[1]
+        out = []
+        for _ in range(count):
+            if gap is None:
+                out.append((self.clips[index, int(rng.integers(0, T))], None))
+            else:
+                g = int(rng.integers(gap[0], min(gap[1], T - 1) + 1))
+                t = int(rng.integers(0, T - g))
+                out.append((self.clips[index, t], self.clips[index, t + g]))
+        return out
+
+
+@pytest.fixture
+def array_source():
+    return ArraySource

@@ -1,0 +1,328 @@
+"""Typed pre-training configs: defaults here, then a YAML preset or file, then key=value overrides.
+
+    cfg = load_config("crobo_vits16", ["optim.global_batch=256", "data.path=/data/k400"])
+
+A preset may name another with `extends:`; its keys are applied on top. Unknown keys and values
+of the wrong type are ConfigErrors that name the key. Configs are frozen once built.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from crobo.errors import ConfigError
+from crobo.models.pretrain import ModelConfig
+
+PRESET_DIR = Path(__file__).resolve().parents[1] / "configs"
+TARGETS = ("frame", "later_frame", "crop", "later_crop")
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """How the two views are cut (SPEC §1). Boxes are fractions of the frame / of the global crop.
+
+    Args:
+        target: frame (MAE) | later_frame (SiamMAE, ToBo) | crop (CropMAE, CroBo) | later_crop (Time+Crop).
+        global_scale: area range of the source crop, as a share of the frame.
+        local_scale: area range of the target crop, as a share of the global crop (crop targets).
+        ratio: aspect-ratio range (w/h) of both crops.
+        flip_prob: probability of a horizontal flip.
+        flip_mode: shared (one flip for both views, so the local view stays a sub-region of the
+            global one: CroBo) | independent (each view flipped on its own: CropMAE's code).
+        frame_gap: range of the later frame's distance in frames (later_* targets).
+    """
+
+    target: str = "crop"
+    global_scale: tuple[float, float] = (0.5, 1.0)
+    local_scale: tuple[float, float] = (0.3, 0.6)
+    ratio: tuple[float, float] = (3.0 / 4.0, 4.0 / 3.0)
+    flip_prob: float = 0.5
+    flip_mode: str = "shared"
+    frame_gap: tuple[int, int] = (4, 48)
+
+    def __post_init__(self) -> None:
+        if self.target not in TARGETS:
+            raise ConfigError(f"views.target '{self.target}' is not one of {', '.join(TARGETS)}")
+        if self.flip_mode not in ("shared", "independent"):
+            raise ConfigError(f"views.flip_mode '{self.flip_mode}' is not one of shared, independent")
+        for name in ("global_scale", "local_scale", "ratio", "frame_gap"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ConfigError(f"views.{name} must be an increasing positive range, got {[lo, hi]}")
+        if self.global_scale[1] > 1 or self.local_scale[1] > 1:
+            raise ConfigError("views.global_scale and views.local_scale must lie in (0, 1]")
+
+    @property
+    def needs_later_frame(self) -> bool:
+        return self.target.startswith("later_")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where frames come from (see crobo.data.sources.build_source).
+
+    Args:
+        source: video_folder | kinetics | list | frames | images.
+        path: the data root (or the list file / annotation CSV's data root).
+        annotations: Kinetics annotation CSV (kinetics source).
+        split: Kinetics split name (train / val).
+        manifest: where the video index is cached (default: next to the data).
+        max_bad_fraction: stop with an error once this share of clips is unreadable.
+        num_workers: DataLoader worker processes per training process.
+        repeats: repeated sampling: view pairs drawn per clip visit.
+    """
+
+    source: str = "video_folder"
+    path: str = ""
+    annotations: str | None = None
+    split: str | None = None
+    manifest: str | None = None
+    max_bad_fraction: float = 0.1
+    num_workers: int = 8
+    repeats: int = 2
+
+    def __post_init__(self) -> None:
+        if self.repeats < 1:
+            raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
+        if self.num_workers < 0:
+            raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """AdamW with per-iteration linear warm-up then cosine decay.
+
+    Args:
+        base_lr: lr per 256 pairs; the lr is base_lr * global_batch / 256 (unless `lr` is set).
+        lr: absolute lr, overriding the scaling rule.
+        global_batch: view pairs per optimiser step over all processes (RSP/ToBo count
+            videos x repeats); reached with gradient accumulation.
+        micro_batch: view pairs per process per forward pass.
+        epochs: samples seen / clips. With repeated sampling R a pass over the clips is R epochs,
+            so 400 epochs with R=2 are 200 passes (the paper's recipe).
+        warmup_epochs: counted the same way.
+        weight_decay, betas, min_lr: AdamW and schedule settings (no decay on biases and norms).
+    """
+
+    base_lr: float = 1.5e-4
+    lr: float | None = None
+    global_batch: int = 1536
+    micro_batch: int = 64
+    epochs: float = 400
+    warmup_epochs: float = 40
+    weight_decay: float = 0.05
+    betas: tuple[float, float] = (0.9, 0.95)
+    min_lr: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.global_batch < 1 or self.micro_batch < 1:
+            raise ConfigError("optim.global_batch and optim.micro_batch must be positive")
+        if self.epochs <= 0 or not 0 <= self.warmup_epochs <= self.epochs:
+            raise ConfigError(f"optim.warmup_epochs ({self.warmup_epochs}) must lie in [0, optim.epochs ({self.epochs})]")
+
+    @property
+    def peak_lr(self) -> float:
+        return self.lr if self.lr is not None else self.base_lr * self.global_batch / 256
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Args:
+    out_dir: the run folder (config.yaml, metrics.jsonl, TensorBoard events, checkpoints/, previews/).
+    seed: seeds the model init and every data draw.
+    device: auto | cpu | cuda.
+    precision: bf16 (autocast) | fp16 (autocast + loss scaler, GPU) | fp32.
+    compile: torch.compile the model.
+    log_every: optimiser steps between progress lines.
+    ckpt_every: steps between `checkpoints/last.pt` writes (always at the end).
+    keep_every: steps between kept numbered checkpoints (0 = none).
+    preview_every: steps between reconstruction previews (0 = only at the end).
+    threads: torch CPU threads (0 = torch's default).
+    """
+
+    out_dir: str = "runs/crobo"
+    seed: int = 0
+    device: str = "auto"
+    precision: str = "bf16"
+    compile: bool = False
+    log_every: int = 20
+    ckpt_every: int = 1000
+    keep_every: int = 0
+    preview_every: int = 2000
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ConfigError(f"run.device '{self.device}' is not one of auto, cpu, cuda")
+        if self.precision not in ("bf16", "fp16", "fp32"):
+            raise ConfigError(f"run.precision '{self.precision}' is not one of bf16, fp16, fp32")
+        if min(self.log_every, self.ckpt_every) < 1:
+            raise ConfigError("run.log_every and run.ckpt_every must be >= 1")
+
+
+@dataclass(frozen=True)
+class PretrainConfig:
+    """A whole pre-training run. `method` is a label for reports (the settings define the method)."""
+
+    method: str = "crobo"
+    model: ModelConfig = field(default_factory=ModelConfig)
+    views: ViewConfig = field(default_factory=ViewConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def __post_init__(self) -> None:
+        if self.model.context == "none" and self.views.target != "frame":
+            raise ConfigError("model.context 'none' uses no source view: set views.target to 'frame'")
+
+
+# ---------------------------------------------------------------------------------------------
+# Building configs from nested dicts, strictly.
+
+
+def _coerce(value: Any, tp: Any, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, key)
+            except ConfigError as err:
+                errors.append(str(err))
+        raise ConfigError(errors[0] if errors else f"{key}: bad value {value!r}")
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(f"{key} must be a list of {len(args)} values, got {value!r}")
+        return tuple(_coerce(v, a, f"{key}[{i}]") for i, (v, a) in enumerate(zip(value, args)))
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{key} must be true or false, got {value!r}")
+    if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ConfigError(f"{key} must be an integer, got {value!r}")
+    if tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        raise ConfigError(f"{key} must be a number, got {value!r}")
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{key} must be a string, got {value!r}")
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, key)
+    raise ConfigError(f"{key}: unsupported type {tp}")
+
+
+def build(cls: type, data: dict[str, Any] | None, prefix: str = "") -> Any:
+    """Instantiate dataclass `cls` from a nested dict, rejecting unknown keys and wrong types."""
+    data = data or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix or 'config'} must be a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            where = f"{prefix}.{key}" if prefix else key
+            raise ConfigError(f"unknown config key '{where}'; valid keys here: {', '.join(names)}")
+    kwargs = {}
+    for name in names:
+        if name in data:
+            kwargs[name] = _coerce(data[name], hints[name], f"{prefix}.{name}" if prefix else name)
+    try:
+        return cls(**kwargs)
+    except ValueError as err:  # validation inside model dataclasses
+        raise ConfigError(str(err)) from None
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain nested dict of primitives (tuples as lists): YAML- and weights_only-safe."""
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+
+    return plain(dataclasses.asdict(cfg))
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+
+
+def _read_yaml(name_or_path: str, seen: tuple[str, ...] = ()) -> dict:
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = PRESET_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        raise ConfigError(f"config '{name_or_path}' is neither a file nor a preset; presets: {', '.join(preset_names())}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML ({err})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a config file must be a mapping of keys")
+    parent = data.pop("extends", None)
+    if parent is not None:
+        if str(parent) in seen:
+            raise ConfigError(f"{path}: 'extends' loops back to {parent}")
+        base_ref = str(parent) if Path(str(parent)).suffix == "" else str(path.parent / str(parent))
+        data = _merge(_read_yaml(base_ref, seen + (str(parent),)), data)
+    return data
+
+
+def parse_override(text: str) -> dict:
+    """'optim.global_batch=256' -> {'optim': {'global_batch': 256}} (value parsed as YAML)."""
+    if "=" not in text:
+        raise ConfigError(f"override '{text}' is not of the form key=value (e.g. optim.global_batch=256)")
+    key, raw = text.split("=", 1)
+    try:
+        value = yaml.safe_load(raw) if raw != "" else ""
+    except yaml.YAMLError:
+        value = raw
+    out: dict = {}
+    node = out
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return out
+
+
+def load_config(config: str | None, overrides: list[str] | tuple[str, ...] = (), base: dict | None = None) -> PretrainConfig:
+    """Defaults <- `base` (e.g. a checkpoint's resolved config) <- YAML preset/file <- overrides."""
+    data: dict = dict(base or {})
+    if config:
+        data = _merge(data, _read_yaml(config))
+    for text in overrides:
+        data = _merge(data, parse_override(text))
+    return build(PretrainConfig, data)
+
+
+def dump_yaml(cfg: PretrainConfig) -> str:
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)

@@ -1,0 +1,189 @@
+"""The pre-training loop, top to bottom: data, model, optimiser, then step / log / checkpoint.
+
+    crobo pretrain --config crobo_demo                            # one process (CPU or GPU)
+    torchrun --nproc_per_node=8 -m crobo pretrain --config crobo_vits16 data.path=/data/k400
+    crobo pretrain --resume runs/crobo                             # continue exactly
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from pathlib import Path
+
+import torch
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+
+from crobo.data.dataset import PretrainDataset, flatten_repeats
+from crobo.data.sampler import BatchPlan, MicroBatchSampler
+from crobo.data.transforms import normalize_uint8
+from crobo.data.views import ViewSampler
+from crobo.errors import CroboError
+from crobo.models.pretrain import PretrainModel
+from crobo.training import distributed
+from crobo.training.checkpoint import load_pretrain_checkpoint, make_pretrain_checkpoint, save_atomic
+from crobo.training.config import PretrainConfig, dump_yaml, to_dict
+from crobo.training.logs import RunLog
+from crobo.training.optim import build_optimizer, lr_at
+from crobo.training.preview import save_reconstruction_figure
+
+
+class TrainingDiverged(CroboError):
+    """The loss became NaN or infinite."""
+
+
+def build_source(cfg: PretrainConfig):
+    from crobo.data.sources import build_source as _build
+
+    d = cfg.data
+    return _build(
+        d.source, d.path, annotations=d.annotations, split=d.split, manifest=d.manifest,
+        max_bad_fraction=d.max_bad_fraction,
+    )
+
+
+def autocast(device: torch.device, precision: str):
+    if precision == "fp32":
+        return contextlib.nullcontext()
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float16
+    return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> tuple[torch.Tensor, ...]:
+    """uint8 (B, S, S, 3) views -> normalised (B, 3, S, S) on the device; noise (B, N)."""
+    nb = device.type == "cuda"
+    src = normalize_uint8(batch["source"].to(device, non_blocking=nb))
+    tgt = normalize_uint8(batch["target"].to(device, non_blocking=nb))
+    return src, tgt, batch["noise"].to(device, non_blocking=nb)
+
+
+@torch.no_grad()
+def write_preview(model: PretrainModel, dataset: PretrainDataset, cfg: PretrainConfig, step: int, device, out: Path) -> Path:
+    """Reconstructions of the first clips' first view pairs (the same samples every time)."""
+    n = min(4, len(dataset))
+    batch = flatten_repeats({k: torch.stack([dataset[(0, i)][k][0:1] for i in range(n)]) for k in ("source", "target", "noise")})
+    src, tgt, noise = to_device(batch, device)
+    was_training = model.training
+    model.eval()
+    with autocast(device, cfg.run.precision):
+        _, pred, mask = model(src, tgt, noise)
+    model.train(was_training)
+    path = out / "previews" / f"step_{step:07d}.png"
+    save_reconstruction_figure(src, tgt, pred, mask, cfg.model.patch_size, cfg.model.norm_pix_loss, path,
+                               title=f"{cfg.method} step {step}")
+    (out / "reconstruction.png").write_bytes(path.read_bytes())
+    return path
+
+
+def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
+    """Runs (or continues, given a loaded checkpoint) pre-training; returns the run folder."""
+    dist = distributed.setup(cfg.run.device)
+    out = Path(cfg.run.out_dir)
+    if cfg.run.threads:
+        torch.set_num_threads(cfg.run.threads)
+    if dist.device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = True
+        torch.backends.cudnn.allow_tf32 = True
+
+    # ---- data
+    source = build_source(cfg)
+    views = ViewSampler(cfg.views, cfg.model.img_size)
+    dataset = PretrainDataset(source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed)
+    plan = BatchPlan(len(dataset), cfg.data.repeats, cfg.optim.global_batch, cfg.optim.micro_batch, dist.world_size)
+    total_steps = plan.steps_for(cfg.optim.epochs)
+    warmup_steps = plan.steps_for(cfg.optim.warmup_epochs)
+    if total_steps < 1:
+        raise CroboError(f"optim.epochs={cfg.optim.epochs} gives no optimiser step with {len(dataset)} clips")
+
+    # ---- model and optimiser (same init on every rank; DDP also broadcasts it)
+    torch.manual_seed(cfg.run.seed)
+    model = PretrainModel(cfg.model).to(dist.device)
+    optimizer = build_optimizer(model, cfg.optim, fused=dist.device.type == "cuda")
+    start_step = 0
+    if resume is not None:
+        model.load_state_dict(resume["model"])
+        optimizer.load_state_dict(resume["optimizer"])
+        start_step = int(resume["step"])
+    net = DistributedDataParallel(model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None) if dist.distributed else model
+    forward = torch.compile(net) if cfg.run.compile else net
+    scaler = torch.amp.GradScaler(enabled=cfg.run.precision == "fp16" and dist.device.type == "cuda")
+
+    sampler = MicroBatchSampler(plan, cfg.run.seed, dist.rank, start_step, total_steps)
+    workers = cfg.data.num_workers
+    loader = DataLoader(
+        dataset, batch_sampler=sampler, num_workers=workers, pin_memory=dist.device.type == "cuda",
+        persistent_workers=False, prefetch_factor=4 if workers else None,
+    )
+    batches = iter(loader)
+
+    log = RunLog(out, total_steps, enabled=dist.is_main)
+    if dist.is_main:
+        (out / "config.yaml").write_text(dump_yaml(cfg))
+    log.info(
+        f"{cfg.method}: {len(dataset)} clips, {total_steps} steps ({plan.steps_per_pass}/pass, warm-up {warmup_steps}), "
+        f"global batch {plan.global_batch} = {dist.world_size} proc x {plan.micro_batch} x {plan.accum_steps} accum, "
+        f"peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, {cfg.run.precision}"
+        + (f", resuming at step {start_step}" if start_step else "")
+    )
+    ckpt_path = out / "checkpoints" / "last.pt"
+
+    def save(step: int) -> None:
+        if not dist.is_main:
+            return
+        ckpt = make_pretrain_checkpoint(model.state_dict(), optimizer.state_dict(), step, to_dict(cfg),
+                                        {"total_steps": total_steps, "method": cfg.method})
+        save_atomic(ckpt, ckpt_path)
+        if cfg.run.keep_every and step % cfg.run.keep_every == 0:
+            save_atomic(ckpt, out / "checkpoints" / f"step_{step:07d}.pt")
+
+    # ---- the loop
+    model.train()
+    for step in range(start_step, total_steps):
+        lr = lr_at(step, cfg.optim.peak_lr, warmup_steps, total_steps, cfg.optim.min_lr)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        loss_sum = torch.zeros((), device=dist.device)
+        for micro in range(plan.accum_steps):
+            src, tgt, noise = to_device(flatten_repeats(next(batches)), dist.device)
+            sync = micro == plan.accum_steps - 1 or not dist.distributed
+            with (contextlib.nullcontext() if sync else net.no_sync()), autocast(dist.device, cfg.run.precision):
+                loss, _, _ = forward(src, tgt, noise)
+                scaler.scale(loss / plan.accum_steps).backward()
+            loss_sum += loss.detach().float() / plan.accum_steps
+        loss_value = distributed.all_reduce_mean(loss_sum).item()
+        if not math.isfinite(loss_value):
+            where = f"the last good checkpoint {ckpt_path} is intact" if ckpt_path.exists() else "no checkpoint was written yet"
+            raise TrainingDiverged(
+                f"loss became {loss_value} at step {step} (lr {lr:.3e}); {where}. "
+                "Lower optim.base_lr or try run.precision=fp32, then --resume."
+            )
+        scaler.step(optimizer)
+        scaler.update()
+        optimizer.zero_grad(set_to_none=True)
+
+        done = step + 1
+        metrics = {"loss": loss_value, "lr": lr}
+        if dist.device.type == "cuda":
+            metrics["peak_mem_gb"] = torch.cuda.max_memory_allocated(dist.device) / 2**30
+        log.step(done, metrics, plan.global_batch, print_line=done % cfg.run.log_every == 0 or done == total_steps)
+        if done % cfg.run.ckpt_every == 0 and done < total_steps:
+            save(done)
+        if dist.is_main and cfg.run.preview_every and done % cfg.run.preview_every == 0 and done < total_steps:
+            write_preview(model, dataset, cfg, done, dist.device, out)
+
+    save(total_steps)
+    if dist.is_main:
+        fig = write_preview(model, dataset, cfg, total_steps, dist.device, out)
+        log.info(f"done: {ckpt_path} and {fig}")
+    log.close()
+    distributed.barrier()
+    return out
+
+
+def resume_checkpoint(run: str | Path) -> tuple[dict, Path]:
+    """A run folder or checkpoint file -> (checkpoint, its path)."""
+    path = Path(run)
+    if path.is_dir():
+        path = path / "checkpoints" / "last.pt"
+    return load_pretrain_checkpoint(path), path

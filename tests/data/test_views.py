@@ -1,0 +1,99 @@
+import numpy as np
+import pytest
+from PIL import Image
+
+from crobo.data.views import ViewSampler, crop_resize, random_resized_box
+from crobo.training.config import ViewConfig
+
+
+def inside(inner, outer):
+    t, l, h, w = inner
+    T, L, H, W = outer
+    return t >= T and l >= L and t + h <= T + H and l + w <= L + W
+
+
+def test_local_box_inside_global_box_and_scales_in_range():
+    sampler = ViewSampler(ViewConfig(target="crop"), 32)
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        H, W = int(rng.integers(120, 400)), int(rng.integers(120, 400))
+        g, l = sampler.boxes(H, W, rng)
+        assert inside(g, (0, 0, H, W))
+        assert inside(l, g)
+        # area shares within the ranges, up to the rounding of box sides
+        g_share = g[2] * g[3] / (H * W)
+        l_share = l[2] * l[3] / (g[2] * g[3])
+        assert 0.5 - 0.03 <= g_share <= 1.0 + 1e-9 or g == ((H - g[2]) // 2, (W - g[3]) // 2, g[2], g[3])
+        assert 0.3 - 0.05 <= l_share <= 0.6 + 0.05
+        assert 3 / 4 - 0.1 <= l[3] / l[2] <= 4 / 3 + 0.1
+
+
+def test_random_resized_box_falls_back_to_a_centred_box():
+    rng = np.random.default_rng(0)
+    # a 1000 x 10 strip cannot hold a box of aspect >= 3/4 and area >= 90%: centred fallback
+    t, l, h, w = random_resized_box(1000, 10, (0.9, 1.0), (3 / 4, 4 / 3), rng)
+    assert (h, w) == (13, 10) and t == (1000 - 13) // 2
+
+
+def gradient_frame(H=180, W=240):
+    """A frame whose every pixel is distinct: red grows with x, green with y."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    return np.stack([xx * 255 // (W - 1), yy * 255 // (H - 1), (xx + yy) % 256], axis=-1).astype(np.uint8)
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_shared_flip_keeps_the_local_view_a_subregion_on_pixels(flip):
+    frame = gradient_frame()
+    cfg = ViewConfig(target="crop", flip_prob=1.0 if flip else 0.0)
+    pair = ViewSampler(cfg, 64)(frame, None, np.random.default_rng(3))
+    assert pair.flipped == (flip, flip)
+    gt, gl, gh, gw = pair.source_box
+    lt, ll, lh, lw = pair.target_box
+    # where the local box lies in the (possibly mirrored) global view, in output pixels
+    sy, sx = 64 / gh, 64 / gw
+    y0, y1 = (lt - gt) * sy, (lt - gt + lh) * sy
+    x0, x1 = (ll - gl) * sx, (ll - gl + lw) * sx
+    if flip:
+        x0, x1 = 64 - x1, 64 - x0
+    region = Image.fromarray(pair.source).resize((64, 64), Image.BICUBIC, box=(x0, y0, x1, y1))
+    err = np.abs(np.asarray(region).astype(float) - pair.target.astype(float)).mean()
+    assert err < 6.0, err
+    # and the red channel runs the way the flip says
+    row = pair.target[32, :, 0].astype(int)
+    assert (row[-1] < row[0]) == flip
+
+
+def test_independent_flip_can_disagree():
+    sampler = ViewSampler(ViewConfig(flip_mode="independent"), 16)
+    rng = np.random.default_rng(0)
+    flips = {sampler.flips(rng) for _ in range(200)}
+    assert (True, False) in flips and (False, True) in flips
+    shared = ViewSampler(ViewConfig(flip_mode="shared"), 16)
+    assert {shared.flips(rng) for _ in range(200)} == {(True, True), (False, False)}
+
+
+def test_later_frame_uses_the_same_region_of_both_frames():
+    """ToBo's bug cropped the second frame elsewhere; here both crops cover the same region."""
+    frame = gradient_frame()
+    later = frame.copy()
+    sampler = ViewSampler(ViewConfig(target="later_frame", flip_prob=0.5), 48)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        pair = sampler(frame, later, rng)
+        assert pair.source_box == pair.target_box
+        np.testing.assert_array_equal(pair.source, pair.target)  # identical frames -> identical views
+
+
+def test_frame_target_is_the_source_view_and_later_targets_need_a_frame():
+    frame = gradient_frame()
+    pair = ViewSampler(ViewConfig(target="frame"), 32)(frame, None, np.random.default_rng(0))
+    np.testing.assert_array_equal(pair.source, pair.target)
+    with pytest.raises(ValueError, match="later frame"):
+        ViewSampler(ViewConfig(target="later_crop"), 32)(frame, None, np.random.default_rng(0))
+
+
+def test_crop_resize_shape_and_content():
+    frame = gradient_frame()
+    out = crop_resize(frame, (10, 20, 100, 100), 50, flip=False)
+    assert out.shape == (50, 50, 3) and out.dtype == np.uint8
+    assert abs(int(out[0, 0, 0]) - int(frame[10, 20, 0])) <= 3
