@@ -1,0 +1,395 @@
+"""Clip sources: where pre-training frames come from (the ``ClipSource`` contract).
+
+A source is a list of clips (videos, frame folders or still images). ``read(index, rng,
+count, gap)`` returns ``count`` samples from one open clip, each an (H, W, 3) uint8 RGB
+frame and, when ``gap`` is given, a later frame ``gap[0]..gap[1]`` frames on (else None).
+A clip that cannot be read raises :class:`BadClipError` naming the file;
+:class:`RobustSource` (what :func:`build_source` returns) skips it, draws another clip
+from the same rng, warns once and counts it, and stops with a ``DataError`` only when the
+broken share passes ``max_bad_fraction``.
+
+    source = build_source("video_folder", "data/clevr")
+    [(frame, later)] = source.read(3, np.random.default_rng([0, 0, 3]), 1, (4, 48))
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import warnings
+from collections import Counter
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoInfo, draw_targets, sample_clip
+from crobo.errors import ConfigError, DataError
+
+IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp")
+SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images")
+GAP_UNITS = ("frames", "seconds")
+
+
+class BadDataWarning(UserWarning):
+    """A clip was skipped or files were missing; the message names them."""
+
+
+@runtime_checkable
+class ClipSource(Protocol):
+    def __len__(self) -> int: ...
+
+    def describe(self, index: int) -> str: ...
+
+    def read(self, index: int, rng: np.random.Generator, count: int,
+             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
+
+
+def _files(root: Path, extensions: tuple[str, ...]) -> list[Path]:
+    """Files under ``root`` (recursive, sorted, hidden entries skipped) with these extensions."""
+    found = []
+    for folder, dirs, names in os.walk(root, followlinks=True):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        found += [Path(folder) / n for n in names
+                  if not n.startswith(".") and n.lower().endswith(extensions)]
+    return sorted(found)
+
+
+def _need_dir(root: str | Path, what: str) -> Path:
+    root = Path(root).expanduser()
+    if not root.is_dir():
+        raise DataError(f"{what} folder {root} does not exist or is not a folder; check data.path")
+    return root
+
+
+def _warn_missing(missing: list[str], where: str) -> None:
+    if missing:
+        shown = ", ".join(missing[:3]) + (", ..." if len(missing) > 3 else "")
+        warnings.warn(f"{len(missing)} files listed in {where} are missing and were left out: {shown}",
+                      BadDataWarning, stacklevel=3)
+
+
+class VideoFilesSource:
+    """Clips that are video files, given as a list of paths.
+
+    Args:
+        paths: the video files.
+        where: what the list came from, for messages.
+        infos: per-path metadata from a manifest (exact frame counts, keyframe intervals);
+            paths without an entry are probed when first read.
+        known_bad: counts by reason of clips already left out (missing, broken in the manifest).
+        gap_unit: ``frames`` (gaps count frames of the file) or ``seconds`` (converted with
+            each file's frame rate, for collections with mixed rates).
+        threads: codec threads per decode (0 = none; see benchmarks/video_loader.py).
+    """
+
+    def __init__(self, paths: list[Path], where: str, infos: dict[str, VideoInfo] | None = None,
+                 known_bad: dict[str, int] | None = None, gap_unit: str = "frames",
+                 threads: int = 0) -> None:
+        if gap_unit not in GAP_UNITS:
+            raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
+        if not paths:
+            raise DataError(f"no readable video files ({', '.join(VIDEO_EXTENSIONS)}) in {where}; "
+                            "check data.path and data.source")
+        self.paths = [str(p) for p in paths]
+        self.where = where
+        self.infos = dict(infos or {})
+        self.known_bad = dict(known_bad or {})
+        self.gap_unit = gap_unit
+        self.threads = threads
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def describe(self, index: int) -> str:
+        return self.paths[index]
+
+    def read(self, index: int, rng: np.random.Generator, count: int,
+             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        path = self.paths[index]
+        return sample_clip(path, rng, count, gap, info=self.infos.get(path), threads=self.threads,
+                           gap_unit=self.gap_unit)
+
+    def summary(self) -> dict[str, int]:
+        return {"clips": len(self), **self.known_bad}
+
+
+class VideoFolderSource(VideoFilesSource):
+    """Every video file (mp4, avi, mkv, webm, mov) under ``root``, recursively, sorted."""
+
+    def __init__(self, root: str | Path, **kwargs) -> None:
+        root = _need_dir(root, "video")
+        super().__init__(_files(root, VIDEO_EXTENSIONS), where=str(root), **kwargs)
+
+
+class ListFileSource(VideoFilesSource):
+    """Video files named one per line in a text file, relative to the file's folder.
+
+    Blank lines and lines starting with ``#`` are skipped; missing files are left out with
+    one warning and counted as ``missing``.
+    """
+
+    def __init__(self, list_file: str | Path, known_bad: dict[str, int] | None = None, **kwargs) -> None:
+        list_file = Path(list_file).expanduser()
+        if not list_file.is_file():
+            raise DataError(f"list file {list_file} does not exist; data.path must name a text file "
+                            "with one video path per line")
+        paths, missing = [], []
+        for line in list_file.read_text().splitlines():
+            line = line.strip()
+            if not line or line.startswith("#"):
+                continue
+            path = Path(line).expanduser()
+            path = path if path.is_absolute() else list_file.parent / path
+            (paths if path.is_file() else missing).append(path)
+        _warn_missing([str(p) for p in missing], str(list_file))
+        bad = Counter(known_bad or {})
+        bad["missing"] += len(missing)
+        super().__init__(paths, where=str(list_file), known_bad=dict(+bad), **kwargs)
+
+
+def kinetics_paths(root: Path, annotations: Path, split: str | None) -> tuple[list[Path], list[str]]:
+    """Paths of the clips an annotation CSV lists that exist, and the listed ones missing.
+
+    Layout: ``<root>/<split>/<label>/<youtube_id>_<start:06d>_<end:06d>.mp4``; a label folder
+    with underscores instead of spaces is accepted too (both spellings exist in downloads).
+    """
+    with open(annotations, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    need = {"label", "youtube_id", "time_start", "time_end", "split"}
+    if not rows or not need <= set(rows[0]):
+        raise DataError(f"{annotations} is not a Kinetics annotation CSV: it needs the columns "
+                        f"{', '.join(sorted(need))}")
+    found, missing = [], []
+    for row in rows:
+        if split is not None and row["split"] != split:
+            continue
+        name = f"{row['youtube_id']}_{int(float(row['time_start'])):06d}_{int(float(row['time_end'])):06d}.mp4"
+        folder = root / row["split"]
+        candidates = [folder / row["label"] / name, folder / row["label"].replace(" ", "_") / name]
+        hit = next((c for c in candidates if c.is_file()), None)
+        if hit is None:
+            missing.append(str(candidates[0]))
+        else:
+            found.append(hit)
+    if split is not None and not found and not missing:
+        splits = sorted({row["split"] for row in rows})
+        raise ConfigError(f"split '{split}' has no rows in {annotations}; its splits: {', '.join(splits)}")
+    return found, missing
+
+
+class KineticsSource(VideoFilesSource):
+    """Kinetics-400 style: an annotation CSV (label,youtube_id,time_start,time_end,split).
+
+    Args:
+        root: the folder holding ``<split>/<label>/<id>_<start>_<end>.mp4``.
+        annotations: the CSV; default ``<root>/annotations/<split>.csv`` or ``<root>/<split>.csv``.
+        split: keep rows of this split (e.g. ``train``); None keeps all rows.
+    """
+
+    def __init__(self, root: str | Path, annotations: str | Path | None = None, split: str | None = None,
+                 known_bad: dict[str, int] | None = None, **kwargs) -> None:
+        root = _need_dir(root, "Kinetics")
+        if annotations is None:
+            guesses = [root / "annotations" / f"{split or 'train'}.csv", root / f"{split or 'train'}.csv"]
+            annotations = next((g for g in guesses if g.is_file()), None)
+            if annotations is None:
+                raise ConfigError(f"no annotation CSV found at {' or '.join(map(str, guesses))}; "
+                                  "set data.annotations to the Kinetics CSV file")
+        annotations = Path(annotations).expanduser()
+        if not annotations.is_file():
+            raise DataError(f"annotation file {annotations} does not exist; check data.annotations")
+        paths, missing = kinetics_paths(root, annotations, split)
+        _warn_missing(missing, str(annotations))
+        bad = Counter(known_bad or {})
+        bad["missing"] += len(missing)
+        super().__init__(paths, where=f"{root} (listed in {annotations})", known_bad=dict(+bad), **kwargs)
+
+
+def _load_rgb(path: str) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB; BadClipError when it cannot be decoded."""
+    from PIL import Image, UnidentifiedImageError  # noqa: PLC0415
+
+    try:
+        with Image.open(path) as image:
+            return np.asarray(image.convert("RGB"))
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as err:
+        raise BadClipError(path, "unreadable_image", f"the image cannot be decoded: {err}") from err
+
+
+class FrameFolderSource:
+    """Clips stored as folders of numbered frames (DAVIS, MOSEv2 and the like).
+
+    ``root`` may be a DAVIS root (``JPEGImages/480p/<video>/00000.jpg``), a MOSE root
+    (``JPEGImages/<video>/00000.jpg``) or any folder whose sub-folders hold frames; each
+    folder that directly holds images is one clip, frames in file-name order.
+    """
+
+    def __init__(self, root: str | Path, fps: float | None = None, gap_unit: str = "frames") -> None:
+        root = _need_dir(root, "frame")
+        if gap_unit not in GAP_UNITS:
+            raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
+        if gap_unit == "seconds" and not fps:
+            raise ConfigError("frame folders have no frame rate: use gap_unit 'frames' or give fps")
+        base = next((b for b in (root / "JPEGImages" / "480p", root / "JPEGImages") if b.is_dir()), root)
+        frames: dict[str, list[str]] = {}
+        for path in _files(base, IMAGE_EXTENSIONS):
+            frames.setdefault(str(path.parent), []).append(str(path))
+        if not frames:
+            raise DataError(f"no frame folders (sub-folders of {', '.join(IMAGE_EXTENSIONS)} files) under {base}")
+        self.folders = sorted(frames)
+        self._frames = [sorted(frames[f]) for f in self.folders]
+        self.fps, self.gap_unit = fps, gap_unit
+
+    def __len__(self) -> int:
+        return len(self.folders)
+
+    def describe(self, index: int) -> str:
+        return self.folders[index]
+
+    def read(self, index: int, rng: np.random.Generator, count: int,
+             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        files = self._frames[index]
+        if gap is not None and self.gap_unit == "seconds":
+            gap = (round(gap[0] * self.fps), round(gap[1] * self.fps))
+        pairs = draw_targets(len(files), rng, count, gap, self.folders[index])
+        loaded = {i: _load_rgb(files[i]) for pair in pairs for i in pair if i is not None}
+        return [(loaded[a], loaded[b] if b is not None else None) for a, b in pairs]
+
+    def summary(self) -> dict[str, int]:
+        return {"clips": len(self)}
+
+
+class ImageFolderSource:
+    """Still images under ``root`` (recursive): for single-frame targets (crops) only."""
+
+    def __init__(self, root: str | Path) -> None:
+        root = _need_dir(root, "image")
+        self.paths = [str(p) for p in _files(root, IMAGE_EXTENSIONS)]
+        if not self.paths:
+            raise DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {root}; check data.path")
+        self.root = root
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def describe(self, index: int) -> str:
+        return self.paths[index]
+
+    def read(self, index: int, rng: np.random.Generator, count: int,
+             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        if gap is not None:
+            raise ConfigError(f"the image source ({self.root}) holds still images: it has no later "
+                              "frames, so it only serves single-frame targets (crop); use a video or "
+                              "frame-folder source for time-based targets")
+        image = _load_rgb(self.paths[index])
+        # The same decoded image serves every repeated sample; views must not write into it.
+        image.flags.writeable = False
+        return [(image, None) for _ in range(count)]
+
+    def summary(self) -> dict[str, int]:
+        return {"clips": len(self)}
+
+
+class RobustSource:
+    """A source that survives broken clips: skip, warn once, count, and fail past a share.
+
+    ``read`` of a clip that raises :class:`BadClipError` marks it bad (never read again),
+    warns once naming the file, and reads another clip drawn from the same ``rng``, so
+    the replacement is as reproducible as the original draw. A ``DataError`` with the
+    summary is raised when the bad share (clips found broken here plus those the inner
+    source already left out as broken, missing files excluded) passes ``max_bad_fraction``,
+    or at once when no clip is readable. Each data-loader worker counts its own reads.
+    """
+
+    def __init__(self, source: ClipSource, max_bad_fraction: float = 0.1, max_tries: int = 100) -> None:
+        if not 0.0 <= max_bad_fraction <= 1.0:
+            raise ConfigError(f"max_bad_fraction must be in [0, 1], got {max_bad_fraction}")
+        self.source = source
+        self.max_bad_fraction = max_bad_fraction
+        self.max_tries = max_tries
+        self.bad: dict[int, str] = {}      # clip index -> reason
+        inner = getattr(source, "summary", dict)()
+        self._known_bad = sum(n for reason, n in inner.items() if reason not in ("clips", "missing"))
+        if self._known_bad and self._known_bad / (self._known_bad + len(source)) > max_bad_fraction:
+            raise DataError(f"too much broken data in {getattr(source, 'where', 'the source')}: "
+                            f"{self._summary_line()}; fix or re-encode the files (crobo data prepare) "
+                            "or raise data.max_bad_fraction")
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def describe(self, index: int) -> str:
+        return self.source.describe(index)
+
+    def read(self, index: int, rng: np.random.Generator, count: int,
+             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+        for _ in range(self.max_tries):
+            if index not in self.bad:
+                try:
+                    return self.source.read(index, rng, count, gap)
+                except BadClipError as err:
+                    self._mark(index, err)
+            index = int(rng.integers(len(self.source)))
+        raise DataError(f"{self.max_tries} draws in a row hit broken clips ({self._summary_line()}); "
+                        "check the data or lower data.max_bad_fraction")
+
+    def _mark(self, index: int, err: BadClipError) -> None:
+        self.bad[index] = err.reason
+        warnings.warn(f"skipping a broken clip: {err}", BadDataWarning, stacklevel=3)
+        total = len(self.source) + self._known_bad
+        if len(self.bad) == len(self.source):
+            raise DataError(f"no clip of {len(self.source)} is readable ({self._summary_line()}); "
+                            f"the last: {err}")
+        if (len(self.bad) + self._known_bad) / total > self.max_bad_fraction:
+            raise DataError(f"too much broken data: {self._summary_line()}, more than "
+                            f"max_bad_fraction={self.max_bad_fraction}; the last: {err}")
+
+    def summary(self) -> dict[str, int]:
+        """Counts: ``clips`` (usable at the start), ``bad`` (found broken here), and by reason."""
+        counts = Counter(getattr(self.source, "summary", dict)())
+        counts.update(self.bad.values())
+        counts["bad"] = len(self.bad)
+        return dict(counts)
+
+    def _summary_line(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.summary().items())
+
+
+def build_source(kind: str, path: str | Path, *, annotations: str | Path | None = None,
+                 split: str | None = None, manifest: str | Path | None = None,
+                 max_bad_fraction: float = 0.1, gap_unit: str = "frames",
+                 index_workers: int | None = None) -> RobustSource:
+    """The clip source a data config names, wrapped in :class:`RobustSource`.
+
+    Args:
+        kind: one of ``video_folder``, ``kinetics``, ``list``, ``frames``, ``images``.
+        path: the data folder (for ``list``: the list file).
+        annotations: Kinetics annotation CSV (default: looked up under ``path``).
+        split: Kinetics split to keep (``train``, ``val``, ...).
+        manifest: for video sources, ``auto`` (index cached next to the data) or a file to
+            cache the index in (e.g. inside the run folder when the data is read-only);
+            None probes each file when it is first read. Files the index marks broken are
+            left out and counted.
+        max_bad_fraction: the broken share at which reading stops with a DataError.
+        gap_unit: ``frames`` or ``seconds`` for the later-frame gap.
+        index_workers: processes for building the index (default: all cores).
+    """
+    if kind not in SOURCE_KINDS:
+        raise ConfigError(f"data source '{kind}' is not known; valid: {', '.join(SOURCE_KINDS)}")
+    if kind in ("frames", "images"):
+        if manifest is not None:
+            raise ConfigError(f"data.manifest indexes video files; the '{kind}' source does not use it")
+        inner: ClipSource = FrameFolderSource(path, gap_unit=gap_unit) if kind == "frames" else ImageFolderSource(path)
+        return RobustSource(inner, max_bad_fraction)
+    if kind == "video_folder":
+        inner = VideoFolderSource(path, gap_unit=gap_unit)
+    elif kind == "kinetics":
+        inner = KineticsSource(path, annotations=annotations, split=split, gap_unit=gap_unit)
+    else:
+        inner = ListFileSource(path, gap_unit=gap_unit)
+    if manifest is not None:
+        from crobo.data.manifest import apply_manifest  # noqa: PLC0415
+
+        inner = apply_manifest(inner, manifest, workers=index_workers)
+    return RobustSource(inner, max_bad_fraction)
