@@ -81,18 +81,20 @@ class VideoFilesSource:
         gap_unit: ``frames`` (gaps count frames of the file) or ``seconds`` (converted with
             each file's frame rate, for collections with mixed rates).
         threads: codec threads per decode (0 = none; see benchmarks/video_loader.py).
+        home: the folder an ``auto`` manifest is cached in (the data folder).
     """
 
     def __init__(self, paths: list[Path], where: str, infos: dict[str, VideoInfo] | None = None,
                  known_bad: dict[str, int] | None = None, gap_unit: str = "frames",
-                 threads: int = 0) -> None:
+                 threads: int = 0, home: str | Path | None = None) -> None:
         if gap_unit not in GAP_UNITS:
             raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
         if not paths:
             raise DataError(f"no readable video files ({', '.join(VIDEO_EXTENSIONS)}) in {where}; "
                             "check data.path and data.source")
-        self.paths = [str(p) for p in paths]
+        self.paths = [os.path.abspath(p) for p in paths]
         self.where = where
+        self.home = Path(home) if home is not None else Path(self.paths[0]).parent
         self.infos = dict(infos or {})
         self.known_bad = dict(known_bad or {})
         self.gap_unit = gap_unit
@@ -119,6 +121,7 @@ class VideoFolderSource(VideoFilesSource):
 
     def __init__(self, root: str | Path, **kwargs) -> None:
         root = _need_dir(root, "video")
+        kwargs.setdefault("home", root)
         super().__init__(_files(root, VIDEO_EXTENSIONS), where=str(root), **kwargs)
 
 
@@ -145,6 +148,7 @@ class ListFileSource(VideoFilesSource):
         _warn_missing([str(p) for p in missing], str(list_file))
         bad = Counter(known_bad or {})
         bad["missing"] += len(missing)
+        kwargs.setdefault("home", list_file.parent)
         super().__init__(paths, where=str(list_file), known_bad=dict(+bad), **kwargs)
 
 
@@ -203,6 +207,7 @@ class KineticsSource(VideoFilesSource):
         _warn_missing(missing, str(annotations))
         bad = Counter(known_bad or {})
         bad["missing"] += len(missing)
+        kwargs.setdefault("home", root)
         super().__init__(paths, where=f"{root} (listed in {annotations})", known_bad=dict(+bad), **kwargs)
 
 

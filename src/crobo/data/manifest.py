@@ -1,0 +1,244 @@
+"""A cached per-video index: frame count, rate, size, keyframe interval, ok or broken.
+
+Built once in parallel (one process per core), saved as JSON (or CSV by file name) next
+to the data or wherever asked (e.g. the run folder when the data is read-only), and
+refreshed only for files whose size or modification time changed. Sources use it for
+exact frame counts and keyframe intervals, and leave out the files it marks broken.
+
+    crobo data index data/k400/train --workers 16
+    crobo data index data/k400 --kind kinetics --annotations data/k400/train.csv --split train \
+        --out runs/k400-index.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import multiprocessing
+import os
+import time
+import warnings
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+from crobo.data.video import BadClipError, VideoInfo, VideoReader
+from crobo.errors import DataError
+
+MANIFEST_NAME = "crobo-manifest.json"
+FORMAT, VERSION = "crobo-manifest", 1
+SAVE_EVERY_S = 60.0  # partial progress survives an interruption of a long indexing run
+
+
+@dataclass
+class Entry:
+    """One file of the index; ``status`` is ``ok`` or ``broken`` (then ``reason`` says why)."""
+
+    path: str            # absolute
+    size: int
+    mtime_ns: int
+    status: str
+    reason: str = ""
+    error: str = ""
+    frames: int = 0
+    fps: float = 0.0
+    duration: float = 0.0
+    width: int = 0
+    height: int = 0
+    keyint: int = 0
+    full: bool = False   # every frame was decoded (else: packets read, first and last frame decoded)
+
+    def info(self) -> VideoInfo:
+        return VideoInfo(frames=self.frames, fps=self.fps, duration=self.duration,
+                         width=self.width, height=self.height, keyint=self.keyint)
+
+
+def probe(path: str, full: bool = False) -> Entry:
+    """Index one file: read all packets, decode the first and last frame (or all frames)."""
+    try:
+        stat = os.stat(path)
+    except OSError as err:
+        return Entry(path, 0, 0, "broken", "missing", str(err), full=full)
+    entry = Entry(path, stat.st_size, stat.st_mtime_ns, "ok", full=full)
+    try:
+        with VideoReader(path) as video:
+            info = video.info(exact=True)
+            if info.frames == 0:
+                raise BadClipError(path, "empty", "the video stream has no frames")
+            if full:
+                video.frames_at(list(range(info.frames)))
+            else:
+                video.frames_at([0, info.frames - 1])
+    except BadClipError as err:
+        entry.status, entry.reason, entry.error = "broken", err.reason, str(err)
+        return entry
+    for name, value in info.to_dict().items():
+        setattr(entry, name, value)
+    return entry
+
+
+def _probe_job(job: tuple[str, bool]) -> Entry:
+    return probe(*job)
+
+
+def default_path(home: str | Path) -> Path:
+    return Path(home) / MANIFEST_NAME
+
+
+def load(path: str | Path) -> dict[str, Entry]:
+    """The entries of a saved index by absolute path; {} when the file does not exist."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    names = {f.name for f in fields(Entry)}
+    try:
+        if path.suffix == ".csv":
+            with open(path, newline="") as handle:
+                rows = list(csv.DictReader(handle))
+            types = {f.name: f.type for f in fields(Entry)}
+            cast = {"int": int, "float": float, "bool": lambda v: v == "True", "str": str}
+            rows = [{k: cast[types[k]](v) for k, v in row.items() if k in names} for row in rows]
+        else:
+            data = json.loads(path.read_text())
+            if data.get("format") != FORMAT:
+                raise DataError(f"{path} is not a crobo manifest (format {data.get('format')!r}); "
+                                "give another --out / data.manifest file")
+            rows = data["entries"]
+        base = path.parent
+        entries = [Entry(**{k: v for k, v in row.items() if k in names}) for row in rows]
+    except (ValueError, KeyError, TypeError) as err:
+        raise DataError(f"the manifest {path} is damaged ({err}); delete it to rebuild the index") from err
+    for entry in entries:
+        entry.path = os.path.abspath(base / entry.path)
+    return {e.path: e for e in entries}
+
+
+def save(path: str | Path, entries: dict[str, Entry]) -> None:
+    """Write atomically (temp file + rename); paths relative to the manifest's folder."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    base = os.path.abspath(path.parent)
+    rows = []
+    for entry in sorted(entries.values(), key=lambda e: e.path):
+        row = asdict(entry)
+        row["path"] = os.path.relpath(entry.path, base)
+        rows.append(row)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "w", newline="") as handle:
+        if path.suffix == ".csv":
+            writer = csv.DictWriter(handle, fieldnames=[f.name for f in fields(Entry)])
+            writer.writeheader()
+            writer.writerows(rows)
+        else:
+            json.dump({"format": FORMAT, "version": VERSION, "entries": rows}, handle, indent=1)
+    os.replace(tmp, path)
+
+
+def _fresh(entry: Entry | None, path: str, full: bool) -> bool:
+    if entry is None or (full and not entry.full):
+        return False
+    try:
+        stat = os.stat(path)
+    except OSError:
+        return False
+    return entry.size == stat.st_size and entry.mtime_ns == stat.st_mtime_ns
+
+
+def build(paths: list[str], out: str | Path, workers: int | None = None, full: bool = False,
+          progress: bool = True) -> dict[str, Entry]:
+    """Index ``paths``, reusing entries of ``out`` whose file size and mtime are unchanged.
+
+    Returns the entries of ``paths`` (entries of other files already in ``out`` are kept
+    in the file). Runs ``workers`` processes (default: all cores) with a progress bar.
+    """
+    from tqdm import tqdm  # noqa: PLC0415
+
+    paths = [os.path.abspath(p) for p in paths]
+    entries = load(out)
+    todo = [p for p in paths if not _fresh(entries.get(p), p, full)]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+    if todo:
+        bar = tqdm(total=len(todo), desc=f"indexing videos ({workers} proc)", unit="file",
+                   disable=not progress, dynamic_ncols=True)
+        last_save = time.monotonic()
+        pool = multiprocessing.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 4 else None
+        jobs = [(p, full) for p in todo]
+        results = pool.imap_unordered(_probe_job, jobs, chunksize=4) if pool else map(_probe_job, jobs)
+        try:
+            for entry in results:
+                entries[entry.path] = entry
+                bar.update()
+                if time.monotonic() - last_save > SAVE_EVERY_S:
+                    save(out, entries)
+                    last_save = time.monotonic()
+        finally:
+            if pool:
+                pool.terminate()
+            bar.close()
+            save(out, entries)
+    return {p: entries[p] for p in paths}
+
+
+def apply_manifest(source, manifest: str | Path, workers: int | None = None):
+    """A video source restricted to the files the index calls ok, with exact frame counts.
+
+    ``manifest`` is ``auto`` (cached next to the data, in ``source.home``) or a file.
+    Broken files warn once each and are counted by reason in ``source.summary()``.
+    """
+    from crobo.data.sources import BadDataWarning, VideoFilesSource  # noqa: PLC0415
+
+    out = default_path(source.home) if str(manifest) == "auto" else Path(manifest).expanduser()
+    if str(manifest) == "auto" and not os.access(source.home, os.W_OK):
+        raise DataError(f"the data folder {source.home} is read-only, so the index cannot be cached "
+                        "there; set data.manifest to a file elsewhere (e.g. inside the run folder)")
+    entries = build(source.paths, out, workers=workers)
+    ok = [p for p in source.paths if entries[p].status == "ok"]
+    known_bad = dict(source.known_bad)
+    for path in source.paths:
+        entry = entries[path]
+        if entry.status != "ok":
+            known_bad[entry.reason] = known_bad.get(entry.reason, 0) + 1
+            warnings.warn(f"skipping a broken clip (index {out}): {entry.error}", BadDataWarning, stacklevel=2)
+    return VideoFilesSource(ok, where=source.where, infos={p: entries[p].info() for p in ok},
+                            known_bad=known_bad, gap_unit=source.gap_unit, threads=source.threads,
+                            home=source.home)
+
+
+def main(argv: list[str]) -> int:
+    """``crobo data index``: build or refresh a video manifest."""
+    from crobo.data.sources import KineticsSource, ListFileSource, VideoFolderSource  # noqa: PLC0415
+
+    parser = argparse.ArgumentParser(prog="crobo data index", description=__doc__.split("\n\n")[0])
+    parser.add_argument("src", help="a folder of videos, a list file, or (--kind kinetics) the Kinetics root")
+    parser.add_argument("--kind", choices=["video_folder", "list", "kinetics"], default=None,
+                        help="default: video_folder for a folder, list for a file")
+    parser.add_argument("--annotations", help="Kinetics annotation CSV (with --kind kinetics)")
+    parser.add_argument("--split", help="Kinetics split to index (train, val, ...)")
+    parser.add_argument("--out", help=f"the manifest file (.json or .csv); default SRC/{MANIFEST_NAME}")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    parser.add_argument("--full", action="store_true", help="decode every frame (slow, finds mid-file damage)")
+    args = parser.parse_args(argv)
+    kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the summary below reports missing files
+        if kind == "video_folder":
+            source = VideoFolderSource(args.src)
+        elif kind == "list":
+            source = ListFileSource(args.src)
+        else:
+            source = KineticsSource(args.src, annotations=args.annotations, split=args.split)
+    out = Path(args.out) if args.out else default_path(source.home)
+    start = time.monotonic()
+    entries = build(source.paths, out, workers=args.workers, full=args.full)
+    broken: dict[str, int] = {}
+    for entry in entries.values():
+        if entry.status != "ok":
+            broken[entry.reason] = broken.get(entry.reason, 0) + 1
+            print(f"broken: {entry.error}")
+    frames = sum(e.frames for e in entries.values())
+    missing = source.known_bad.get("missing", 0)
+    print(f"indexed {len(entries)} files in {time.monotonic() - start:.1f} s: "
+          f"{len(entries) - sum(broken.values())} ok, {frames} frames"
+          + "".join(f", {n} {reason}" for reason, n in sorted(broken.items()))
+          + (f", {missing} listed but missing" if missing else "") + f" -> {out}")
+    return 0
