@@ -1,0 +1,166 @@
+"""Re-encode videos for fast random frame access: small short side, frequent keyframes.
+
+A frame is reached by decoding from the keyframe before it, so a Kinetics download (a
+keyframe every ~250 frames, 340x256 or larger) costs far more per sampled frame than the
+same clip at short side 256 with a keyframe every 16 frames. Outputs mirror the source
+tree as H.264 ``.mp4`` (video only); originals are never touched. Each output is written
+under a temporary name and renamed when complete, so an interrupted run resumes by
+skipping finished files.
+
+    crobo data prepare /data/k400/train /data/k400-256/train --short-side 256 --workers 16
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoReader
+from crobo.errors import ConfigError, DataError
+
+
+PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+
+
+@dataclass(frozen=True)
+class EncodeSettings:
+    """How outputs are encoded (libx264, yuv420p)."""
+
+    short_side: int = 256   # outputs are never upscaled: a smaller input keeps its size
+    keyint: int = 16        # a keyframe exactly every `keyint` frames (no scene-cut keyframes)
+    crf: int = 23
+    preset: str = "veryfast"
+
+
+def output_size(width: int, height: int, short_side: int) -> tuple[int, int]:
+    """(width, height) scaled so the short side is ``short_side`` (never up), both even."""
+    scale = min(1.0, short_side / min(width, height))
+    return max(2, round(width * scale / 2) * 2), max(2, round(height * scale / 2) * 2)
+
+
+def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
+    """Re-encode ``src`` to ``dst`` (an .mp4, written in place); returns the frame count.
+
+    Raises BadClipError when the source cannot be decoded.
+    """
+    import av  # noqa: PLC0415
+    from av.video.frame import PictureType  # noqa: PLC0415
+
+    with VideoReader(src) as reader:
+        container, stream = reader._container, reader._stream
+        width, height = output_size(reader.width, reader.height, settings.short_side)
+        rate = Fraction(stream.average_rate or stream.guessed_rate or Fraction(reader.fps).limit_denominator(1001))
+        frames = 0
+        with av.open(str(dst), "w") as out:
+            video = out.add_stream("libx264", rate=rate)
+            video.width, video.height, video.pix_fmt = width, height, "yuv420p"
+            video.options = {
+                "crf": str(settings.crf), "preset": settings.preset,
+                "x264-params": f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0",
+                "threads": "1",  # one process per core does the parallel work
+            }
+            try:
+                for frame in container.decode(stream):
+                    small = frame.reformat(width, height, "yuv420p", interpolation="AREA")
+                    small.pts, small.time_base = frames, 1 / rate
+                    small.pict_type = PictureType.NONE  # keyframes where keyint says, not where the source had them
+                    out.mux(video.encode(small))
+                    frames += 1
+            except av.FFmpegError as err:
+                raise BadClipError(src, "decode_error", f"decoding stopped after frame {frames}: {err}") from err
+            if frames == 0:
+                raise BadClipError(src, "empty", "the video stream has no frames")
+            out.mux(video.encode())
+    return frames
+
+
+def _job(job: tuple[str, str, EncodeSettings]) -> tuple[str, str]:
+    """Encode one file to a temporary name, then rename; returns (src, error or '')."""
+    src, dst, settings = job
+    final = Path(dst)
+    tmp = final.with_name(f".{final.stem}.partial.mp4")
+    final.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        encode(src, tmp, settings)
+    except (BadClipError, OSError) as err:
+        tmp.unlink(missing_ok=True)
+        return src, str(err)
+    os.replace(tmp, final)
+    return src, ""
+
+
+def plan(src_root: Path, dst_root: Path) -> list[tuple[str, str]]:
+    """(source, output) pairs for every video under ``src_root``, mirrored under ``dst_root``."""
+    from crobo.data.sources import _files  # noqa: PLC0415
+
+    pairs: dict[str, str] = {}
+    for path in _files(src_root, VIDEO_EXTENSIONS):
+        out = str((dst_root / path.relative_to(src_root)).with_suffix(".mp4"))
+        if out in pairs:
+            raise ConfigError(f"{pairs[out]} and {path} would both become {out}; rename one of them")
+        pairs[out] = str(path)
+    return [(src, out) for out, src in pairs.items()]
+
+
+def prepare(src_root: str | Path, dst_root: str | Path, settings: EncodeSettings,
+            workers: int | None = None, progress: bool = True) -> dict[str, int | list[str]]:
+    """Re-encode every video under ``src_root`` not yet present under ``dst_root``.
+
+    Returns counts (``done``, ``skipped`` as already finished, ``failed``) and ``errors``.
+    """
+    from tqdm import tqdm  # noqa: PLC0415
+
+    src_root, dst_root = Path(src_root).resolve(), Path(dst_root).resolve()
+    if not src_root.is_dir():
+        raise DataError(f"source folder {src_root} does not exist")
+    if dst_root == src_root or src_root in dst_root.parents:
+        raise ConfigError(f"the output folder {dst_root} must lie outside the source folder {src_root}")
+    pairs = plan(src_root, dst_root)
+    if not pairs:
+        raise DataError(f"no video files ({', '.join(VIDEO_EXTENSIONS)}) under {src_root}")
+    todo = [(s, d, settings) for s, d in pairs if not Path(d).exists()]
+    errors: list[str] = []
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    bar = tqdm(total=len(todo), desc=f"re-encoding ({workers} proc)", unit="video",
+               disable=not progress or not todo, dynamic_ncols=True)
+    pool = multiprocessing.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 1 else None
+    try:
+        for src, error in (pool.imap_unordered(_job, todo) if pool else map(_job, todo)):
+            if error:
+                errors.append(error)
+                bar.write(f"failed: {error}")
+            bar.update()
+    finally:
+        if pool:
+            pool.terminate()
+        bar.close()
+    return {"done": len(todo) - len(errors), "skipped": len(pairs) - len(todo), "failed": len(errors),
+            "errors": errors}
+
+
+def main(argv: list[str]) -> int:
+    """``crobo data prepare``: re-encode a video folder for fast sampling."""
+    parser = argparse.ArgumentParser(prog="crobo data prepare", description=__doc__.split("\n\n")[0])
+    parser.add_argument("src", help="folder of videos (searched recursively)")
+    parser.add_argument("dst", help="output folder (mirrors SRC; must lie outside it)")
+    parser.add_argument("--short-side", type=int, default=256, help="short side in pixels (never upscaled)")
+    parser.add_argument("--keyint", type=int, default=16, help="a keyframe every K frames")
+    parser.add_argument("--crf", type=int, default=23, help="x264 quality (lower = better, larger)")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    parser.add_argument("--preset", default="veryfast", choices=PRESETS, help="x264 speed preset")
+    args = parser.parse_args(argv)
+    if args.short_side < 16 or args.keyint < 1 or not 0 <= args.crf <= 51:
+        raise ConfigError("need --short-side >= 16, --keyint >= 1 and 0 <= --crf <= 51")
+    settings = EncodeSettings(args.short_side, args.keyint, args.crf, args.preset)
+    start = time.monotonic()
+    result = prepare(args.src, args.dst, settings, workers=args.workers)
+    print(f"re-encoded {result['done']} videos, skipped {result['skipped']} already done, "
+          f"{result['failed']} failed, in {time.monotonic() - start:.1f} s -> {args.dst}")
+    if result["failed"] and not result["done"] and not result["skipped"]:
+        raise DataError(f"no video under {args.src} could be re-encoded; first error: {result['errors'][0]}")
+    return 0
