@@ -1,0 +1,353 @@
+"""`crobo data clevr`: CLEVR-style videos rendered with MuJoCo, with per-frame object labels.
+
+Spheres, cubes and cylinders in CLEVR's colours and materials slide, roll and bounce on a gray
+floor, seen by a camera looking slightly down, like CLEVR. Nothing is downloaded.
+
+    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128
+    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128   # again: reused
+
+    from crobo.data.clevr import generate, list_videos, load_labels
+    root = generate("data/clevr", videos=24, frames=48, size=128, seed=0)
+    for entry in list_videos(root, split="test"):
+        labels = load_labels(entry.labels)   # VideoLabels: frames -> objects -> pixel, position, ...
+
+Video `i` depends only on (seed, i): its random draws come from `np.random.default_rng([seed, i])`,
+so the output does not depend on the number of workers and an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from fractions import Fraction
+from multiprocessing import get_context
+from pathlib import Path
+
+# The generator only ever renders offscreen; EGL needs no display. Set before mujoco is imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import av  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from crobo.data import clevr_scene as scene  # noqa: E402
+from crobo.data.clevr_labels import (  # noqa: E402,F401  (re-exported: the module's public API)
+    LABELS_FORMAT, META_FORMAT, VERSION, FrameLabels, ObjectLabel, VideoEntry, VideoLabels,
+    list_videos, load_labels, read_meta,
+)
+from crobo.errors import ConfigError, DataError  # noqa: E402
+
+SHADOW_SIZE = 1024  # shadow map side: 4096 (MuJoCo's default) renders ~7x slower on a CPU
+
+
+@dataclass(frozen=True)
+class ClevrArgs:
+    """Everything that determines the generated set (the worker count does not)."""
+
+    videos: int = 24
+    frames: int = 48
+    size: int = 128
+    seed: int = 0
+    fps: float = 12.0
+    min_objects: int = 3
+    max_objects: int = 6
+    shadows: bool = True
+    test_fraction: float = 0.25
+
+    def check(self) -> None:
+        """Raise ConfigError naming the first invalid argument."""
+        if self.videos < 1 or self.frames < 2:
+            raise ConfigError(f"--videos must be >= 1 and --frames >= 2 (got {self.videos}, {self.frames})")
+        if self.size < 16 or self.size % 2:
+            raise ConfigError(f"--size must be an even number >= 16 for yuv420p video (got {self.size})")
+        if not 1 <= self.fps <= 120:
+            raise ConfigError(f"--fps must be in [1, 120] (got {self.fps})")
+        if not 1 <= self.min_objects <= self.max_objects <= 10:
+            raise ConfigError("need 1 <= --min-objects <= --max-objects <= 10 "
+                              f"(got {self.min_objects}, {self.max_objects})")
+        if not 0 <= self.test_fraction < 1:
+            raise ConfigError(f"--test-fraction must be in [0, 1) (got {self.test_fraction})")
+
+
+def video_name(index: int) -> str:
+    return f"clevr_{index:05d}"
+
+
+def split_of(index: int, args: ClevrArgs) -> str:
+    """Fixed split: every 1/test_fraction-th video is a test video, so video i keeps its split when
+    more videos are generated with the same seed; with 2+ videos at least the last one is a test video."""
+    f = args.test_fraction
+    if math.floor((index + 1) * f) > math.floor(index * f):
+        return "test"
+    if f > 0 and args.videos >= 2 and index == args.videos - 1 and math.floor(args.videos * f) == 0:
+        return "test"
+    return "train"
+
+
+def _camera_meta(size: int) -> dict:
+    return {
+        "name": scene.CAMERA_NAME,
+        "position": list(scene.CAMERA_POSITION),
+        "lookat": list(scene.CAMERA_LOOKAT),
+        "fovy_deg": scene.CAMERA_FOVY,
+        "intrinsics": scene.intrinsics(size, size).round(6).tolist(),
+        "world_to_camera": scene.world_to_camera().round(6).tolist(),
+        "convention": "OpenCV: camera x right, y down, z forward; pixel (x, y) from the image's top-left "
+                      "corner, pixel row i / column j centred at (j + 0.5, i + 0.5); "
+                      "[x, y, 1] ~ K @ (R @ p + t) with world_to_camera = [[R, t], [0, 1]]",
+        "arena": [list(c) for c in scene.ARENA],
+    }
+
+
+def _open_writer(path: Path, size: int, fps: float) -> tuple[av.container.OutputContainer, av.VideoStream]:
+    container = av.open(str(path), mode="w", format="mp4")
+    stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+    stream.width = stream.height = size
+    stream.pix_fmt = "yuv420p"
+    stream.options = {"crf": "18", "preset": "fast", "g": str(max(1, round(fps)))}
+    stream.codec_context.thread_count = 1  # one core per video; workers parallelise across videos
+    return container, stream
+
+
+def _object_label(i: int, obj: scene.ObjectSpec, model: mujoco.MjModel, data: mujoco.MjData,
+                  pixel: np.ndarray, depth: float, covered: int, size: int) -> dict:
+    body = model.body(f"body{i}").id
+    dof = model.jnt_dofadr[model.joint(f"joint{i}").id]
+    in_frame = bool(depth > 0 and 0 <= pixel[0] < size and 0 <= pixel[1] < size)
+    return {
+        "id": i, "shape": obj.shape, "color": obj.color, "material": obj.material, "size": obj.size,
+        "radius": obj.radius,
+        "position": [round(float(v), 5) for v in data.xpos[body]],
+        "quaternion": [round(float(v), 5) for v in data.xquat[body]],
+        "velocity": [round(float(v), 5) for v in data.qvel[dof:dof + 3]],  # free joint: world frame
+        "pixel": [round(float(v), 3) for v in pixel],
+        "depth": round(float(depth), 5),
+        "in_frame": in_frame,
+        "visible_pixels": int(covered),
+        "visible": bool(covered > 0),
+    }
+
+
+def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
+    """Simulate and render video `index`; write its mp4 and labels; return its meta.json entry.
+
+    The mp4 and the labels are written under temporary names and renamed, labels last, so a
+    labels file on disk means its video is complete.
+    """
+    name = video_name(index)
+    rng = np.random.default_rng([args.seed, index])
+    objects = scene.sample_objects(rng, args.min_objects, args.max_objects)
+    model = scene.build_model(objects, args.fps, SHADOW_SIZE)
+    data = mujoco.MjData(model)
+    scene.set_initial_velocities(model, data, objects)
+    mujoco.mj_forward(model, data)
+    steps, _ = scene.physics_substeps(args.fps)
+    K, extrinsics = scene.intrinsics(args.size, args.size), scene.world_to_camera()
+    geoms = np.array([model.geom(f"obj{i}").id for i in range(len(objects))])
+    bodies = np.array([model.body(f"body{i}").id for i in range(len(objects))])
+
+    video_path = out_dir / "videos" / f"{name}.mp4"
+    labels_path = out_dir / "labels" / f"{name}.json"
+    tmp_video = video_path.with_suffix(".mp4.part")
+    frames = []
+    renderer = mujoco.Renderer(model, args.size, args.size)
+    try:
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = args.shadows
+        container, stream = _open_writer(tmp_video, args.size, args.fps)
+        with container:
+            for t in range(args.frames):
+                if t:
+                    mujoco.mj_step(model, data, nstep=steps)
+                renderer.update_scene(data, scene.CAMERA_NAME)
+                rgb = renderer.render()                                   # (S, S, 3) uint8
+                container.mux(stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")))
+                renderer.enable_segmentation_rendering()
+                seg = renderer.render()                                   # (S, S, 2): object id, type
+                renderer.disable_segmentation_rendering()
+                is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+                covered = np.bincount(seg[..., 0][is_geom], minlength=model.ngeom)[geoms]  # (N,)
+                pixels, depths = scene.project(data.xpos[bodies], K, extrinsics)      # (N, 2), (N,)
+                frames.append({
+                    "index": t,
+                    "time": round(t / args.fps, 6),
+                    "objects": [_object_label(i, obj, model, data, pixels[i], depths[i], covered[i], args.size)
+                                for i, obj in enumerate(objects)],
+                })
+            container.mux(stream.encode(None))
+    finally:
+        renderer.close()
+    os.replace(tmp_video, video_path)
+    labels = {"format": LABELS_FORMAT, "version": VERSION, "name": name, "seed": [args.seed, index],
+              "fps": args.fps, "width": args.size, "height": args.size, "frames": frames}
+    _write_json(labels_path, labels)
+    return _entry(index, len(objects), args)
+
+
+def _entry(index: int, num_objects: int, args: ClevrArgs) -> dict:
+    name = video_name(index)
+    return {"name": name, "video": f"videos/{name}.mp4", "labels": f"labels/{name}.json",
+            "split": split_of(index, args), "frames": args.frames, "num_objects": num_objects}
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".part")
+    tmp.write_text(json.dumps(obj, indent=None, separators=(",", ":")))
+    os.replace(tmp, path)
+
+
+def _write_meta(out_dir: Path, args: ClevrArgs, entries: list[dict], complete: bool) -> None:
+    entries = sorted(entries, key=lambda e: e["name"])
+    meta = {
+        "format": META_FORMAT, "version": VERSION, "complete": complete,
+        "generator": "crobo data clevr", "args": asdict(args),
+        "width": args.size, "height": args.size, "fps": args.fps,
+        "camera": _camera_meta(args.size),
+        "vocabulary": {"shape": list(scene.SHAPES), "color": list(scene.COLORS),
+                       "material": list(scene.MATERIALS), "size": list(scene.SIZES)},
+        "split": {s: [e["name"] for e in entries if e["split"] == s] for s in ("train", "test")},
+        "videos": entries,
+    }
+    (out_dir / "meta.json.part").write_text(json.dumps(meta, indent=1))
+    os.replace(out_dir / "meta.json.part", out_dir / "meta.json")
+
+
+def _previous_meta(out_dir: Path) -> dict | None:
+    """meta.json of an earlier clevr run in out_dir (finished or not), or None."""
+    try:
+        meta = json.loads((out_dir / "meta.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return meta if isinstance(meta, dict) and meta.get("format") == META_FORMAT else None
+
+
+def _done_entries(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, dict], str]:
+    """Check out_dir and return the videos already generated for `args` and what is being done."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise DataError(f"--out {out_dir} is a file; give a folder (new or empty) for the data set")
+    if not out_dir.exists() or not any(out_dir.iterdir()):
+        return {}, "new"
+    previous = _previous_meta(out_dir)
+    if previous is None:
+        if not force:
+            raise DataError(
+                f"--out {out_dir} is not empty and holds no `crobo data clevr` output (no clevr meta.json). "
+                "Choose a new or empty folder, or pass --force to write into it (meta.json, "
+                "videos/clevr_*.mp4 and labels/clevr_*.json there would be overwritten).")
+        return {}, "forced"
+    if previous.get("args") != asdict(args):
+        # An earlier set with other args: its own files are removed, nothing else is touched.
+        for entry in previous.get("videos", []):
+            for key in ("video", "labels"):
+                (out_dir / entry[key]).unlink(missing_ok=True)
+        return {}, f"replacing an earlier set made with other args ({previous.get('args')})"
+    done = {}
+    for index in range(args.videos):
+        labels = out_dir / "labels" / f"{video_name(index)}.json"
+        if labels.is_file() and (out_dir / "videos" / f"{video_name(index)}.mp4").is_file():
+            meta_entry = next((e for e in previous.get("videos", []) if e["name"] == video_name(index)), None)
+            if meta_entry is not None:
+                done[index] = meta_entry
+    if len(done) == args.videos and previous.get("complete"):
+        return done, "reuse"
+    return done, f"resuming ({len(done)} of {args.videos} videos already there)"
+
+
+def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int = 128, seed: int = 0,
+             fps: float = 12.0, min_objects: int = 3, max_objects: int = 6, shadows: bool = True,
+             test_fraction: float = 0.25, workers: int = 1, force: bool = False,
+             progress: bool = True) -> Path:
+    """Generate (or reuse) a CLEVR-style set in out_dir and return out_dir.
+
+    Args:
+        out_dir: new or empty folder, or the folder of an earlier `generate` (same args: reused or
+            resumed; other args: its files are replaced). Any other non-empty folder needs force.
+        videos, frames, size: number of videos, frames per video, image side in pixels (even).
+        seed: video i depends only on (seed, i).
+        fps: frame rate of the videos and of the simulation's sampling.
+        min_objects, max_objects: objects per video, drawn uniformly.
+        shadows: render the key light's shadows (about 3x slower on a CPU, still fast).
+        test_fraction: share of videos in the fixed test split.
+        workers: processes rendering videos in parallel (1: in this process).
+        force: write into a non-empty folder that is not a clevr output.
+        progress: show a tqdm bar over videos.
+    """
+    args = ClevrArgs(videos=videos, frames=frames, size=size, seed=seed, fps=float(fps),
+                     min_objects=min_objects, max_objects=max_objects, shadows=shadows,
+                     test_fraction=test_fraction)
+    args.check()
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1 (got {workers})")
+    out = Path(out_dir)
+    done, state = _done_entries(out, args, force)
+    if state == "reuse":
+        print(f"{out}: already holds this clevr set ({videos} videos x {frames} frames at {size}px, "
+              f"seed {seed}); reusing it")
+        return out
+    if state != "new":
+        print(f"{out}: {state}")
+    (out / "videos").mkdir(parents=True, exist_ok=True)
+    (out / "labels").mkdir(parents=True, exist_ok=True)
+    entries = dict(done)
+    _write_meta(out, args, list(entries.values()), complete=False)  # marks the folder as ours at once
+    todo = [i for i in range(videos) if i not in done]
+    bar = tqdm(total=videos, initial=len(done), unit="video", desc="clevr", disable=not progress)
+    start = time.perf_counter()
+    if workers == 1 or len(todo) <= 1:
+        results = (render_video(args, i, out) for i in todo)
+        pool = None
+    else:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn"))
+        results = pool.map(render_video, [args] * len(todo), todo, [out] * len(todo))
+    try:
+        for count, entry in enumerate(results, 1):
+            entries[int(entry["name"].split("_")[-1])] = entry
+            bar.update(1)
+            bar.set_postfix(fps=f"{count * frames / (time.perf_counter() - start):.0f}")
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    _write_meta(out, args, list(entries.values()), complete=True)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="crobo data clevr",
+        description="Generate CLEVR-style videos (MuJoCo, no download) with per-frame object labels: "
+                    "DIR/videos/*.mp4, DIR/labels/*.json, DIR/meta.json.")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (new, empty or an earlier clevr set)")
+    parser.add_argument("--videos", type=int, default=24)
+    parser.add_argument("--frames", type=int, default=48, help="frames per video")
+    parser.add_argument("--size", type=int, default=128, help="image side in pixels (even)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fps", type=float, default=12.0)
+    parser.add_argument("--min-objects", type=int, default=3)
+    parser.add_argument("--max-objects", type=int, default=6)
+    parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster)")
+    parser.add_argument("--test-fraction", type=float, default=0.25, help="share of videos in the test split")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes (output does not depend on it)")
+    parser.add_argument("--force", action="store_true", help="write into a non-empty folder that is not a clevr set")
+    parser.add_argument("--no-progress", action="store_true")
+    a = parser.parse_args(argv)
+    start = time.perf_counter()
+    out = generate(a.out, videos=a.videos, frames=a.frames, size=a.size, seed=a.seed, fps=a.fps,
+                   min_objects=a.min_objects, max_objects=a.max_objects, shadows=not a.no_shadows,
+                   test_fraction=a.test_fraction, workers=a.workers, force=a.force,
+                   progress=not a.no_progress)
+    meta = read_meta(out)
+    print(f"{out}: {len(meta['videos'])} videos ({len(meta['split']['train'])} train, "
+          f"{len(meta['split']['test'])} test), {a.frames} frames at {a.size}x{a.size}, "
+          f"{time.perf_counter() - start:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,181 @@
+"""The CLEVR-style generator: files, labels against MuJoCo's own segmentation, determinism, CLI."""
+
+import json
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import av
+import mujoco
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from crobo.data import clevr_scene as scene
+from crobo.data.clevr import generate, list_videos, load_labels, read_meta
+from crobo.errors import ConfigError, DataError
+
+ARGS = dict(videos=2, frames=8, size=64, seed=3, min_objects=3, max_objects=5)
+FIELDS = {"id", "shape", "color", "material", "size", "radius", "position", "quaternion", "velocity",
+          "pixel", "depth", "in_frame", "visible_pixels", "visible"}
+
+
+@pytest.fixture(scope="module")
+def clevr_dir(tmp_path_factory):
+    return generate(tmp_path_factory.mktemp("clevr") / "set", progress=False, **ARGS)
+
+
+def test_layout_meta_and_split(clevr_dir):
+    meta = read_meta(clevr_dir)
+    assert meta["complete"] and meta["width"] == meta["height"] == 64
+    assert meta["args"]["seed"] == 3 and meta["args"]["frames"] == 8
+    K = np.array(meta["camera"]["intrinsics"])
+    assert K.shape == (3, 3) and K[0, 2] == K[1, 2] == 32
+    assert np.array(meta["camera"]["world_to_camera"]).shape == (4, 4)
+    entries = list_videos(clevr_dir)
+    assert [e.name for e in entries] == ["clevr_00000", "clevr_00001"]
+    assert all(e.video.is_file() and e.labels.is_file() for e in entries)
+    assert [e.name for e in list_videos(clevr_dir, split="test")] == meta["split"]["test"] == ["clevr_00001"]
+    assert meta["split"]["train"] == ["clevr_00000"]
+    assert not list(clevr_dir.rglob("*.part"))
+
+
+def test_mp4_decodes_to_frames_of_the_right_size(clevr_dir):
+    for entry in list_videos(clevr_dir):
+        with av.open(str(entry.video)) as container:
+            stream = container.streams.video[0]
+            assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+            frames = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+        assert len(frames) == 8
+        assert all(f.shape == (64, 64, 3) for f in frames)
+        assert frames[0].std() > 5  # a scene, not a blank image
+
+
+def test_labels_have_every_object_in_every_frame(clevr_dir):
+    for entry in list_videos(clevr_dir):
+        raw = json.loads(entry.labels.read_text())
+        labels = load_labels(entry.labels)
+        assert len(labels.frames) == 8 and 3 <= labels.num_objects <= 5
+        assert labels.num_objects == entry.num_objects
+        for frame_raw, frame in zip(raw["frames"], labels.frames):
+            assert [o["id"] for o in frame_raw["objects"]] == list(range(labels.num_objects))
+            assert all(set(o) == FIELDS for o in frame_raw["objects"])
+            for obj, first in zip(frame.objects, labels.frames[0].objects):
+                assert (obj.shape, obj.color, obj.material, obj.size) == \
+                    (first.shape, first.color, first.material, first.size)
+                assert obj.shape in scene.SHAPES and obj.color in scene.COLORS
+                assert obj.material in scene.MATERIALS and obj.radius == scene.SIZES[obj.size]
+                assert obj.visible == (obj.visible_pixels > 0) and obj.depth > 0
+        assert labels.positions().shape == (8, labels.num_objects, 3)
+        assert labels.visible()[0].all()  # spawned on the floor in view, nothing overlaps at t = 0
+
+
+def _segmentation(labels, frame_index: int, size: int, fps: float):
+    """Render MuJoCo's segmentation of the scene state stored in the labels."""
+    frame = labels.frames[frame_index]
+    objects = [scene.ObjectSpec(o.shape, o.color, o.material, o.size, o.position[:2], 0.0, (0.0, 0.0))
+               for o in frame.objects]
+    model = scene.build_model(objects, fps)
+    data = mujoco.MjData(model)
+    for o in frame.objects:
+        adr = model.jnt_qposadr[model.joint(f"joint{o.id}").id]
+        data.qpos[adr:adr + 7] = [*o.position, *o.quaternion]
+    mujoco.mj_forward(model, data)
+    renderer = mujoco.Renderer(model, size, size)
+    try:
+        renderer.update_scene(data, scene.CAMERA_NAME)
+        renderer.enable_segmentation_rendering()
+        seg = renderer.render()[..., 0].copy()  # (S, S) geom id
+    finally:
+        renderer.close()
+    geom_to_object = {model.geom(f"obj{o.id}").id: o.id for o in frame.objects}
+    return np.vectorize(lambda g: geom_to_object.get(g, -1))(seg)
+
+
+def test_pixel_positions_match_segmentation(clevr_dir):
+    hits = checked = 0
+    for entry in list_videos(clevr_dir):
+        labels = load_labels(entry.labels)
+        for t in (0, 7):
+            owner = _segmentation(labels, t, labels.width, labels.fps)  # (S, S) object id or -1
+            objects = labels.frames[t].objects
+            counts = np.bincount(owner[owner >= 0], minlength=len(objects))
+            for obj in objects:
+                # The labelled pixel count is the same segmentation, up to the rounding of the state.
+                assert abs(int(counts[obj.id]) - obj.visible_pixels) <= max(3, 0.05 * obj.visible_pixels)
+                if not obj.in_frame or obj.visible_pixels < 6:
+                    continue
+                col, row = int(obj.pixel[0]), int(obj.pixel[1])
+                window = owner[max(row - 1, 0):row + 2, max(col - 1, 0):col + 2]
+                at_centre = owner[row, col]
+                checked += 1
+                if obj.id in window:
+                    hits += 1
+                else:  # only an object nearer to the camera may cover the centre
+                    assert at_centre >= 0 and objects[at_centre].depth < obj.depth, (entry.name, t, obj)
+    assert checked >= 6 and hits >= 0.8 * checked
+
+
+def test_objects_move_between_first_and_last_frame(clevr_dir):
+    for entry in list_videos(clevr_dir):
+        positions = load_labels(entry.labels).positions()  # (T, N, 3)
+        moved = np.linalg.norm(positions[-1, :, :2] - positions[0, :, :2], axis=1)
+        assert (moved > 0.2).mean() >= 0.5, moved
+        assert np.abs(positions[:, :, 2]).max() < 2.0  # they stay on the floor
+        pixels = load_labels(entry.labels).pixels()
+        assert np.linalg.norm(pixels[-1] - pixels[0], axis=1).max() > 2
+
+
+def test_same_seed_same_labels_and_workers_do_not_matter(clevr_dir, tmp_path):
+    again = generate(tmp_path / "again", progress=False, workers=2, **ARGS)
+    for name in ("clevr_00000", "clevr_00001"):
+        assert (again / "labels" / f"{name}.json").read_text() == (clevr_dir / "labels" / f"{name}.json").read_text()
+    other = generate(tmp_path / "other", progress=False, **{**ARGS, "videos": 1, "seed": 4})
+    assert (other / "labels/clevr_00000.json").read_text() != (clevr_dir / "labels/clevr_00000.json").read_text()
+
+
+def test_cli_reuses_a_finished_set_and_refuses_foreign_folders(clevr_dir, tmp_path):
+    flags = ["--videos", "2", "--frames", "8", "--size", "64", "--seed", "3",
+             "--min-objects", "3", "--max-objects", "5"]
+    before = {p: p.stat().st_mtime_ns for p in clevr_dir.rglob("*") if p.is_file()}
+    proc = run_cli("data", "clevr", "--out", clevr_dir, *flags)
+    assert "reusing" in proc.stdout
+    assert {p: p.stat().st_mtime_ns for p in clevr_dir.rglob("*") if p.is_file()} == before
+
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    proc = run_cli("data", "clevr", "--out", foreign, *flags, check=False)
+    assert proc.returncode == 1 and "--force" in proc.stderr and "Traceback" not in proc.stderr
+    assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
+
+    proc = run_cli("data", "clevr", "--out", foreign, "--videos", "1", "--frames", "4", "--size", "32",
+                   "--force", "--no-progress")
+    assert (foreign / "notes.txt").read_text() == "keep me"
+    assert [e.name for e in list_videos(foreign)] == ["clevr_00000"]
+
+
+def test_changed_args_replace_an_earlier_set_and_interrupted_runs_resume(tmp_path):
+    out = generate(tmp_path / "s", videos=2, frames=4, size=32, seed=0, progress=False)
+    first = (out / "labels/clevr_00000.json").stat().st_mtime_ns
+    (out / "labels/clevr_00001.json").unlink()  # as if the run had stopped before video 1 finished
+    generate(out, videos=2, frames=4, size=32, seed=0, progress=False)
+    assert (out / "labels/clevr_00000.json").stat().st_mtime_ns == first  # kept, not redone
+    assert (out / "labels/clevr_00001.json").is_file()
+    assert len(list_videos(out)) == 2
+    generate(out, videos=1, frames=4, size=32, seed=1, progress=False)
+    assert sorted(p.name for p in (out / "videos").iterdir()) == ["clevr_00000.mp4"]
+    assert read_meta(out)["args"]["seed"] == 1
+
+
+def test_bad_input_raises_clear_errors(tmp_path):
+    with pytest.raises(ConfigError, match="--size"):
+        generate(tmp_path / "x", videos=1, frames=4, size=33)
+    with pytest.raises(ConfigError, match="--min-objects"):
+        generate(tmp_path / "x", videos=1, frames=4, size=32, min_objects=4, max_objects=2)
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(DataError, match="bad.json"):
+        load_labels(bad)
+    with pytest.raises(DataError, match="meta.json"):
+        list_videos(tmp_path)
