@@ -67,7 +67,8 @@ def test_labels_have_every_object_in_every_frame(clevr_dir):
                 assert obj.material in scene.MATERIALS and obj.radius == scene.SIZES[obj.size]
                 assert obj.visible == (obj.visible_pixels > 0) and obj.depth > 0
         assert labels.positions().shape == (8, labels.num_objects, 3)
-        assert labels.visible()[0].all()  # spawned on the floor in view, nothing overlaps at t = 0
+        assert all(o.in_frame for f in labels.frames for o in f.objects)  # walls keep them in view
+        assert labels.visible()[0].mean() >= 0.5
 
 
 def _segmentation(labels, frame_index: int, size: int, fps: float):

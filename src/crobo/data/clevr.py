@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -44,7 +45,12 @@ from crobo.data.clevr_labels import (  # noqa: E402,F401  (re-exported: the modu
 )
 from crobo.errors import ConfigError, DataError  # noqa: E402
 
-SHADOW_SIZE = 1024  # shadow map side: 4096 (MuJoCo's default) renders ~7x slower on a CPU
+
+
+def shadow_map_size(image_size: int) -> int:
+    """Side of the shadow map: ~4 texels per image pixel across the arena is sharp enough, and a CPU
+    renders a 4096 map (MuJoCo's default) several times slower than a 512 one."""
+    return int(min(2048, max(256, 4 * image_size)))
 
 
 @dataclass(frozen=True)
@@ -74,6 +80,9 @@ class ClevrArgs:
                               f"(got {self.min_objects}, {self.max_objects})")
         if not 0 <= self.test_fraction < 1:
             raise ConfigError(f"--test-fraction must be in [0, 1) (got {self.test_fraction})")
+
+
+NAME_PATTERN = re.compile(r"clevr_\d{5,}")
 
 
 def video_name(index: int) -> str:
@@ -144,7 +153,7 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
     name = video_name(index)
     rng = np.random.default_rng([args.seed, index])
     objects = scene.sample_objects(rng, args.min_objects, args.max_objects)
-    model = scene.build_model(objects, args.fps, SHADOW_SIZE)
+    model = scene.build_model(objects, args.fps, shadow_map_size(args.size))
     data = mujoco.MjData(model)
     scene.set_initial_velocities(model, data, objects)
     mujoco.mj_forward(model, data)
@@ -181,6 +190,9 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
                                 for i, obj in enumerate(objects)],
                 })
             container.mux(stream.encode(None))
+    except BaseException:
+        tmp_video.unlink(missing_ok=True)
+        raise
     finally:
         renderer.close()
     os.replace(tmp_video, video_path)
@@ -228,7 +240,8 @@ def _previous_meta(out_dir: Path) -> dict | None:
 
 
 def _done_entries(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, dict], str]:
-    """Check out_dir and return the videos already generated for `args` and what is being done."""
+    """Check out_dir; return the meta entries of videos already made for `args` (by index) and the
+    state: "new", "reuse", or a message saying what happens (forced, replacing, resuming)."""
     if out_dir.exists() and not out_dir.is_dir():
         raise DataError(f"--out {out_dir} is a file; give a folder (new or empty) for the data set")
     if not out_dir.exists() or not any(out_dir.iterdir()):
@@ -241,19 +254,20 @@ def _done_entries(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int
                 "Choose a new or empty folder, or pass --force to write into it (meta.json, "
                 "videos/clevr_*.mp4 and labels/clevr_*.json there would be overwritten).")
         return {}, "forced"
+    listed = {e.get("name"): e for e in previous.get("videos", []) if isinstance(e, dict)}
     if previous.get("args") != asdict(args):
-        # An earlier set with other args: its own files are removed, nothing else is touched.
-        for entry in previous.get("videos", []):
-            for key in ("video", "labels"):
-                (out_dir / entry[key]).unlink(missing_ok=True)
+        # An earlier set with other args: its own videos and labels go, nothing else is touched.
+        for name in listed:
+            if isinstance(name, str) and NAME_PATTERN.fullmatch(name):
+                (out_dir / "videos" / f"{name}.mp4").unlink(missing_ok=True)
+                (out_dir / "labels" / f"{name}.json").unlink(missing_ok=True)
         return {}, f"replacing an earlier set made with other args ({previous.get('args')})"
     done = {}
     for index in range(args.videos):
-        labels = out_dir / "labels" / f"{video_name(index)}.json"
-        if labels.is_file() and (out_dir / "videos" / f"{video_name(index)}.mp4").is_file():
-            meta_entry = next((e for e in previous.get("videos", []) if e["name"] == video_name(index)), None)
-            if meta_entry is not None:
-                done[index] = meta_entry
+        name = video_name(index)
+        if (name in listed and (out_dir / "labels" / f"{name}.json").is_file()
+                and (out_dir / "videos" / f"{name}.mp4").is_file()):
+            done[index] = listed[name]
     if len(done) == args.videos and previous.get("complete"):
         return done, "reuse"
     return done, f"resuming ({len(done)} of {args.videos} videos already there)"

@@ -190,8 +190,12 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
   <visual>
     <quality shadowsize="{shadow_size}" offsamples="0"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.25 0.25 0.25" specular="0.05 0.05 0.05"/>
-    <map znear="0.05" zfar="60" shadowclip="7"/>
+    <!-- znear, zfar and shadowclip are multiples of the extent: clip planes at 0.1 and 50 units, and
+         the directional light's shadow map spans +-7 units around it, just the arena, so its texels
+         stay small (a 40 x 40 floor would otherwise set the extent to ~17 and the span to +-120). -->
+    <map znear="0.01" zfar="5" shadowclip="0.7"/>
   </visual>
+  <statistic extent="10" center="0 -0.45 0.5"/>
   <default>
     <!-- Low damping ratio in object and wall contacts makes collisions bounce instead of
          stopping dead; the floor's contact (its solmix dominates) stays well damped. -->
@@ -207,7 +211,7 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
     {_materials_xml()}
   </asset>
   <worldbody>
-    <light name="key" directional="true" pos="4 -5 9" dir="-0.35 0.45 -1" castshadow="true"
+    <light name="key" directional="true" pos="-5.4 -3.6 9" dir="0.6 0.35 -1" castshadow="true"
            diffuse="0.55 0.55 0.55" specular="0.9 0.9 0.9"/>
     <light name="fill" directional="true" pos="-6 -3 6" dir="0.6 0.3 -1" castshadow="false"
            diffuse="0.18 0.18 0.2" specular="0.1 0.1 0.1"/>
