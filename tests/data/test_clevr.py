@@ -9,6 +9,7 @@ import av
 import mujoco
 import numpy as np
 import pytest
+from PIL import Image
 from conftest import run_cli
 
 from crobo.data import clevr_scene as scene
@@ -38,6 +39,8 @@ def test_layout_meta_and_split(clevr_dir):
     assert [e.name for e in list_videos(clevr_dir, split="test")] == meta["split"]["test"] == ["clevr_00001"]
     assert meta["split"]["train"] == ["clevr_00000"]
     assert not list(clevr_dir.rglob("*.part"))
+    with Image.open(clevr_dir / "preview.png") as preview:
+        assert preview.size == (128, 64)  # the first frame of each video, side by side
 
 
 def test_mp4_decodes_to_frames_of_the_right_size(clevr_dir):

@@ -18,101 +18,35 @@ so the output does not depend on the number of workers and an interrupted run re
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
-import re
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
 from fractions import Fraction
 from multiprocessing import get_context
 from pathlib import Path
 
-# The generator only ever renders offscreen; EGL needs no display. Set before mujoco is imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
+from crobo.data import clevr_scene as scene  # first: sets MUJOCO_GL before mujoco is imported
 
-import av  # noqa: E402
+import av  # noqa: E402  (after clevr_scene on purpose)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from crobo.data import clevr_scene as scene  # noqa: E402
 from crobo.data.clevr_labels import (  # noqa: E402,F401  (re-exported: the module's public API)
     LABELS_FORMAT, META_FORMAT, VERSION, FrameLabels, ObjectLabel, VideoEntry, VideoLabels,
     list_videos, load_labels, read_meta,
 )
-from crobo.errors import ConfigError, DataError  # noqa: E402
-
+from crobo.data.clevr_output import (  # noqa: E402,F401
+    ClevrArgs, entry_for, find_done, split_of, video_name, write_json, write_meta, write_preview,
+)
+from crobo.errors import ConfigError, CroboError  # noqa: E402
 
 
 def shadow_map_size(image_size: int) -> int:
     """Side of the shadow map: ~4 texels per image pixel across the arena is sharp enough, and a CPU
     renders a 4096 map (MuJoCo's default) several times slower than a 512 one."""
     return int(min(2048, max(256, 4 * image_size)))
-
-
-@dataclass(frozen=True)
-class ClevrArgs:
-    """Everything that determines the generated set (the worker count does not)."""
-
-    videos: int = 24
-    frames: int = 48
-    size: int = 128
-    seed: int = 0
-    fps: float = 12.0
-    min_objects: int = 3
-    max_objects: int = 6
-    shadows: bool = True
-    test_fraction: float = 0.25
-
-    def check(self) -> None:
-        """Raise ConfigError naming the first invalid argument."""
-        if self.videos < 1 or self.frames < 2:
-            raise ConfigError(f"--videos must be >= 1 and --frames >= 2 (got {self.videos}, {self.frames})")
-        if self.size < 16 or self.size % 2:
-            raise ConfigError(f"--size must be an even number >= 16 for yuv420p video (got {self.size})")
-        if not 1 <= self.fps <= 120:
-            raise ConfigError(f"--fps must be in [1, 120] (got {self.fps})")
-        if not 1 <= self.min_objects <= self.max_objects <= 10:
-            raise ConfigError("need 1 <= --min-objects <= --max-objects <= 10 "
-                              f"(got {self.min_objects}, {self.max_objects})")
-        if not 0 <= self.test_fraction < 1:
-            raise ConfigError(f"--test-fraction must be in [0, 1) (got {self.test_fraction})")
-
-
-NAME_PATTERN = re.compile(r"clevr_\d{5,}")
-
-
-def video_name(index: int) -> str:
-    return f"clevr_{index:05d}"
-
-
-def split_of(index: int, args: ClevrArgs) -> str:
-    """Fixed split: every 1/test_fraction-th video is a test video, so video i keeps its split when
-    more videos are generated with the same seed; with 2+ videos at least the last one is a test video."""
-    f = args.test_fraction
-    if math.floor((index + 1) * f) > math.floor(index * f):
-        return "test"
-    if f > 0 and args.videos >= 2 and index == args.videos - 1 and math.floor(args.videos * f) == 0:
-        return "test"
-    return "train"
-
-
-def _camera_meta(size: int) -> dict:
-    return {
-        "name": scene.CAMERA_NAME,
-        "position": list(scene.CAMERA_POSITION),
-        "lookat": list(scene.CAMERA_LOOKAT),
-        "fovy_deg": scene.CAMERA_FOVY,
-        "intrinsics": scene.intrinsics(size, size).round(6).tolist(),
-        "world_to_camera": scene.world_to_camera().round(6).tolist(),
-        "convention": "OpenCV: camera x right, y down, z forward; pixel (x, y) from the image's top-left "
-                      "corner, pixel row i / column j centred at (j + 0.5, i + 0.5); "
-                      "[x, y, 1] ~ K @ (R @ p + t) with world_to_camera = [[R, t], [0, 1]]",
-        "arena": [list(c) for c in scene.ARENA],
-    }
 
 
 def _open_writer(path: Path, size: int, fps: float) -> tuple[av.container.OutputContainer, av.VideoStream]:
@@ -144,6 +78,16 @@ def _object_label(i: int, obj: scene.ObjectSpec, model: mujoco.MjModel, data: mu
     }
 
 
+def _renderer(model: mujoco.MjModel, size: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(model, size, size)
+    except Exception as err:  # the GL back-end's own error types differ (EGL, OSMesa, GLFW)
+        raise CroboError(
+            f"MuJoCo cannot open an offscreen renderer with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
+            f"({type(err).__name__}: {err}). Headless machines need EGL (libegl1) or OSMesa "
+            "(apt-get install libosmesa6, then MUJOCO_GL=osmesa).") from err
+
+
 def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
     """Simulate and render video `index`; write its mp4 and labels; return its meta.json entry.
 
@@ -166,7 +110,7 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
     labels_path = out_dir / "labels" / f"{name}.json"
     tmp_video = video_path.with_suffix(".mp4.part")
     frames = []
-    renderer = mujoco.Renderer(model, args.size, args.size)
+    renderer = _renderer(model, args.size)
     try:
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = args.shadows
         container, stream = _open_writer(tmp_video, args.size, args.fps)
@@ -198,79 +142,8 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
     os.replace(tmp_video, video_path)
     labels = {"format": LABELS_FORMAT, "version": VERSION, "name": name, "seed": [args.seed, index],
               "fps": args.fps, "width": args.size, "height": args.size, "frames": frames}
-    _write_json(labels_path, labels)
-    return _entry(index, len(objects), args)
-
-
-def _entry(index: int, num_objects: int, args: ClevrArgs) -> dict:
-    name = video_name(index)
-    return {"name": name, "video": f"videos/{name}.mp4", "labels": f"labels/{name}.json",
-            "split": split_of(index, args), "frames": args.frames, "num_objects": num_objects}
-
-
-def _write_json(path: Path, obj: dict) -> None:
-    tmp = path.with_suffix(path.suffix + ".part")
-    tmp.write_text(json.dumps(obj, indent=None, separators=(",", ":")))
-    os.replace(tmp, path)
-
-
-def _write_meta(out_dir: Path, args: ClevrArgs, entries: list[dict], complete: bool) -> None:
-    entries = sorted(entries, key=lambda e: e["name"])
-    meta = {
-        "format": META_FORMAT, "version": VERSION, "complete": complete,
-        "generator": "crobo data clevr", "args": asdict(args),
-        "width": args.size, "height": args.size, "fps": args.fps,
-        "camera": _camera_meta(args.size),
-        "vocabulary": {"shape": list(scene.SHAPES), "color": list(scene.COLORS),
-                       "material": list(scene.MATERIALS), "size": list(scene.SIZES)},
-        "split": {s: [e["name"] for e in entries if e["split"] == s] for s in ("train", "test")},
-        "videos": entries,
-    }
-    (out_dir / "meta.json.part").write_text(json.dumps(meta, indent=1))
-    os.replace(out_dir / "meta.json.part", out_dir / "meta.json")
-
-
-def _previous_meta(out_dir: Path) -> dict | None:
-    """meta.json of an earlier clevr run in out_dir (finished or not), or None."""
-    try:
-        meta = json.loads((out_dir / "meta.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    return meta if isinstance(meta, dict) and meta.get("format") == META_FORMAT else None
-
-
-def _done_entries(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, dict], str]:
-    """Check out_dir; return the meta entries of videos already made for `args` (by index) and the
-    state: "new", "reuse", or a message saying what happens (forced, replacing, resuming)."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise DataError(f"--out {out_dir} is a file; give a folder (new or empty) for the data set")
-    if not out_dir.exists() or not any(out_dir.iterdir()):
-        return {}, "new"
-    previous = _previous_meta(out_dir)
-    if previous is None:
-        if not force:
-            raise DataError(
-                f"--out {out_dir} is not empty and holds no `crobo data clevr` output (no clevr meta.json). "
-                "Choose a new or empty folder, or pass --force to write into it (meta.json, "
-                "videos/clevr_*.mp4 and labels/clevr_*.json there would be overwritten).")
-        return {}, "forced"
-    listed = {e.get("name"): e for e in previous.get("videos", []) if isinstance(e, dict)}
-    if previous.get("args") != asdict(args):
-        # An earlier set with other args: its own videos and labels go, nothing else is touched.
-        for name in listed:
-            if isinstance(name, str) and NAME_PATTERN.fullmatch(name):
-                (out_dir / "videos" / f"{name}.mp4").unlink(missing_ok=True)
-                (out_dir / "labels" / f"{name}.json").unlink(missing_ok=True)
-        return {}, f"replacing an earlier set made with other args ({previous.get('args')})"
-    done = {}
-    for index in range(args.videos):
-        name = video_name(index)
-        if (name in listed and (out_dir / "labels" / f"{name}.json").is_file()
-                and (out_dir / "videos" / f"{name}.mp4").is_file()):
-            done[index] = listed[name]
-    if len(done) == args.videos and previous.get("complete"):
-        return done, "reuse"
-    return done, f"resuming ({len(done)} of {args.videos} videos already there)"
+    write_json(labels_path, labels)
+    return entry_for(index, len(objects), args)
 
 
 def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int = 128, seed: int = 0,
@@ -299,7 +172,7 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1 (got {workers})")
     out = Path(out_dir)
-    done, state = _done_entries(out, args, force)
+    done, state = find_done(out, args, force)
     if state == "reuse":
         print(f"{out}: already holds this clevr set ({videos} videos x {frames} frames at {size}px, "
               f"seed {seed}); reusing it")
@@ -309,7 +182,7 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
     (out / "videos").mkdir(parents=True, exist_ok=True)
     (out / "labels").mkdir(parents=True, exist_ok=True)
     entries = dict(done)
-    _write_meta(out, args, list(entries.values()), complete=False)  # marks the folder as ours at once
+    write_meta(out, args, list(entries.values()), complete=False)  # marks the folder as ours at once
     todo = [i for i in range(videos) if i not in done]
     bar = tqdm(total=videos, initial=len(done), unit="video", desc="clevr", disable=not progress)
     start = time.perf_counter()
@@ -328,7 +201,8 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
         bar.close()
         if pool is not None:
             pool.shutdown(cancel_futures=True)
-    _write_meta(out, args, list(entries.values()), complete=True)
+    write_meta(out, args, list(entries.values()), complete=True)
+    write_preview(out, [entries[i] for i in sorted(entries)])
     return out
 
 

@@ -5,6 +5,7 @@ Layout written by `crobo data clevr` (see `crobo.data.clevr`):
     DIR/meta.json              generator args, camera, image size, fps, videos and their split
     DIR/videos/<name>.mp4      h264, yuv420p
     DIR/labels/<name>.json     per frame, per object: attributes, 3-D state, pixel position, visibility
+    DIR/preview.png            first frames of the first videos, a cross on each labelled centre
 
 Pixel positions follow the convention in `crobo.data.clevr_scene`: (x, y) with x to the right,
 y downwards and (0, 0) the top-left corner of the image, so pixel row i, column j holds the point

@@ -15,10 +15,25 @@ Camera conventions used by the labels (OpenCV style):
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
-import mujoco
-import numpy as np
+# Scenes are only ever rendered offscreen; EGL needs no display. MuJoCo reads this at import.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+from crobo.errors import CroboError  # noqa: E402
+
+try:
+    import mujoco  # noqa: E402
+except ModuleNotFoundError:
+    raise  # the CLI answers with the extra to install
+except Exception as err:  # a GL back-end that cannot load fails inside mujoco's own import
+    raise CroboError(
+        f"MuJoCo cannot load its GL back-end MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
+        f"({type(err).__name__}: {err}). Headless machines need EGL (libegl1, MUJOCO_GL=egl) or "
+        "OSMesa (apt-get install libosmesa6, then MUJOCO_GL=osmesa).") from err
 
 # CLEVR's palette (RGB 0-255) and sizes (sphere radius; a cube's half side is radius / sqrt(2),
 # so its corner-to-corner extent matches the sphere; a cylinder's radius and half height are radius).
