@@ -159,7 +159,7 @@ def test_cli_reuses_a_finished_set_and_refuses_foreign_folders(clevr_dir, tmp_pa
     assert [e.name for e in list_videos(foreign)] == ["clevr_00000"]
 
 
-def test_changed_args_replace_an_earlier_set_and_interrupted_runs_resume(tmp_path):
+def test_missing_videos_are_redone_and_changed_args_replace_the_set(tmp_path):
     out = generate(tmp_path / "s", videos=2, frames=4, size=32, seed=0, progress=False)
     first = (out / "labels/clevr_00000.json").stat().st_mtime_ns
     (out / "labels/clevr_00001.json").unlink()  # as if the run had stopped before video 1 finished
@@ -183,3 +183,26 @@ def test_bad_input_raises_clear_errors(tmp_path):
         load_labels(bad)
     with pytest.raises(DataError, match="meta.json"):
         list_videos(tmp_path)
+
+
+def test_an_interrupted_run_keeps_the_videos_it_finished(tmp_path, monkeypatch):
+    import crobo.data.clevr as clevr
+
+    real = clevr.render_video
+
+    def stop_at_second(args, index, out_dir):
+        if index == 1:
+            raise KeyboardInterrupt
+        return real(args, index, out_dir)
+
+    monkeypatch.setattr(clevr, "render_video", stop_at_second)
+    with pytest.raises(KeyboardInterrupt):
+        generate(tmp_path / "s", videos=2, frames=4, size=32, progress=False)
+    assert not (tmp_path / "s/labels/clevr_00001.json").exists()
+    with pytest.raises(DataError, match="not finished"):
+        list_videos(tmp_path / "s")
+    kept = (tmp_path / "s/labels/clevr_00000.json").stat().st_mtime_ns
+    monkeypatch.setattr(clevr, "render_video", real)
+    generate(tmp_path / "s", videos=2, frames=4, size=32, progress=False)
+    assert (tmp_path / "s/labels/clevr_00000.json").stat().st_mtime_ns == kept
+    assert len(list_videos(tmp_path / "s")) == 2

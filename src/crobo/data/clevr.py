@@ -159,7 +159,7 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
         seed: video i depends only on (seed, i).
         fps: frame rate of the videos and of the simulation's sampling.
         min_objects, max_objects: objects per video, drawn uniformly.
-        shadows: render the key light's shadows (about 3x slower on a CPU, still fast).
+        shadows: render the key light's shadows (the RGB pass is ~3x slower with them on a CPU).
         test_fraction: share of videos in the fixed test split.
         workers: processes rendering videos in parallel (1: in this process).
         force: write into a non-empty folder that is not a clevr output.
@@ -195,8 +195,9 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
     try:
         for count, entry in enumerate(results, 1):
             entries[int(entry["name"].split("_")[-1])] = entry
+            write_meta(out, args, list(entries.values()), complete=False)  # an interrupted run resumes here
             bar.update(1)
-            bar.set_postfix(fps=f"{count * frames / (time.perf_counter() - start):.0f}")
+            bar.set_postfix(rendering=f"{count * frames / (time.perf_counter() - start):.0f} frames/s")
     finally:
         bar.close()
         if pool is not None:

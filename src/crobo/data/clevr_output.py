@@ -126,7 +126,7 @@ def _previous_meta(out_dir: Path) -> dict | None:
 
 def find_done(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, dict], str]:
     """Check out_dir; return the meta entries of videos already made for `args` (by index) and the
-    state: "new", "reuse", or a message saying what happens (forced, replacing, resuming)."""
+    state: "new", "reuse", or a message saying what happens (forced, replacing or resuming)."""
     if out_dir.exists() and not out_dir.is_dir():
         raise DataError(f"--out {out_dir} is a file; give a folder (new or empty) for the data set")
     if not out_dir.exists() or not any(out_dir.iterdir()):
@@ -138,7 +138,7 @@ def find_done(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, di
                 f"--out {out_dir} is not empty and holds no `crobo data clevr` output (no clevr meta.json). "
                 "Choose a new or empty folder, or pass --force to write into it (meta.json, "
                 "videos/clevr_*.mp4 and labels/clevr_*.json there would be overwritten).")
-        return {}, "forced"
+        return {}, "not empty and not a clevr set; writing into it anyway (--force)"
     listed = {e.get("name"): e for e in previous.get("videos", []) if isinstance(e, dict)}
     if previous.get("args") != asdict(args):
         # An earlier set with other args: its own videos and labels go, nothing else is touched.
