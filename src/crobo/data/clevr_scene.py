@@ -168,12 +168,12 @@ def _materials_xml() -> str:
     lines = []
     for name, (r, g, b) in COLORS.items():
         rgb = f"{r / 255:.3f} {g / 255:.3f} {b / 255:.3f}"
-        lines.append(f'<material name="rubber_{name}" rgba="{rgb} 1" specular="0.08" shininess="0.05"/>')
-        # Metal: darker diffuse colour with a bright, tight highlight and some mirror reflection
-        # (MuJoCo reflects only on boxes and planes; spheres and cylinders keep the highlight).
-        dark = f"{0.75 * r / 255:.3f} {0.75 * g / 255:.3f} {0.75 * b / 255:.3f}"
-        lines.append(f'<material name="metal_{name}" rgba="{dark} 1" specular="1" shininess="1" '
-                     f'reflectance="0.25"/>')
+        lines.append(f'<material name="rubber_{name}" rgba="{rgb} 1" specular="0.03" shininess="0.05"/>')
+        # Metal: darker diffuse colour and a bright highlight (lit by the back light on flat tops).
+        # MuJoCo's `reflectance` showed no effect on these boxes in the offscreen renderer, so
+        # the shine comes from specular light alone.
+        dark = f"{0.6 * r / 255:.3f} {0.6 * g / 255:.3f} {0.6 * b / 255:.3f}"
+        lines.append(f'<material name="metal_{name}" rgba="{dark} 1" specular="1" shininess="0.5"/>')
     return "\n    ".join(lines)
 
 
@@ -204,7 +204,7 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
   <option timestep="{timestep:.6f}" gravity="0 0 -9.81" integrator="implicitfast"/>
   <visual>
     <quality shadowsize="{shadow_size}" offsamples="0"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.25 0.25 0.25" specular="0.05 0.05 0.05"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.25 0.25 0.25" specular="0.3 0.3 0.3"/>
     <!-- znear, zfar and shadowclip are multiples of the extent: clip planes at 0.1 and 50 units, and
          the directional light's shadow map spans +-7 units around it, just the arena, so its texels
          stay small (a 40 x 40 floor would otherwise set the extent to ~17 and the span to +-120). -->
@@ -228,10 +228,12 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
   <worldbody>
     <light name="key" directional="true" pos="-5.4 -3.6 9" dir="0.6 0.35 -1" castshadow="true"
            diffuse="0.55 0.55 0.55" specular="0.9 0.9 0.9"/>
-    <light name="fill" directional="true" pos="-6 -3 6" dir="0.6 0.3 -1" castshadow="false"
+    <light name="fill" directional="true" pos="6 -3 6" dir="-0.7 0.2 -0.8" castshadow="false"
            diffuse="0.18 0.18 0.2" specular="0.1 0.1 0.1"/>
-    <light name="back" directional="true" pos="0 8 5" dir="0 -0.8 -0.6" castshadow="false"
-           diffuse="0.15 0.15 0.15" specular="0.3 0.3 0.3"/>
+    <!-- From behind, mirrored about the floor's normal from the camera's view: flat metal tops
+         and the tops of metal spheres catch its highlight. -->
+    <light name="back" directional="true" pos="0 8 5" dir="0 -0.84 -0.53" castshadow="false"
+           diffuse="0.12 0.12 0.12" specular="0.6 0.6 0.6"/>
     <camera name="{CAMERA_NAME}" pos="{cam_pos}" xyaxes="{xyaxes}" fovy="{CAMERA_FOVY}"/>
     <geom name="floor" type="plane" size="40 40 0.1" material="floor" friction="{FRICTION} 0.005 0.0001"
           solmix="1000"/>
