@@ -49,10 +49,13 @@ class RunLog:
         if self._writer is not None:
             for k, v in metrics.items():
                 self._writer.add_scalar(f"train/{k}", v, step)
+        if self._last_step is None:  # rates count from the first finished step (start-up excluded)
+            self._last_step, self._last_t = step, now
+            if print_line:
+                print(f"step {step}/{self.total} | loss {metrics['loss']:.4f} | lr {metrics['lr']:.3e}", file=sys.stderr, flush=True)
+            return
         if not print_line:
             return
-        if self._last_step is None:
-            self._last_step, self._last_t = step - 1, self._t0
         done = step - self._last_step
         dt = now - self._last_t
         rate = done * pairs_per_step / dt if dt > 0 else float("nan")

@@ -1,0 +1,26 @@
+#!/bin/bash
+# CroBo ViT-S/16 on Kinetics-400 across 2 nodes x 8 GPUs with torchrun (one task per node).
+# The global batch (1536) and the lr schedule do not depend on the number of GPUs: crobo derives
+# gradient accumulation from optim.global_batch / (optim.micro_batch x world size).
+#SBATCH --job-name=crobo-vits16
+#SBATCH --nodes=2
+#SBATCH --ntasks-per-node=1
+#SBATCH --gpus-per-node=8
+#SBATCH --cpus-per-task=96
+#SBATCH --time=48:00:00
+#SBATCH --output=%x-%j.out
+set -euo pipefail
+head_node=$(scontrol show hostnames "$SLURM_JOB_NODELIST" | head -n 1)
+export OMP_NUM_THREADS=4
+RUN=${RUN:-runs/crobo_vits16}
+if [ -f "$RUN/checkpoints/last.pt" ]; then
+    ARGS=(--resume "$RUN")                 # requeued jobs continue exactly
+else
+    ARGS=(--config crobo_vits16 data.path=/datasets/kinetics400 \
+          data.annotations=/datasets/kinetics400/annotations/train.csv \
+          data.manifest="$RUN/manifest.json" run.out_dir="$RUN" optim.micro_batch=96)
+fi
+srun torchrun \
+    --nnodes="$SLURM_NNODES" --nproc_per_node=8 \
+    --rdzv_backend=c10d --rdzv_endpoint="$head_node:29500" --rdzv_id="$SLURM_JOB_ID" \
+    -m crobo pretrain "${ARGS[@]}"
