@@ -5,16 +5,17 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import av
-import mujoco
 import numpy as np
 import pytest
 from PIL import Image
-from conftest import run_cli
 
-from crobo.data import clevr_scene as scene
-from crobo.data.clevr import generate, list_videos, load_labels, read_meta
-from crobo.errors import ConfigError, DataError
+av = pytest.importorskip("av")
+mujoco = pytest.importorskip("mujoco")
+from conftest import run_cli  # noqa: E402
+
+from crobo.data import clevr_scene as scene  # noqa: E402
+from crobo.data.clevr import generate, list_videos, load_labels, read_meta  # noqa: E402
+from crobo.errors import ConfigError, DataError  # noqa: E402
 
 ARGS = dict(videos=2, frames=8, size=64, seed=3, min_objects=3, max_objects=5)
 FIELDS = {"id", "shape", "color", "material", "size", "radius", "position", "quaternion", "velocity",

@@ -1,8 +1,10 @@
 """Scene geometry of the CLEVR-style generator: arena in view, projection, spawning."""
 
 import numpy as np
+import pytest
 
-from crobo.data import clevr_scene as scene
+pytest.importorskip("mujoco")
+from crobo.data import clevr_scene as scene  # noqa: E402
 
 
 def test_arena_stays_in_view_with_the_tallest_object():
