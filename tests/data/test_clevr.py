@@ -131,10 +131,11 @@ def test_objects_move_between_first_and_last_frame(clevr_dir):
         assert np.linalg.norm(pixels[-1] - pixels[0], axis=1).max() > 2
 
 
-def test_same_seed_same_labels_and_workers_do_not_matter(clevr_dir, tmp_path):
+def test_same_seed_same_labels_and_videos_whatever_the_workers(clevr_dir, tmp_path):
     again = generate(tmp_path / "again", progress=False, workers=2, **ARGS)
     for name in ("clevr_00000", "clevr_00001"):
         assert (again / "labels" / f"{name}.json").read_text() == (clevr_dir / "labels" / f"{name}.json").read_text()
+        assert (again / "videos" / f"{name}.mp4").read_bytes() == (clevr_dir / "videos" / f"{name}.mp4").read_bytes()
     other = generate(tmp_path / "other", progress=False, **{**ARGS, "videos": 1, "seed": 4})
     assert (other / "labels/clevr_00000.json").read_text() != (clevr_dir / "labels/clevr_00000.json").read_text()
 

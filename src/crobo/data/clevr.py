@@ -54,8 +54,11 @@ def _open_writer(path: Path, size: int, fps: float) -> tuple[av.container.Output
     stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
     stream.width = stream.height = size
     stream.pix_fmt = "yuv420p"
-    stream.options = {"crf": "18", "preset": "fast", "g": str(max(1, round(fps)))}
+    # No B-frames: with them x264 encoded the same frames differently from run to run (seen on
+    # every later video of a process), and I/P-only streams are simpler to seek in.
+    stream.options = {"crf": "18", "preset": "fast", "g": str(max(1, round(fps))), "bf": "0"}
     stream.codec_context.thread_count = 1  # one core per video; workers parallelise across videos
+    stream.codec_context.time_base = Fraction(1) / stream.codec_context.framerate
     return container, stream
 
 
@@ -120,7 +123,9 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
                     mujoco.mj_step(model, data, nstep=steps)
                 renderer.update_scene(data, scene.CAMERA_NAME)
                 rgb = renderer.render()                                   # (S, S, 3) uint8
-                container.mux(stream.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")))
+                frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+                frame.pts = t  # in the stream's time base, 1 / fps
+                container.mux(stream.encode(frame))
                 renderer.enable_segmentation_rendering()
                 seg = renderer.render()                                   # (S, S, 2): object id, type
                 renderer.disable_segmentation_rendering()
