@@ -3,13 +3,14 @@
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/clevr_generate.py --videos 24 --frames 48 --size 128
 
 Prints render-only frames/s for the RGB pass (shadows on / off, shadow map 1024 and 4096) and
-the segmentation pass, then the wall time of whole runs of the generator (1 and 2 workers).
+the segmentation pass, then the wall and CPU time of whole runs of the generator (1 and 2 workers).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -46,6 +47,13 @@ def render_fps(size: int, shadows: bool, shadow_size: int, segmentation: bool, f
         renderer.close()
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process and its finished children (the workers). On a
+    shared machine this is the steadier figure: wall time there depends on the other jobs."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--videos", type=int, default=24)
@@ -65,12 +73,14 @@ def main() -> None:
     for shadows in (True, False):
         for workers in a.workers:
             with tempfile.TemporaryDirectory() as tmp:
+                cpu_before = _cpu_seconds()
                 start = time.perf_counter()
                 generate(Path(tmp) / "set", videos=a.videos, frames=a.frames, size=a.size, seed=0,
                          shadows=shadows, workers=workers, progress=False)
                 wall = time.perf_counter() - start
-            print(f"  shadows {'on ' if shadows else 'off'}, {workers} worker(s): {wall:6.1f} s "
-                  f"({total / wall:6.1f} frames/s, including start-up)")
+                cpu = _cpu_seconds() - cpu_before
+            print(f"  shadows {'on ' if shadows else 'off'}, {workers} worker(s): {wall:6.1f} s wall "
+                  f"({total / wall:6.1f} frames/s, including start-up), {cpu:6.1f} s CPU")
 
 
 if __name__ == "__main__":

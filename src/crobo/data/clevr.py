@@ -237,7 +237,8 @@ def main(argv: list[str]) -> int:
                    test_fraction=a.test_fraction, workers=a.workers, force=a.force,
                    progress=not a.no_progress)
     meta = read_meta(out)
-    print(f"{out}: {len(meta['videos'])} videos ({len(meta['split']['train'])} train, "
+    count = len(meta["videos"])
+    print(f"{out}: {count} video{'s' if count != 1 else ''} ({len(meta['split']['train'])} train, "
           f"{len(meta['split']['test'])} test), {a.frames} frames at {a.size}x{a.size}, "
           f"{time.perf_counter() - start:.1f} s")
     return 0

@@ -65,7 +65,7 @@ CAMERA_NAME = "cam"
 PHYSICS_DT = 0.005        # target physics step; the real one divides a frame interval evenly
 FRICTION = 0.03           # sliding friction: cubes and cylinders glide for a few seconds
 # Contact time constant (s) and damping ratio of object-object and object-wall contacts: below
-# critical damping (1) collisions bounce; below ~0.2 the simulation became unstable in tests.
+# critical damping (1) collisions bounce; at 0.15 and below some scenes blew up in trials.
 BOUNCE_SOLREF = "0.02 0.3"
 
 
@@ -92,14 +92,15 @@ class ObjectSpec:
 
 
 def sample_objects(rng: np.random.Generator, min_objects: int, max_objects: int) -> list[ObjectSpec]:
-    """Draw between min_objects and max_objects non-overlapping objects with random velocities."""
+    """Draw between min_objects and max_objects non-overlapping objects with random velocities
+    (fewer only if 200 tries find no free place for the next one)."""
     count = int(rng.integers(min_objects, max_objects + 1))
     lo, hi = np.min(ARENA, axis=0), np.max(ARENA, axis=0)
     objects: list[ObjectSpec] = []
     while len(objects) < count:
         size = str(rng.choice(list(SIZES)))
         radius = SIZES[size]
-        # Rejection sampling on the spawn square; the footprint of every shape fits in its radius.
+        # Rejection sampling in the arena's bounding box; every shape's footprint fits in its radius.
         for _ in range(200):
             xy = rng.uniform(lo, hi)
             if arena_distance(xy) < radius + SPAWN_MARGIN:
