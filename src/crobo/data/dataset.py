@@ -6,23 +6,12 @@ sample is the same whichever worker, process or resume produces it.
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from crobo.data.sources import ClipSource
 from crobo.data.views import ViewSampler
-
-
-class ClipSource(Protocol):
-    def __len__(self) -> int: ...
-
-    def describe(self, index: int) -> str: ...
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
 
 
 class PretrainDataset(Dataset):
