@@ -206,3 +206,25 @@ def test_unreadable_frame_in_a_frame_folder(tmp_path: Path) -> None:
         for index in range(len(source)):
             source.read(index, np.random.default_rng(0), 1, (2, 2))
     assert source.summary()["unreadable_image"] == 1
+
+
+def test_real_clips_through_a_list_file(tmp_path: Path) -> None:
+    """The iscc-samples video (real footage, 176x144, 24 fps) in five containers."""
+    real = Path(__import__("iscc_samples").__file__).parent / "files" / "video"
+    names = ["demo.mp4", "demo.avi", "demo.mkv", "demo.webm", "demo.mov"]
+    (tmp_path / "list.txt").write_text("".join(f"{real / n}\n" for n in names))
+    source = build_source("list", tmp_path / "list.txt")
+    rng = np.random.default_rng(0)
+    for index in range(len(source)):
+        for frame, later in source.read(index, rng, 2, (4, 48)):
+            assert frame.shape == later.shape == (144, 176, 3)
+            assert frame.std() > 10  # real image content, not a blank frame
+    assert source.summary() == {"clips": 5, "bad": 0}
+
+
+def test_sources_pickle_for_data_loader_workers(tmp_path: Path) -> None:
+    import pickle
+
+    write_video(tmp_path / "a.mp4", frames=10)
+    source = pickle.loads(pickle.dumps(build_source("video_folder", tmp_path)))
+    assert source.read(0, np.random.default_rng(0), 1, None)[0][0].shape == (48, 64, 3)

@@ -83,6 +83,8 @@ class VideoReader:
             container header or counted by demuxing (no decoding).
     """
 
+    skip_nonref = True  # skip non-reference frames before a target (benchmarks turn it off to compare)
+
     def __init__(self, path: str | Path, threads: int = 0, keyint: int = 0, frames: int = 0) -> None:
         av = _import_av()
         self.path = str(path)
@@ -124,6 +126,7 @@ class VideoReader:
         self._pos = -1               # index of the last decoded frame, -1 = must seek
         self._last_key = -1          # latest keyframe index at or before _pos
         self._iter = None
+        self._skip_below = -(2**62)   # pts below which non-reference frames need not be decoded
 
     # -- context management ---------------------------------------------------------------
     def close(self) -> None:
@@ -177,15 +180,31 @@ class VideoReader:
             return self._pos + 1
         return int(round((frame.pts * self._tb - self._start) * self.fps))
 
+    def _pts(self, index: int) -> int:
+        return int((self._start + index / self.fps) / self._tb)
+
     def _seek(self, index: int) -> None:
-        target = int((self._start + index / self.fps) / self._tb)
         try:
-            self._container.seek(max(target, 0), stream=self._stream, backward=True, any_frame=False)
+            self._container.seek(max(self._pts(index), 0), stream=self._stream, backward=True, any_frame=False)
         except self._av.FFmpegError as err:
             raise BadClipError(self.path, "unreadable", f"cannot seek to frame {index}: {err}") from err
-        self._iter = self._container.decode(self._stream)
+        self._iter = self._decode()
         self._pos = -1
         self._last_key = -1
+
+    def _decode(self):
+        """Frames from the demuxer's position on. Packets shown before the wanted frame
+        that no other frame refers to (non-reference B-frames) are skipped undecoded:
+        ~1/3 of x264's frames, so ~30% less decoding on the way to a target."""
+        ctx = self._stream.codec_context
+        for packet in self._container.demux(self._stream):
+            if packet.size == 0:
+                break
+            before = self.skip_nonref and packet.pts is not None and packet.pts < self._skip_below
+            ctx.skip_frame = "NONREF" if before else "DEFAULT"
+            yield from ctx.decode(packet)
+        ctx.skip_frame = "DEFAULT"
+        yield from ctx.decode(None)
 
     def _next(self, wanted: int):
         try:
@@ -220,6 +239,7 @@ class VideoReader:
         """Decode the given frame indices; returns {index: (H, W, 3) uint8 RGB}."""
         out: dict[int, np.ndarray] = {}
         for index in sorted(set(int(i) for i in indices)):
+            self._skip_below = self._pts(index) - int(0.5 / self.fps / self._tb)
             if self._should_seek(index):
                 seek_key = self._last_key
                 self._seek(index)
@@ -231,11 +251,14 @@ class VideoReader:
                 frame = self._next(index)
             while self._pos < index:
                 frame = self._next(index)
-            try:
-                out[index] = frame.to_ndarray(format="rgb24")
-            except (self._av.FFmpegError, ValueError) as err:
-                raise BadClipError(self.path, "decode_error", f"frame {index} cannot be converted: {err}") from err
+            out[index] = self._rgb(frame, index)
         return out
+
+    def _rgb(self, frame, index: int) -> np.ndarray:
+        try:
+            return frame.to_ndarray(format="rgb24")  # (H, W, 3) uint8
+        except (self._av.FFmpegError, ValueError) as err:
+            raise BadClipError(self.path, "decode_error", f"frame {index} cannot be converted: {err}") from err
 
 
 def draw_targets(num_frames: int, rng: np.random.Generator, count: int,

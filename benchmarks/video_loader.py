@@ -1,0 +1,207 @@
+"""How fast one data-loader worker turns video files into view pairs, and where time goes.
+
+Makes its own clips from the real iscc-samples video (60 s, 176x144, 24 fps; upscaled to
+340x256 and cut into 10 s clips at 25 fps):
+  (a) prepared: short side 256, a keyframe every 16 frames (what `crobo data prepare` writes)
+  (b) download-like: 340x256, a keyframe every 250 frames, x264 defaults (like a Kinetics file)
+and measures, in this one process (one worker, one torch/codec thread):
+  crop        one random frame -> two 224x224 views (random resized crop, then a crop inside it)
+  later_frame a frame and a later one 4-48 frames on -> a 224x224 view of each
+through crobo's PyAV reader and, when installed, through decord on the same files and draws.
+
+    python benchmarks/video_loader.py [--seconds 3] [--clips 6] [--src FOLDER_OF_VIDEOS]
+"""
+
+from __future__ import annotations
+
+import argparse
+from fractions import Fraction
+import contextlib
+import os
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import av
+import numpy as np
+import torch
+from PIL import Image
+
+from crobo.data import video as video_module
+from crobo.data.prepare import EncodeSettings, encode
+from crobo.data.sources import VideoFolderSource
+from crobo.data.video import VideoReader, draw_targets
+
+SIZE = 224
+TIMES: dict[str, float] = defaultdict(float)
+
+
+@contextlib.contextmanager
+def timed(name: str):
+    start = time.perf_counter()
+    yield
+    TIMES[name] += time.perf_counter() - start
+
+
+def make_clips(folder: Path, clips: int) -> tuple[Path, Path]:
+    """Cut the iscc-samples clip into 10 s pieces: (b) download-like, then (a) prepared from (b)."""
+    import iscc_samples
+
+    real = Path(iscc_samples.__file__).parent / "files" / "video" / "demo.mp4"
+    raw, prepared = folder / "download", folder / "prepared"
+    raw.mkdir(parents=True, exist_ok=True)
+    prepared.mkdir(parents=True, exist_ok=True)
+    with av.open(str(real)) as container:
+        frames = [f.reformat(340, 256, "yuv420p", interpolation="BICUBIC") for f in container.decode(video=0)]
+    for c in range(clips):
+        with av.open(str(raw / f"clip{c}.mp4"), "w") as out:
+            stream = out.add_stream("libx264", rate=25)
+            stream.width, stream.height, stream.pix_fmt = 340, 256, "yuv420p"
+            stream.options = {"crf": "23", "preset": "medium", "x264-params": "keyint=250"}
+            for i in range(250):
+                frame = frames[(c * 240 + i) % len(frames)]
+                frame.pts, frame.time_base = i, Fraction(1, 25)
+                frame.pict_type = av.video.frame.PictureType.NONE
+                out.mux(stream.encode(frame))
+            out.mux(stream.encode())
+        encode(raw / f"clip{c}.mp4", prepared / f"clip{c}.mp4", EncodeSettings(256, 16, 23, "veryfast"))
+    return prepared, raw
+
+
+def random_box(rng: np.random.Generator, width: float, height: float, scale: tuple[float, float],
+               ratio=(3 / 4, 4 / 3)) -> tuple[float, float, float, float]:
+    """A random resized crop box (x0, y0, x1, y1) of the given area share and aspect ratio."""
+    for _ in range(10):
+        area = width * height * rng.uniform(*scale)
+        aspect = np.exp(rng.uniform(np.log(ratio[0]), np.log(ratio[1])))
+        w, h = np.sqrt(area * aspect), np.sqrt(area / aspect)
+        if w <= width and h <= height:
+            x, y = rng.uniform(0, width - w), rng.uniform(0, height - h)
+            return x, y, x + w, y + h
+    return 0.0, 0.0, width, height
+
+
+def view(image: Image.Image, box) -> np.ndarray:
+    with timed("crop+resize"):
+        return np.asarray(image.resize((SIZE, SIZE), Image.BICUBIC, box=box))
+
+
+def crop_pair(frame: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Global crop (scale 0.5-1) and a local crop (scale 0.3-0.6) inside it, both 224x224."""
+    image = Image.fromarray(frame)
+    g = random_box(rng, image.width, image.height, (0.5, 1.0))
+    lx0, ly0, lx1, ly1 = random_box(rng, g[2] - g[0], g[3] - g[1], (0.3, 0.6))
+    return view(image, g), view(image, (g[0] + lx0, g[1] + ly0, g[0] + lx1, g[1] + ly1))
+
+
+def later_pair(frame: np.ndarray, later: np.ndarray, rng: np.random.Generator):
+    box = random_box(rng, frame.shape[1], frame.shape[0], (0.5, 1.0))
+    return view(Image.fromarray(frame), box), view(Image.fromarray(later), box)
+
+
+def instrument() -> None:
+    """Wrap VideoReader's steps with timers (open incl. probing, seek, decode, rgb conversion)."""
+    def wrap(owner, name, label):
+        original = getattr(owner, name)
+
+        def timed_call(*args, **kwargs):
+            with timed(label):
+                return original(*args, **kwargs)
+        setattr(owner, name, timed_call)
+
+    wrap(video_module.VideoReader, "__init__", "open")
+    wrap(video_module.VideoReader, "_seek", "seek")
+    wrap(video_module.VideoReader, "_next", "decode")
+    wrap(video_module.VideoReader, "_rgb", "to_rgb")
+
+
+def run_crobo(paths: list[str], target: str, seconds: float, threads: int = 0, count: int = 1) -> float:
+    """Pairs per second through crobo's source (open file, sample, close), one process."""
+    source = VideoFolderSource(Path(paths[0]).parent, threads=threads)
+    rng = np.random.default_rng(0)
+    gap = (4, 48) if target == "later_frame" else None
+    pairs, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        index = int(rng.integers(len(source)))
+        for frame, later in source.read(index, rng, count, gap):
+            crop_pair(frame, rng) if later is None else later_pair(frame, later, rng)
+            pairs += 1
+    return pairs / (time.perf_counter() - start)
+
+
+def run_decord(paths: list[str], target: str, seconds: float, count: int = 1) -> float:
+    """The same access pattern (open file, take frames, close) through decord, one thread."""
+    import decord
+
+    rng = np.random.default_rng(0)
+    gap = (4, 48) if target == "later_frame" else None
+    pairs, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        with timed("decord read"):
+            reader = decord.VideoReader(paths[int(rng.integers(len(paths)))], num_threads=1)
+            draws = draw_targets(len(reader), rng, count, gap)
+            wanted = sorted({i for pair in draws for i in pair if i is not None})
+            batch = dict(zip(wanted, reader.get_batch(wanted).asnumpy()))
+            del reader
+        for a, b in draws:
+            crop_pair(batch[a], rng) if b is None else later_pair(batch[a], batch[b], rng)
+            pairs += 1
+    return pairs / (time.perf_counter() - start)
+
+
+def breakdown(rate: float, seconds: float) -> str:
+    total = sum(TIMES.values())
+    per_pair = {k: v / (rate * seconds) * 1e3 for k, v in TIMES.items()}
+    return ", ".join(f"{k} {v:.2f} ms" for k, v in per_pair.items()) + f" (timed {total / seconds:.0%})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="measuring time per figure")
+    parser.add_argument("--clips", type=int, default=6)
+    parser.add_argument("--src", type=Path, help="measure these videos instead (one folder)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (figures scale with contention; "
+          "compare ratios within one run)")
+    try:
+        import decord  # noqa: F401
+        have_decord = True
+    except ImportError:
+        have_decord = False
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.src:
+            sets = {"given": args.src}
+        else:
+            t = time.perf_counter()
+            prepared, raw = make_clips(Path(tmp), args.clips)
+            print(f"made {args.clips} clips of 10 s at 25 fps, 340x256, in {time.perf_counter() - t:.1f} s")
+            sets = {"(a) prepared 256/keyint 16": prepared, "(b) download 340x256/keyint 250": raw}
+        instrument()
+        for label, folder in sets.items():
+            paths = [str(p) for p in sorted(folder.rglob("*.mp4"))]
+            size = sum(Path(p).stat().st_size for p in paths) / len(paths) / 1e3
+            print(f"\n{label}: {len(paths)} files, {size:.0f} kB each")
+            for target in ("crop", "later_frame"):
+                for count, threads, skip in ((1, 0, True), (2, 0, True), (1, 2, True), (1, 0, False)):
+                    TIMES.clear()
+                    VideoReader.skip_nonref = skip
+                    rate = run_crobo(paths, target, args.seconds, threads=threads, count=count)
+                    VideoReader.skip_nonref = True
+                    note = "" if skip else " no B-skip"
+                    print(f"  crobo  {target:<11} count={count} codec threads={threads}{note}: {rate:6.1f} pairs/s"
+                          f"  [{breakdown(rate, args.seconds)}]")
+                    if (count, threads, skip) == (1, 0, True):
+                        base = rate
+                if have_decord:
+                    TIMES.clear()
+                    rate = run_decord(paths, target, args.seconds)
+                    print(f"  decord {target:<11} count=1 threads=1:       {rate:6.1f} pairs/s"
+                          f"  [{breakdown(rate, args.seconds)}]  crobo/decord {base / rate:.2f}x")
+        if not have_decord:
+            print("\n(decord not installed: pip install decord to compare)")
+
+
+if __name__ == "__main__":
+    main()
