@@ -42,9 +42,22 @@ def test_close_partner_is_decoded_without_a_second_seek(tmp_path: Path, monkeypa
     assert [frame_level(frames[i]) for i in (2, 9, 45)] == [2, 9, 45]
 
 
-def test_learns_the_keyframe_interval_while_decoding(tmp_path: Path) -> None:
+def test_keyframes_come_from_the_mp4_index(tmp_path: Path, monkeypatch) -> None:
     path = write_video(tmp_path / "clip.mp4", frames=60, keyint=10)
+    seeks = []
+    original = VideoReader._seek
+    monkeypatch.setattr(VideoReader, "_seek", lambda self, i: (seeks.append(i), original(self, i)))
     with VideoReader(path) as video:
+        assert list(video._keyframes()) == [0, 10, 20, 30, 40, 50]
+        frames = video.frames_at([3, 9, 12, 25])   # 3 -> 9 decode on, 12 decode on, 25 seek to 20
+    assert len(seeks) == 2
+    assert [frame_level(frames[i]) for i in (3, 9, 12, 25)] == [3, 9, 12, 25]
+
+
+def test_learns_the_keyframe_interval_without_an_index(tmp_path: Path) -> None:
+    path = write_video(tmp_path / "clip.mkv", frames=60, keyint=10)   # Matroska: sparse cues only
+    with VideoReader(path) as video:
+        assert video._keyframes() is None
         video.frames_at([0, 25])
         assert video._gop == 10
         assert video.info(exact=True).keyint == 10

@@ -127,6 +127,7 @@ class VideoReader:
         self._last_key = -1          # latest keyframe index at or before _pos
         self._iter = None
         self._skip_below = -(2**62)   # pts below which non-reference frames need not be decoded
+        self._keys: np.ndarray | None = None  # keyframe indices from the container index (lazy)
 
     # -- context management ---------------------------------------------------------------
     def close(self) -> None:
@@ -223,11 +224,30 @@ class VideoReader:
         self._pos = index
         return frame
 
+    def _keyframes(self) -> np.ndarray | None:
+        """Keyframe indices from the container's index (mp4, mov, avi), or None.
+
+        The index lists packets in decode order; a keyframe's place there is its place
+        in presentation order (nothing decoded after it is shown before it in a closed
+        group). Matroska/WebM keep only sparse cues: None, and the interval is learnt.
+        """
+        if self._keys is None:
+            entries = self._stream.index_entries
+            keys = np.flatnonzero([e.is_keyframe for e in entries]) if len(entries) > 1 else []
+            complete = len(entries) >= 0.9 * max(self._frames, 1) and len(keys) > 0
+            self._keys = np.asarray(keys if complete else [], np.int64)
+        return self._keys if len(self._keys) else None
+
     def _should_seek(self, index: int) -> bool:
         """Decide between decoding on from the current position and seeking."""
         if self._iter is None or self._pos < 0 or index <= self._pos:
             return True
         ahead = index - self._pos
+        keys = self._keyframes()
+        if keys is not None:
+            key = int(keys[max(np.searchsorted(keys, index, side="right") - 1, 0)])
+            # A seek lands on `key`: worth it only when that skips decoding frames.
+            return key > self._pos and ahead > index - key + SEEK_OVERHEAD_FRAMES
         gop = max(self._gop or DEFAULT_GOP, self._gop_floor)
         if self._last_key >= 0 and self._last_key + gop > index:
             return False                         # the same group: a seek would land behind us
