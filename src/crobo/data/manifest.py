@@ -114,14 +114,15 @@ def load(path: str | Path) -> dict[str, Entry]:
 
 
 def save(path: str | Path, entries: dict[str, Entry]) -> None:
-    """Write atomically (temp file + rename); paths relative to the manifest's folder."""
+    """Write atomically (temp file + rename); paths under the manifest's folder are relative."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     base = os.path.abspath(path.parent)
     rows = []
     for entry in sorted(entries.values(), key=lambda e: e.path):
         row = asdict(entry)
-        row["path"] = os.path.relpath(entry.path, base)
+        inside = os.path.commonpath([entry.path, base]) == base
+        row["path"] = os.path.relpath(entry.path, base) if inside else entry.path
         rows.append(row)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     with open(tmp, "w", newline="") as handle:
@@ -218,6 +219,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     parser.add_argument("--full", action="store_true", help="decode every frame (slow, finds mid-file damage)")
     args = parser.parse_args(argv)
+    if not Path(args.src).exists():
+        raise DataError(f"{args.src} does not exist; give a folder of videos, a list file or the Kinetics root")
     kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the summary below reports missing files
