@@ -21,6 +21,8 @@ import os
 import tempfile
 import time
 from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Callable
 from pathlib import Path
 
 import av
@@ -39,9 +41,9 @@ TIMES: dict[str, float] = defaultdict(float)
 
 @contextlib.contextmanager
 def timed(name: str):
-    start = time.perf_counter()
+    start = time.process_time()
     yield
-    TIMES[name] += time.perf_counter() - start
+    TIMES[name] += time.process_time() - start
 
 
 def make_clips(folder: Path, clips: int) -> tuple[Path, Path]:
@@ -116,60 +118,76 @@ def instrument() -> None:
     wrap(video_module.VideoReader, "_rgb", "to_rgb")
 
 
-def run_crobo(paths: list[str], target: str, seconds: float, threads: int = 0, count: int = 1) -> float:
-    """Pairs per second through crobo's source (open file, sample, close), one process."""
+@dataclass
+class Variant:
+    """One way of reading clips; measured in interleaved rounds, totals kept here."""
+
+    label: str
+    read: Callable[[np.random.Generator], list]   # rng -> [(frame, later or None)]
+    pairs: int = 0
+    cpu: float = 0.0
+    wall: float = 0.0
+    times: dict = field(default_factory=lambda: defaultdict(float))
+
+    def run(self, seconds: float, rng: np.random.Generator) -> None:
+        """Read and make views until ``seconds`` of this process's CPU time are spent."""
+        TIMES.clear()
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        while time.process_time() - cpu0 < seconds:
+            for frame, later in self.read(rng):
+                crop_pair(frame, rng) if later is None else later_pair(frame, later, rng)
+                self.pairs += 1
+        self.cpu += time.process_time() - cpu0
+        self.wall += time.perf_counter() - wall0
+        for key, value in TIMES.items():
+            self.times[key] += value
+
+    def line(self) -> str:
+        parts = ", ".join(f"{k} {v / self.pairs * 1e3:.2f}" for k, v in self.times.items())
+        return (f"{self.pairs / self.cpu:7.1f} pairs/s per CPU-s ({self.pairs / self.wall:6.1f} wall)"
+                f"  ms/pair: {parts}")
+
+
+def crobo_reader(paths: list[str], gap, count: int, threads: int, skip_nonref: bool):
     source = VideoFolderSource(Path(paths[0]).parent, threads=threads)
-    rng = np.random.default_rng(0)
-    gap = (4, 48) if target == "later_frame" else None
-    pairs, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        index = int(rng.integers(len(source)))
-        for frame, later in source.read(index, rng, count, gap):
-            crop_pair(frame, rng) if later is None else later_pair(frame, later, rng)
-            pairs += 1
-    return pairs / (time.perf_counter() - start)
+
+    def read(rng):
+        VideoReader.skip_nonref = skip_nonref
+        return source.read(int(rng.integers(len(source))), rng, count, gap)
+    return read
 
 
-def run_decord(paths: list[str], target: str, seconds: float, count: int = 1) -> float:
-    """The same access pattern (open file, take frames, close) through decord, one thread."""
+def decord_reader(paths: list[str], gap, count: int):
+    """The same access pattern (open the file, take the frames, close) through decord."""
     import decord
 
-    rng = np.random.default_rng(0)
-    gap = (4, 48) if target == "later_frame" else None
-    pairs, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        with timed("decord read"):
+    def read(rng):
+        with timed("decord open+read"):
             reader = decord.VideoReader(paths[int(rng.integers(len(paths)))], num_threads=1)
             draws = draw_targets(len(reader), rng, count, gap)
             wanted = sorted({i for pair in draws for i in pair if i is not None})
             batch = dict(zip(wanted, reader.get_batch(wanted).asnumpy()))
             del reader
-        for a, b in draws:
-            crop_pair(batch[a], rng) if b is None else later_pair(batch[a], batch[b], rng)
-            pairs += 1
-    return pairs / (time.perf_counter() - start)
-
-
-def breakdown(rate: float, seconds: float) -> str:
-    total = sum(TIMES.values())
-    per_pair = {k: v / (rate * seconds) * 1e3 for k, v in TIMES.items()}
-    return ", ".join(f"{k} {v:.2f} ms" for k, v in per_pair.items()) + f" (timed {total / seconds:.0%})"
+        return [(batch[a], batch[b] if b is not None else None) for a, b in draws]
+    return read
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=3.0, help="measuring time per figure")
+    parser.add_argument("--seconds", type=float, default=3.0, help="CPU seconds per figure")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (spreads machine noise)")
     parser.add_argument("--clips", type=int, default=6)
     parser.add_argument("--src", type=Path, help="measure these videos instead (one folder)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (figures scale with contention; "
-          "compare ratios within one run)")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; rates count this process's "
+          "CPU time (a worker with a core to itself), wall rates in brackets")
     try:
         import decord  # noqa: F401
         have_decord = True
     except ImportError:
         have_decord = False
+        print("(decord not installed: pip install decord to compare)")
     with tempfile.TemporaryDirectory() as tmp:
         if args.src:
             sets = {"given": args.src}
@@ -177,30 +195,31 @@ def main() -> None:
             t = time.perf_counter()
             prepared, raw = make_clips(Path(tmp), args.clips)
             print(f"made {args.clips} clips of 10 s at 25 fps, 340x256, in {time.perf_counter() - t:.1f} s")
-            sets = {"(a) prepared 256/keyint 16": prepared, "(b) download 340x256/keyint 250": raw}
+            sets = {"(a) prepared 256/keyint 16": prepared, "(b) download-like 340x256/keyint 250": raw}
         instrument()
         for label, folder in sets.items():
             paths = [str(p) for p in sorted(folder.rglob("*.mp4"))]
             size = sum(Path(p).stat().st_size for p in paths) / len(paths) / 1e3
             print(f"\n{label}: {len(paths)} files, {size:.0f} kB each")
-            for target in ("crop", "later_frame"):
-                for count, threads, skip in ((1, 0, True), (2, 0, True), (1, 2, True), (1, 0, False)):
-                    TIMES.clear()
-                    VideoReader.skip_nonref = skip
-                    rate = run_crobo(paths, target, args.seconds, threads=threads, count=count)
-                    VideoReader.skip_nonref = True
-                    note = "" if skip else " no B-skip"
-                    print(f"  crobo  {target:<11} count={count} codec threads={threads}{note}: {rate:6.1f} pairs/s"
-                          f"  [{breakdown(rate, args.seconds)}]")
-                    if (count, threads, skip) == (1, 0, True):
-                        base = rate
+            for target, gap in (("crop", None), ("later_frame", (4, 48))):
+                variants = [
+                    Variant(f"crobo  {target} count=1", crobo_reader(paths, gap, 1, 0, True)),
+                    Variant(f"crobo  {target} count=2", crobo_reader(paths, gap, 2, 0, True)),
+                    Variant(f"crobo  {target} 2 codec threads", crobo_reader(paths, gap, 1, 2, True)),
+                    Variant(f"crobo  {target} no B-frame skip", crobo_reader(paths, gap, 1, 0, False)),
+                ]
                 if have_decord:
-                    TIMES.clear()
-                    rate = run_decord(paths, target, args.seconds)
-                    print(f"  decord {target:<11} count=1 threads=1:       {rate:6.1f} pairs/s"
-                          f"  [{breakdown(rate, args.seconds)}]  crobo/decord {base / rate:.2f}x")
-        if not have_decord:
-            print("\n(decord not installed: pip install decord to compare)")
+                    variants.append(Variant(f"decord {target} count=1", decord_reader(paths, gap, 1)))
+                rng = np.random.default_rng(0)
+                for _ in range(args.rounds):
+                    for variant in variants:
+                        variant.run(args.seconds / args.rounds, rng)
+                VideoReader.skip_nonref = True
+                for variant in variants:
+                    print(f"  {variant.label:<34}{variant.line()}")
+                if have_decord:
+                    ratio = (variants[0].pairs / variants[0].cpu) / (variants[-1].pairs / variants[-1].cpu)
+                    print(f"  crobo / decord (count=1): {ratio:.2f}x")
 
 
 if __name__ == "__main__":

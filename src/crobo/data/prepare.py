@@ -37,6 +37,21 @@ class EncodeSettings:
     preset: str = "veryfast"
 
 
+def x264_params(settings: EncodeSettings) -> str:
+    """Encoder settings chosen for cheap random access.
+
+    A keyframe exactly every ``keyint`` frames (no scene-cut ones). Three B-frames in a
+    fixed pattern that no frame refers to (no B-pyramid): the reader skips them undecoded
+    on the way to a target, so reaching a frame decodes about a quarter of the group.
+    CAVLC instead of CABAC: faster entropy decoding. Measured on 340x256 clips
+    (benchmarks/video_loader.py clips, CRF 23): 2.5 vs 4.2-4.5 ms per sampled frame
+    against x264's defaults, +6% size, -0.5 dB PSNR; deblocking stays on (x264's
+    ``fastdecode`` tune also drops it: a little faster again, visibly blockier).
+    """
+    return (f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0"
+            ":bframes=3:b-pyramid=none:b-adapt=0:cabac=0")
+
+
 def output_size(width: int, height: int, short_side: int) -> tuple[int, int]:
     """(width, height) scaled so the short side is ``short_side`` (never up), both even."""
     scale = min(1.0, short_side / min(width, height))
@@ -60,8 +75,7 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
             video = out.add_stream("libx264", rate=rate)
             video.width, video.height, video.pix_fmt = width, height, "yuv420p"
             video.options = {
-                "crf": str(settings.crf), "preset": settings.preset,
-                "x264-params": f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0",
+                "crf": str(settings.crf), "preset": settings.preset, "x264-params": x264_params(settings),
                 "threads": "1",  # one process per core does the parallel work
             }
             try:
