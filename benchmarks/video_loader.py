@@ -3,25 +3,25 @@
 Makes its own clips from the real iscc-samples video (60 s, 176x144, 24 fps; upscaled to
 340x256 and cut into 10 s clips at 25 fps):
   (a) prepared: short side 256, a keyframe every 16 frames (what `crobo data prepare` writes)
-  (b) download-like: 340x256, a keyframe every 250 frames, x264 defaults (like a Kinetics file)
+  (b) download-like: 340x256, x264 defaults with keyint 250 (like a Kinetics file; scene cuts add keyframes)
 and measures, in this one process (one worker, one torch/codec thread):
   crop        one random frame -> two 224x224 views (random resized crop, then a crop inside it)
   later_frame a frame and a later one 4-48 frames on -> a 224x224 view of each
 through crobo's PyAV reader and, when installed, through decord on the same files and draws.
 
-    python benchmarks/video_loader.py [--seconds 3] [--clips 6] [--src FOLDER_OF_VIDEOS]
+    PYTHONPATH=src python benchmarks/video_loader.py [--seconds 3] [--rounds 6] [--clips 6] [--src FOLDER]
 """
 
 from __future__ import annotations
 
 import argparse
-from fractions import Fraction
 import contextlib
 import os
 import tempfile
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Callable
 from pathlib import Path
 
@@ -32,8 +32,8 @@ from PIL import Image
 
 from crobo.data import video as video_module
 from crobo.data.prepare import EncodeSettings, encode
-from crobo.data.sources import VideoFolderSource
-from crobo.data.video import VideoReader, draw_targets
+from crobo.data.sources import VideoFolderSource, _files
+from crobo.data.video import VIDEO_EXTENSIONS, VideoReader, draw_targets
 
 SIZE = 224
 TIMES: dict[str, float] = defaultdict(float)
@@ -128,28 +128,36 @@ class Variant:
     cpu: float = 0.0
     wall: float = 0.0
     times: dict = field(default_factory=lambda: defaultdict(float))
+    rates: list = field(default_factory=list)     # pairs per CPU-second, one per round
 
     def run(self, seconds: float, rng: np.random.Generator) -> None:
         """Read and make views until ``seconds`` of this process's CPU time are spent."""
         TIMES.clear()
-        cpu0, wall0 = time.process_time(), time.perf_counter()
+        cpu0, wall0, pairs = time.process_time(), time.perf_counter(), 0
         while time.process_time() - cpu0 < seconds:
             for frame, later in self.read(rng):
                 crop_pair(frame, rng) if later is None else later_pair(frame, later, rng)
-                self.pairs += 1
+                pairs += 1
+        self.pairs += pairs
+        self.rates.append(pairs / (time.process_time() - cpu0))
         self.cpu += time.process_time() - cpu0
         self.wall += time.perf_counter() - wall0
         for key, value in TIMES.items():
             self.times[key] += value
 
+    @property
+    def rate(self) -> float:
+        """Median over rounds: robust to a neighbour's burst during one round."""
+        return float(np.median(self.rates))
+
     def line(self) -> str:
         parts = ", ".join(f"{k} {v / self.pairs * 1e3:.2f}" for k, v in self.times.items())
-        return (f"{self.pairs / self.cpu:7.1f} pairs/s per CPU-s ({self.pairs / self.wall:6.1f} wall)"
+        return (f"{self.rate:7.1f} pairs/s per CPU-s ({self.pairs / self.wall:6.1f} wall)"
                 f"  ms/pair: {parts}")
 
 
-def crobo_reader(paths: list[str], gap, count: int, threads: int, skip_nonref: bool):
-    source = VideoFolderSource(Path(paths[0]).parent, threads=threads)
+def crobo_reader(folder: Path, gap, count: int, threads: int, skip_nonref: bool):
+    source = VideoFolderSource(folder, threads=threads)
 
     def read(rng):
         VideoReader.skip_nonref = skip_nonref
@@ -175,13 +183,13 @@ def decord_reader(paths: list[str], gap, count: int):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="CPU seconds per figure")
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (spreads machine noise)")
+    parser.add_argument("--rounds", type=int, default=6, help="interleaved rounds (spreads machine noise)")
     parser.add_argument("--clips", type=int, default=6)
     parser.add_argument("--src", type=Path, help="measure these videos instead (one folder)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; rates count this process's "
-          "CPU time (a worker with a core to itself), wall rates in brackets")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; rates: pairs per second of this "
+          "process's CPU time (a worker with a core to itself), median of rounds; wall rates in brackets")
     try:
         import decord  # noqa: F401
         have_decord = True
@@ -198,27 +206,27 @@ def main() -> None:
             sets = {"(a) prepared 256/keyint 16": prepared, "(b) download-like 340x256/keyint 250": raw}
         instrument()
         for label, folder in sets.items():
-            paths = [str(p) for p in sorted(folder.rglob("*.mp4"))]
+            paths = [str(p) for p in _files(folder, VIDEO_EXTENSIONS)]
             size = sum(Path(p).stat().st_size for p in paths) / len(paths) / 1e3
             print(f"\n{label}: {len(paths)} files, {size:.0f} kB each")
             for target, gap in (("crop", None), ("later_frame", (4, 48))):
                 variants = [
-                    Variant(f"crobo  {target} count=1", crobo_reader(paths, gap, 1, 0, True)),
-                    Variant(f"crobo  {target} count=2", crobo_reader(paths, gap, 2, 0, True)),
-                    Variant(f"crobo  {target} 2 codec threads", crobo_reader(paths, gap, 1, 2, True)),
-                    Variant(f"crobo  {target} no B-frame skip", crobo_reader(paths, gap, 1, 0, False)),
+                    Variant(f"crobo  {target} count=1", crobo_reader(folder, gap, 1, 0, True)),
+                    Variant(f"crobo  {target} count=2", crobo_reader(folder, gap, 2, 0, True)),
+                    Variant(f"crobo  {target} 2 codec threads", crobo_reader(folder, gap, 1, 2, True)),
+                    Variant(f"crobo  {target} no B-frame skip", crobo_reader(folder, gap, 1, 0, False)),
                 ]
                 if have_decord:
                     variants.append(Variant(f"decord {target} count=1", decord_reader(paths, gap, 1)))
                 rng = np.random.default_rng(0)
                 for _ in range(args.rounds):
-                    for variant in variants:
-                        variant.run(args.seconds / args.rounds, rng)
+                    for k in rng.permutation(len(variants)):  # a fresh order each round
+                        variants[k].run(args.seconds / args.rounds, rng)
                 VideoReader.skip_nonref = True
                 for variant in variants:
                     print(f"  {variant.label:<34}{variant.line()}")
                 if have_decord:
-                    ratio = (variants[0].pairs / variants[0].cpu) / (variants[-1].pairs / variants[-1].cpu)
+                    ratio = variants[0].rate / variants[-1].rate
                     print(f"  crobo / decord (count=1): {ratio:.2f}x")
 
 

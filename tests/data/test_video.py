@@ -114,3 +114,10 @@ def test_missing_file_is_a_bad_clip(tmp_path: Path) -> None:
     with pytest.raises(BadClipError) as err:
         VideoReader(tmp_path / "nope.mp4")
     assert err.value.reason == "missing"
+
+
+def test_bad_clip_error_survives_pickling() -> None:
+    import pickle
+
+    err = pickle.loads(pickle.dumps(BadClipError("x.mp4", "truncated", "ends early")))
+    assert (err.path, err.reason) == ("x.mp4", "truncated") and "ends early" in str(err)

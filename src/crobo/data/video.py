@@ -44,8 +44,13 @@ class BadClipError(DataError):
     def __init__(self, path: str | Path, reason: str, detail: str) -> None:
         self.path = str(path)
         self.reason = reason
+        self.detail = detail
         super().__init__(f"{path}: {detail} ({reason}). Re-encode or remove the file, or let "
                          "the data source skip it (max_bad_fraction).")
+
+
+    def __reduce__(self):  # rebuilt from its three arguments (data-loader workers pickle errors)
+        return BadClipError, (self.path, self.reason, self.detail)
 
 
 @dataclass(frozen=True)
