@@ -5,8 +5,8 @@ Makes its own clips from the real iscc-samples video (60 s, 176x144, 24 fps; ups
   (a) prepared: short side 256, a keyframe every 16 frames (what `crobo data prepare` writes)
   (b) download-like: 340x256, x264 defaults with keyint 250 (like a Kinetics file; scene cuts add keyframes)
 and measures, in this one process (one worker, one torch/codec thread):
-  crop        one random frame -> two 224x224 views (random resized crop, then a crop inside it)
-  later_frame a frame and a later one 4-48 frames on -> a 224x224 view of each
+  crop        one random frame -> two 224x224 views (crobo.data.views, CroBo's crop target)
+  later_frame a frame and a later one 4-48 frames on -> a 224x224 view of each (ToBo/SiamMAE)
 through crobo's PyAV reader and, when installed, through decord on the same files and draws.
 
     PYTHONPATH=src python benchmarks/video_loader.py [--seconds 3] [--rounds 6] [--clips 6] [--src FOLDER]
@@ -28,12 +28,13 @@ from pathlib import Path
 import av
 import numpy as np
 import torch
-from PIL import Image
-
 from crobo.data import video as video_module
+from crobo.data import views as views_module
 from crobo.data.prepare import EncodeSettings, encode
 from crobo.data.sources import VideoFolderSource, _files
 from crobo.data.video import VIDEO_EXTENSIONS, VideoReader, draw_targets
+from crobo.data.views import ViewSampler
+from crobo.training.config import ViewConfig
 
 SIZE = 224
 TIMES: dict[str, float] = defaultdict(float)
@@ -71,35 +72,8 @@ def make_clips(folder: Path, clips: int) -> tuple[Path, Path]:
     return prepared, raw
 
 
-def random_box(rng: np.random.Generator, width: float, height: float, scale: tuple[float, float],
-               ratio=(3 / 4, 4 / 3)) -> tuple[float, float, float, float]:
-    """A random resized crop box (x0, y0, x1, y1) of the given area share and aspect ratio."""
-    for _ in range(10):
-        area = width * height * rng.uniform(*scale)
-        aspect = np.exp(rng.uniform(np.log(ratio[0]), np.log(ratio[1])))
-        w, h = np.sqrt(area * aspect), np.sqrt(area / aspect)
-        if w <= width and h <= height:
-            x, y = rng.uniform(0, width - w), rng.uniform(0, height - h)
-            return x, y, x + w, y + h
-    return 0.0, 0.0, width, height
-
-
-def view(image: Image.Image, box) -> np.ndarray:
-    with timed("crop+resize"):
-        return np.asarray(image.resize((SIZE, SIZE), Image.BICUBIC, box=box))
-
-
-def crop_pair(frame: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Global crop (scale 0.5-1) and a local crop (scale 0.3-0.6) inside it, both 224x224."""
-    image = Image.fromarray(frame)
-    g = random_box(rng, image.width, image.height, (0.5, 1.0))
-    lx0, ly0, lx1, ly1 = random_box(rng, g[2] - g[0], g[3] - g[1], (0.3, 0.6))
-    return view(image, g), view(image, (g[0] + lx0, g[1] + ly0, g[0] + lx1, g[1] + ly1))
-
-
-def later_pair(frame: np.ndarray, later: np.ndarray, rng: np.random.Generator):
-    box = random_box(rng, frame.shape[1], frame.shape[0], (0.5, 1.0))
-    return view(Image.fromarray(frame), box), view(Image.fromarray(later), box)
+CROP = ViewSampler(ViewConfig(target="crop"), SIZE)
+LATER = ViewSampler(ViewConfig(target="later_frame"), SIZE)
 
 
 def instrument() -> None:
@@ -116,6 +90,7 @@ def instrument() -> None:
     wrap(video_module.VideoReader, "_seek", "seek")
     wrap(video_module.VideoReader, "_next", "decode")
     wrap(video_module.VideoReader, "_rgb", "to_rgb")
+    wrap(views_module, "crop_resize", "crop+resize")
 
 
 @dataclass
@@ -136,7 +111,7 @@ class Variant:
         cpu0, wall0, pairs = time.process_time(), time.perf_counter(), 0
         while time.process_time() - cpu0 < seconds:
             for frame, later in self.read(rng):
-                crop_pair(frame, rng) if later is None else later_pair(frame, later, rng)
+                (CROP if later is None else LATER)(frame, later, rng)
                 pairs += 1
         self.pairs += pairs
         self.rates.append(pairs / (time.process_time() - cpu0))
