@@ -88,7 +88,7 @@ def _kinetics(tmp_path: Path) -> Path:
     (tmp_path / "annotations" / "train.csv").write_text("\n".join(lines) + "\n")
     write_video(tmp_path / "train" / "abseiling" / "aaa_000010_000020.mp4", frames=12)
     write_video(tmp_path / "train" / "air_drumming" / "bbb_000000_000010.mp4", frames=12)
-    write_video(tmp_path / "val" / "abseiling" / "ddd_000003_000013.mp4", frames=12)
+    write_video(tmp_path / "val" / "ddd_000003_000013.mp4", frames=12)  # flat, as CVDF's tarballs unpack
     return tmp_path
 
 

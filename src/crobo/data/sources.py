@@ -156,7 +156,8 @@ def kinetics_paths(root: Path, annotations: Path, split: str | None) -> tuple[li
     """Paths of the clips an annotation CSV lists that exist, and the listed ones missing.
 
     Layout: ``<root>/<split>/<label>/<youtube_id>_<start:06d>_<end:06d>.mp4``; a label folder
-    with underscores instead of spaces is accepted too (both spellings exist in downloads).
+    with underscores instead of spaces, and no label folder (``<root>/<split>/<name>``, as
+    the CVDF tarballs unpack) are accepted too.
     """
     with open(annotations, newline="") as handle:
         rows = list(csv.DictReader(handle))
@@ -170,7 +171,8 @@ def kinetics_paths(root: Path, annotations: Path, split: str | None) -> tuple[li
             continue
         name = f"{row['youtube_id']}_{int(float(row['time_start'])):06d}_{int(float(row['time_end'])):06d}.mp4"
         folder = root / row["split"]
-        candidates = [folder / row["label"] / name, folder / row["label"].replace(" ", "_") / name]
+        candidates = [folder / row["label"] / name, folder / row["label"].replace(" ", "_") / name,
+                      folder / name]
         hit = next((c for c in candidates if c.is_file()), None)
         if hit is None:
             missing.append(str(candidates[0]))
