@@ -1,4 +1,4 @@
-"""Small synthetic videos for the data tests: frame i is a flat grey of level 4 * i."""
+"""Small synthetic videos and frame folders for the data tests: frame i is a flat grey of level 4 * i."""
 
 from __future__ import annotations
 
@@ -37,3 +37,10 @@ def write_video(path: Path, frames: int = 40, size: tuple[int, int] = (64, 48), 
     return path
 
 
+def write_frames(folder: Path, n: int, size: tuple[int, int] = (32, 24)) -> None:
+    """A folder of numbered PNG frames; frame i is grey level 4 * i."""
+    from PIL import Image
+
+    folder.mkdir(parents=True)
+    for i in range(n):
+        Image.fromarray(np.full((size[1], size[0], 3), 4 * i, np.uint8)).save(folder / f"{i:05d}.png")

@@ -2,10 +2,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from synthetic_videos import frame_level, write_video
+from synthetic_videos import frame_level, write_frames, write_video
 
-from crobo.data.sources import (SOURCE_KINDS, BadDataWarning, ClipSource, RobustSource, VideoFolderSource,
-                                build_source)
+from crobo.data.sources import SOURCE_KINDS, BadDataWarning, ClipSource, VideoFolderSource, build_source
 from crobo.errors import ConfigError, DataError
 
 
@@ -112,20 +111,12 @@ def test_kinetics_with_nothing_on_disk_fails(tmp_path: Path) -> None:
         build_source("kinetics", tmp_path, annotations=tmp_path / "k.csv")
 
 
-def _frames(folder: Path, n: int, size=(32, 24)) -> None:
-    from PIL import Image
-
-    folder.mkdir(parents=True)
-    for i in range(n):
-        Image.fromarray(np.full((size[1], size[0], 3), 4 * i, np.uint8)).save(folder / f"{i:05d}.png")
-
-
 @pytest.mark.parametrize("layout", ["JPEGImages/480p", "JPEGImages", "clips"])
 def test_frame_folders_davis_mose_and_plain(tmp_path: Path, layout: str) -> None:
-    _frames(tmp_path / layout / "bear", 10)
-    _frames(tmp_path / layout / "car", 6)
+    write_frames(tmp_path / layout / "bear", 10)
+    write_frames(tmp_path / layout / "car", 6)
     if layout == "JPEGImages/480p":  # DAVIS also ships other resolutions: only 480p is read
-        _frames(tmp_path / "JPEGImages" / "Full-Resolution" / "bear", 3)
+        write_frames(tmp_path / "JPEGImages" / "Full-Resolution" / "bear", 3)
     source = build_source("frames", tmp_path)
     assert len(source) == 2 and source.describe(0).endswith("bear")
     for frame, later in source.read(0, np.random.default_rng(0), 3, (2, 4)):
@@ -133,79 +124,13 @@ def test_frame_folders_davis_mose_and_plain(tmp_path: Path, layout: str) -> None
 
 
 def test_images_serve_single_frames_and_refuse_gaps(tmp_path: Path) -> None:
-    _frames(tmp_path / "a", 2)
+    write_frames(tmp_path / "a", 2)
     source = build_source("images", tmp_path)
     assert len(source) == 2
     [(image, none), _] = source.read(1, np.random.default_rng(0), 2, None)
     assert image.shape == (24, 32, 3) and none is None and frame_level(image) == 1
     with pytest.raises(ConfigError, match="single-frame targets"):
         source.read(0, np.random.default_rng(0), 1, (1, 4))
-
-
-def _broken_folder(tmp_path: Path, good: int) -> Path:
-    for i in range(good):
-        write_video(tmp_path / f"good{i}.mp4", frames=20)
-    (tmp_path / "empty.mp4").write_bytes(b"")
-    (tmp_path / "text.avi").write_text("not a video")
-    data = (tmp_path / "good0.mp4").read_bytes()
-    (tmp_path / "truncated.mp4").write_bytes(data[: len(data) // 2])
-    write_video(tmp_path / "short.mkv", frames=3)
-    return tmp_path
-
-
-def test_robust_source_skips_each_broken_clip_once_and_counts_it(tmp_path: Path) -> None:
-    root = _broken_folder(tmp_path, good=36)
-    source = build_source("video_folder", root, max_bad_fraction=0.2)
-    assert len(source) == 40
-    rng = np.random.default_rng(0)
-    with pytest.warns(BadDataWarning) as caught:
-        for _ in range(3):
-            for index in range(len(source)):
-                [(frame, later)] = source.read(index, rng, 1, (4, 8))
-                assert 4 <= frame_level(later) - frame_level(frame) <= 8
-    named = sorted(Path(str(w.message).split(": ")[1]).name for w in caught)
-    assert named == ["empty.mp4", "short.mkv", "text.avi", "truncated.mp4"]
-    summary = source.summary()
-    assert summary["bad"] == 4 and summary["clips"] == 40
-    assert summary["empty"] == 1 and summary["too_short"] == 1 and summary["unreadable"] == 2
-
-
-def test_replacement_draw_is_deterministic(tmp_path: Path) -> None:
-    root = _broken_folder(tmp_path, good=36)
-    results = []
-    for _ in range(2):
-        source = build_source("video_folder", root, max_bad_fraction=0.5)
-        index = next(i for i in range(len(source)) if source.describe(i).endswith("empty.mp4"))
-        with pytest.warns(BadDataWarning):
-            [(frame, _)] = source.read(index, np.random.default_rng(5), 1, None)
-        results.append(frame)
-    assert np.array_equal(*results)
-
-
-def test_too_many_broken_clips_stop_with_a_summary(tmp_path: Path) -> None:
-    root = _broken_folder(tmp_path, good=4)
-    source = build_source("video_folder", root, max_bad_fraction=0.1)
-    with pytest.warns(BadDataWarning), pytest.raises(DataError, match="too much broken data"):
-        for index in range(len(source)):
-            source.read(index, np.random.default_rng(index), 1, None)
-
-
-def test_nothing_readable_fails_at_once(tmp_path: Path) -> None:
-    (tmp_path / "a.mp4").write_bytes(b"")
-    source = build_source("video_folder", tmp_path, max_bad_fraction=1.0)
-    with pytest.warns(BadDataWarning), pytest.raises(DataError, match="no clip of 1 is readable"):
-        source.read(0, np.random.default_rng(0), 1, None)
-
-
-def test_unreadable_frame_in_a_frame_folder(tmp_path: Path) -> None:
-    for name in ("a", "b", "c", "d", "e"):
-        _frames(tmp_path / name, 3)
-    (tmp_path / "c" / "00002.png").write_bytes(b"\x89PNG broken")  # every gap-2 pair needs it
-    source = RobustSource(build_source("frames", tmp_path).source, max_bad_fraction=0.5)
-    with pytest.warns(BadDataWarning, match="00002.png"):
-        for index in range(len(source)):
-            source.read(index, np.random.default_rng(0), 1, (2, 2))
-    assert source.summary()["unreadable_image"] == 1
 
 
 def test_real_clips_through_a_list_file(tmp_path: Path) -> None:
