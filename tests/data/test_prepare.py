@@ -1,8 +1,6 @@
-import os
 from pathlib import Path
 
 import av
-import numpy as np
 import pytest
 from conftest import run_cli
 from synthetic_videos import frame_level, write_video
