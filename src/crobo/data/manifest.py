@@ -13,6 +13,7 @@ exact frame counts and keyframe intervals, and leave out the files it marks brok
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import multiprocessing
@@ -151,10 +152,35 @@ def build(paths: list[str], out: str | Path, workers: int | None = None, full: b
 
     Returns the entries of ``paths`` (entries of other files already in ``out`` are kept
     in the file). Runs ``workers`` processes (default: all cores) with a progress bar.
+    Processes indexing into the same file (the ranks of a distributed run) take turns:
+    the first builds, the others wait and reuse its entries.
     """
+    paths = [os.path.abspath(p) for p in paths]
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    with _locked(Path(out).with_name(f".{Path(out).name}.lock")):
+        return _build_locked(paths, out, workers, full, progress)
+
+
+@contextlib.contextmanager
+def _locked(lock: Path):
+    """An exclusive advisory lock on ``lock`` (no-op where fcntl does not exist)."""
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:  # Windows: no lock; concurrent builds only duplicate work
+        yield
+        return
+    with open(lock, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _build_locked(paths: list[str], out: str | Path, workers: int | None, full: bool,
+                  progress: bool) -> dict[str, Entry]:
     from tqdm import tqdm  # noqa: PLC0415
 
-    paths = [os.path.abspath(p) for p in paths]
     entries = load(out)
     todo = [p for p in paths if not _fresh(entries.get(p), p, full)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
