@@ -234,7 +234,8 @@ class FrameFolderSource:
         if gap_unit not in GAP_UNITS:
             raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
         if gap_unit == "seconds" and not fps:
-            raise ConfigError("frame folders have no frame rate: use gap_unit 'frames' or give fps")
+            raise ConfigError("frame folders have no frame rate, so a gap in seconds cannot be converted: "
+                              "use gap_unit 'frames' (or FrameFolderSource(root, fps=...) from Python)")
         base = next((b for b in (root / "JPEGImages" / "480p", root / "JPEGImages") if b.is_dir()), root)
         frames: dict[str, list[str]] = {}
         for path in _files(base, IMAGE_EXTENSIONS):
