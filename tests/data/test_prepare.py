@@ -51,13 +51,13 @@ def test_prepare_resumes_and_reports_broken_inputs(tmp_path: Path) -> None:
     assert not (dst / "bad.mp4").exists()
     done = (dst / "a.mp4").stat().st_mtime_ns
     (dst / "b.mp4").unlink()
-    (dst / ".b.partial.mp4").write_bytes(b"left by an interrupted run")
+    (dst / ".b.999999999.partial.mp4").write_bytes(b"left by an interrupted run (no such process)")
     second = prepare(src, dst, settings, workers=1, progress=False)
     assert (second["done"], second["skipped"], second["failed"]) == (1, 1, 1)
     assert (dst / "a.mp4").stat().st_mtime_ns == done
     with VideoReader(dst / "b.mp4") as video:
         assert video.num_frames == 10
-    assert not (dst / ".b.partial.mp4").exists()
+    assert not list(dst.glob(".*partial*"))
 
 
 def test_prepare_refuses_output_inside_source(tmp_path: Path) -> None:

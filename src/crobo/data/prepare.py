@@ -13,6 +13,7 @@ skipping finished files.
 from __future__ import annotations
 
 import argparse
+import glob
 import multiprocessing
 import os
 import time
@@ -93,12 +94,35 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
     return frames
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale_partials(final: Path) -> None:
+    """Delete temporary outputs for ``final`` left by processes that no longer run."""
+    for leftover in final.parent.glob(f".{glob.escape(final.stem)}.*.partial.mp4"):
+        pid = leftover.name[len(final.stem) + 2:].split(".")[0]
+        if not pid.isdigit() or not _alive(int(pid)):
+            leftover.unlink(missing_ok=True)
+
+
 def _job(job: tuple[str, str, EncodeSettings]) -> tuple[str, str]:
-    """Encode one file to a temporary name, then rename; returns (src, error or '')."""
+    """Encode one file to a temporary name, then rename; returns (src, error or '').
+
+    The temporary name holds the process id: two runs writing into one folder (a rerun
+    started while an old one still works) never write into the same file.
+    """
     src, dst, settings = job
     final = Path(dst)
-    tmp = final.with_name(f".{final.stem}.partial.mp4")
     final.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_partials(final)
+    tmp = final.with_name(f".{final.stem}.{os.getpid()}.partial.mp4")
     try:
         encode(src, tmp, settings)
     except (BadClipError, OSError) as err:
