@@ -55,8 +55,13 @@ def make_clips(folder: Path, clips: int) -> tuple[Path, Path]:
     raw, prepared = folder / "download", folder / "prepared"
     raw.mkdir(parents=True, exist_ok=True)
     prepared.mkdir(parents=True, exist_ok=True)
+    needed = (clips - 1) * 240 + 250  # clips overlap by 10 frames; the 60 s source wraps around
+    frames = []
     with av.open(str(real)) as container:
-        frames = [f.reformat(340, 256, "yuv420p", interpolation="BICUBIC") for f in container.decode(video=0)]
+        for frame in container.decode(video=0):
+            frames.append(frame.reformat(340, 256, "yuv420p", interpolation="BICUBIC"))
+            if len(frames) == needed:
+                break
     for c in range(clips):
         with av.open(str(raw / f"clip{c}.mp4"), "w") as out:
             stream = out.add_stream("libx264", rate=25)
