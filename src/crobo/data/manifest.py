@@ -13,6 +13,7 @@ exact frame counts and keyframe intervals, and leave out the files it marks brok
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import multiprocessing
@@ -114,14 +115,15 @@ def load(path: str | Path) -> dict[str, Entry]:
 
 
 def save(path: str | Path, entries: dict[str, Entry]) -> None:
-    """Write atomically (temp file + rename); paths relative to the manifest's folder."""
+    """Write atomically (temp file + rename); paths under the manifest's folder are relative."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     base = os.path.abspath(path.parent)
     rows = []
     for entry in sorted(entries.values(), key=lambda e: e.path):
         row = asdict(entry)
-        row["path"] = os.path.relpath(entry.path, base)
+        inside = os.path.commonpath([entry.path, base]) == base
+        row["path"] = os.path.relpath(entry.path, base) if inside else entry.path
         rows.append(row)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     with open(tmp, "w", newline="") as handle:
@@ -150,10 +152,35 @@ def build(paths: list[str], out: str | Path, workers: int | None = None, full: b
 
     Returns the entries of ``paths`` (entries of other files already in ``out`` are kept
     in the file). Runs ``workers`` processes (default: all cores) with a progress bar.
+    Processes indexing into the same file (the ranks of a distributed run) take turns:
+    the first builds, the others wait and reuse its entries.
     """
+    paths = [os.path.abspath(p) for p in paths]
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    with _locked(Path(out).with_name(f".{Path(out).name}.lock")):
+        return _build_locked(paths, out, workers, full, progress)
+
+
+@contextlib.contextmanager
+def _locked(lock: Path):
+    """An exclusive advisory lock on ``lock`` (no-op where fcntl does not exist)."""
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:  # Windows: no lock; concurrent builds only duplicate work
+        yield
+        return
+    with open(lock, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _build_locked(paths: list[str], out: str | Path, workers: int | None, full: bool,
+                  progress: bool) -> dict[str, Entry]:
     from tqdm import tqdm  # noqa: PLC0415
 
-    paths = [os.path.abspath(p) for p in paths]
     entries = load(out)
     todo = [p for p in paths if not _fresh(entries.get(p), p, full)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
@@ -218,6 +245,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     parser.add_argument("--full", action="store_true", help="decode every frame (slow, finds mid-file damage)")
     args = parser.parse_args(argv)
+    if not Path(args.src).exists():
+        raise DataError(f"{args.src} does not exist; give a folder of videos, a list file or the Kinetics root")
     kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the summary below reports missing files

@@ -13,6 +13,7 @@ skipping finished files.
 from __future__ import annotations
 
 import argparse
+import glob
 import multiprocessing
 import os
 import time
@@ -35,6 +36,21 @@ class EncodeSettings:
     keyint: int = 16        # a keyframe exactly every `keyint` frames (no scene-cut keyframes)
     crf: int = 23
     preset: str = "veryfast"
+
+
+def x264_params(settings: EncodeSettings) -> str:
+    """Encoder settings chosen for cheap random access.
+
+    A keyframe exactly every ``keyint`` frames (no scene-cut ones). Three B-frames in a
+    fixed pattern that no frame refers to (no B-pyramid): the reader skips them undecoded
+    on the way to a target, so reaching a frame decodes about a quarter of the group.
+    CAVLC instead of CABAC: faster entropy decoding. Measured on 340x256 clips
+    (benchmarks/video_loader.py clips, CRF 23): 2.5 vs 4.2-4.5 ms per sampled frame
+    against x264's defaults, +6% size, -0.5 dB PSNR; deblocking stays on (x264's
+    ``fastdecode`` tune also drops it: a little faster again, visibly blockier).
+    """
+    return (f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0"
+            ":bframes=3:b-pyramid=none:b-adapt=0:cabac=0")
 
 
 def output_size(width: int, height: int, short_side: int) -> tuple[int, int]:
@@ -60,8 +76,7 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
             video = out.add_stream("libx264", rate=rate)
             video.width, video.height, video.pix_fmt = width, height, "yuv420p"
             video.options = {
-                "crf": str(settings.crf), "preset": settings.preset,
-                "x264-params": f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0",
+                "crf": str(settings.crf), "preset": settings.preset, "x264-params": x264_params(settings),
                 "threads": "1",  # one process per core does the parallel work
             }
             try:
@@ -79,12 +94,35 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
     return frames
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale_partials(final: Path) -> None:
+    """Delete temporary outputs for ``final`` left by processes that no longer run."""
+    for leftover in final.parent.glob(f".{glob.escape(final.stem)}.*.partial.mp4"):
+        pid = leftover.name[len(final.stem) + 2:].split(".")[0]
+        if not pid.isdigit() or not _alive(int(pid)):
+            leftover.unlink(missing_ok=True)
+
+
 def _job(job: tuple[str, str, EncodeSettings]) -> tuple[str, str]:
-    """Encode one file to a temporary name, then rename; returns (src, error or '')."""
+    """Encode one file to a temporary name, then rename; returns (src, error or '').
+
+    The temporary name holds the process id: two runs writing into one folder (a rerun
+    started while an old one still works) never write into the same file.
+    """
     src, dst, settings = job
     final = Path(dst)
-    tmp = final.with_name(f".{final.stem}.partial.mp4")
     final.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_partials(final)
+    tmp = final.with_name(f".{final.stem}.{os.getpid()}.partial.mp4")
     try:
         encode(src, tmp, settings)
     except (BadClipError, OSError) as err:

@@ -44,8 +44,13 @@ class BadClipError(DataError):
     def __init__(self, path: str | Path, reason: str, detail: str) -> None:
         self.path = str(path)
         self.reason = reason
+        self.detail = detail
         super().__init__(f"{path}: {detail} ({reason}). Re-encode or remove the file, or let "
                          "the data source skip it (max_bad_fraction).")
+
+
+    def __reduce__(self):  # rebuilt from its three arguments (data-loader workers pickle errors)
+        return BadClipError, (self.path, self.reason, self.detail)
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,8 @@ class VideoReader:
         frames: the exact frame count if known (from the manifest); else taken from the
             container header or counted by demuxing (no decoding).
     """
+
+    skip_nonref = True  # skip non-reference frames before a target (benchmarks turn it off to compare)
 
     def __init__(self, path: str | Path, threads: int = 0, keyint: int = 0, frames: int = 0) -> None:
         av = _import_av()
@@ -124,6 +131,8 @@ class VideoReader:
         self._pos = -1               # index of the last decoded frame, -1 = must seek
         self._last_key = -1          # latest keyframe index at or before _pos
         self._iter = None
+        self._skip_below = -(2**62)   # pts below which non-reference frames need not be decoded
+        self._keys: np.ndarray | None = None  # keyframe indices from the container index (lazy)
 
     # -- context management ---------------------------------------------------------------
     def close(self) -> None:
@@ -177,15 +186,31 @@ class VideoReader:
             return self._pos + 1
         return int(round((frame.pts * self._tb - self._start) * self.fps))
 
+    def _pts(self, index: int) -> int:
+        return int((self._start + index / self.fps) / self._tb)
+
     def _seek(self, index: int) -> None:
-        target = int((self._start + index / self.fps) / self._tb)
         try:
-            self._container.seek(max(target, 0), stream=self._stream, backward=True, any_frame=False)
+            self._container.seek(max(self._pts(index), 0), stream=self._stream, backward=True, any_frame=False)
         except self._av.FFmpegError as err:
             raise BadClipError(self.path, "unreadable", f"cannot seek to frame {index}: {err}") from err
-        self._iter = self._container.decode(self._stream)
+        self._iter = self._decode()
         self._pos = -1
         self._last_key = -1
+
+    def _decode(self):
+        """Frames from the demuxer's position on. Packets shown before the wanted frame
+        that no other frame refers to (non-reference B-frames) are skipped undecoded:
+        ~1/3 of x264's frames, so ~30% less decoding on the way to a target."""
+        ctx = self._stream.codec_context
+        for packet in self._container.demux(self._stream):
+            if packet.size == 0:
+                break
+            before = self.skip_nonref and packet.pts is not None and packet.pts < self._skip_below
+            ctx.skip_frame = "NONREF" if before else "DEFAULT"
+            yield from ctx.decode(packet)
+        ctx.skip_frame = "DEFAULT"
+        yield from ctx.decode(None)
 
     def _next(self, wanted: int):
         try:
@@ -204,11 +229,30 @@ class VideoReader:
         self._pos = index
         return frame
 
+    def _keyframes(self) -> np.ndarray | None:
+        """Keyframe indices from the container's index (mp4, mov, avi), or None.
+
+        The index lists packets in decode order; a keyframe's place there is its place
+        in presentation order (nothing decoded after it is shown before it in a closed
+        group). Matroska/WebM keep only sparse cues: None, and the interval is learnt.
+        """
+        if self._keys is None:
+            entries = self._stream.index_entries
+            keys = np.flatnonzero([e.is_keyframe for e in entries]) if len(entries) > 1 else []
+            complete = len(entries) >= 0.9 * max(self._frames, 1) and len(keys) > 0
+            self._keys = np.asarray(keys if complete else [], np.int64)
+        return self._keys if len(self._keys) else None
+
     def _should_seek(self, index: int) -> bool:
         """Decide between decoding on from the current position and seeking."""
         if self._iter is None or self._pos < 0 or index <= self._pos:
             return True
         ahead = index - self._pos
+        keys = self._keyframes()
+        if keys is not None:
+            key = int(keys[max(np.searchsorted(keys, index, side="right") - 1, 0)])
+            # A seek lands on `key`: worth it only when that skips decoding frames.
+            return key > self._pos and ahead > index - key + SEEK_OVERHEAD_FRAMES
         gop = max(self._gop or DEFAULT_GOP, self._gop_floor)
         if self._last_key >= 0 and self._last_key + gop > index:
             return False                         # the same group: a seek would land behind us
@@ -220,6 +264,7 @@ class VideoReader:
         """Decode the given frame indices; returns {index: (H, W, 3) uint8 RGB}."""
         out: dict[int, np.ndarray] = {}
         for index in sorted(set(int(i) for i in indices)):
+            self._skip_below = self._pts(index) - int(0.5 / self.fps / self._tb)
             if self._should_seek(index):
                 seek_key = self._last_key
                 self._seek(index)
@@ -231,11 +276,14 @@ class VideoReader:
                 frame = self._next(index)
             while self._pos < index:
                 frame = self._next(index)
-            try:
-                out[index] = frame.to_ndarray(format="rgb24")
-            except (self._av.FFmpegError, ValueError) as err:
-                raise BadClipError(self.path, "decode_error", f"frame {index} cannot be converted: {err}") from err
+            out[index] = self._rgb(frame, index)
         return out
+
+    def _rgb(self, frame, index: int) -> np.ndarray:
+        try:
+            return frame.to_ndarray(format="rgb24")  # (H, W, 3) uint8
+        except (self._av.FFmpegError, ValueError) as err:
+            raise BadClipError(self.path, "decode_error", f"frame {index} cannot be converted: {err}") from err
 
 
 def draw_targets(num_frames: int, rng: np.random.Generator, count: int,
