@@ -26,7 +26,9 @@ class PretrainDataset(Dataset):
     def __init__(self, source: ClipSource, views: ViewSampler, repeats: int, num_patches: int, seed: int):
         self.source, self.views = source, views
         self.repeats, self.num_patches, self.seed = repeats, num_patches, seed
-        self.gap = views.cfg.frame_gap if views.cfg.needs_later_frame else None
+        gap = views.cfg.frame_gap
+        # whole numbers are frame counts; fractions are seconds (data.gap_unit=seconds)
+        self.gap = tuple(int(g) if float(g).is_integer() else g for g in gap) if views.cfg.needs_later_frame else None
 
     def __len__(self) -> int:
         return len(self.source)

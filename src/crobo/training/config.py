@@ -36,7 +36,7 @@ class ViewConfig:
         flip_prob: probability of a horizontal flip.
         flip_mode: shared (one flip for both views, so the local view stays a sub-region of the
             global one: CroBo) | independent (each view flipped on its own: CropMAE's code).
-        frame_gap: range of the later frame's distance in frames (later_* targets).
+        frame_gap: range of the later frame's distance (later_* targets), in data.gap_unit.
     """
 
     target: str = "crop"
@@ -45,7 +45,7 @@ class ViewConfig:
     ratio: tuple[float, float] = (3.0 / 4.0, 4.0 / 3.0)
     flip_prob: float = 0.5
     flip_mode: str = "shared"
-    frame_gap: tuple[int, int] = (4, 48)
+    frame_gap: tuple[float, float] = (4, 48)
 
     def __post_init__(self) -> None:
         if self.target not in TARGETS:
@@ -73,7 +73,11 @@ class DataConfig:
         path: the data root (or the list file / annotation CSV's data root).
         annotations: Kinetics annotation CSV (kinetics source).
         split: Kinetics split name (train / val).
-        manifest: where the video index is cached (default: next to the data).
+        manifest: the video index: None probes each file when first read; "auto" caches the
+            index next to the data; a path caches it there (e.g. in the run folder when the
+            data folder is read-only).
+        gap_unit: frames | seconds, the unit of views.frame_gap (seconds suit collections with
+            mixed frame rates).
         max_bad_fraction: stop with an error once this share of clips is unreadable.
         num_workers: DataLoader worker processes per training process.
         repeats: repeated sampling: view pairs drawn per clip visit.
@@ -84,11 +88,14 @@ class DataConfig:
     annotations: str | None = None
     split: str | None = None
     manifest: str | None = None
+    gap_unit: str = "frames"
     max_bad_fraction: float = 0.1
     num_workers: int = 8
     repeats: int = 2
 
     def __post_init__(self) -> None:
+        if self.gap_unit not in ("frames", "seconds"):
+            raise ConfigError(f"data.gap_unit '{self.gap_unit}' is not one of frames, seconds")
         if self.repeats < 1:
             raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
         if self.num_workers < 0:
@@ -179,6 +186,8 @@ class PretrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self) -> None:
+        if self.data.gap_unit == "frames" and not all(float(g).is_integer() for g in self.views.frame_gap):
+            raise ConfigError(f"views.frame_gap {list(self.views.frame_gap)} must be whole frames (or set data.gap_unit=seconds)")
         if self.model.context == "none" and self.views.target != "frame":
             raise ConfigError("model.context 'none' uses no source view: set views.target to 'frame'")
 

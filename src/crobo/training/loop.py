@@ -39,7 +39,7 @@ def build_source(cfg: PretrainConfig):
     d = cfg.data
     return _build(
         d.source, d.path, annotations=d.annotations, split=d.split, manifest=d.manifest,
-        max_bad_fraction=d.max_bad_fraction,
+        max_bad_fraction=d.max_bad_fraction, gap_unit=d.gap_unit,
     )
 
 
