@@ -4,11 +4,20 @@ Keys: patch_embed.proj.{weight,bias}, cls_token, pos_embed, blocks.N.{norm1, att
 attn.proj, norm2, mlp.fc1, mlp.fc2}.{weight,bias}, norm.{weight,bias}. The position embedding
 is a fixed sine-cosine table (a buffer, saved in the state dict under `pos_embed`), recomputed
 for any image size divisible by the patch size.
+
+Optional parts for encoders trained elsewhere (DINOv2), all off by default so crobo's own
+checkpoints keep exactly the keys above:
+- `layer_scale`: per-channel gains after attention and MLP (`blocks.N.ls1.gamma`, `ls2.gamma`);
+- `num_registers`: extra learned tokens after [CLS] (`register_tokens`), dropped from the output;
+- `pos_embed="learned"`: a learned table (a parameter) for the `img_size` grid, resized with
+  bicubic interpolation for other grids (DINOv2's rule, `pos_interp_offset` / `_antialias`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import math
 
 import torch
 import torch.nn as nn
@@ -32,18 +41,33 @@ class ViTConfig:
     img_size: training resolution (the default position table); any multiple of patch_size works.
     patch_size: side of a square patch in pixels.
     mlp_ratio: hidden width of the MLP over the token width.
+    layer_scale: per-channel gains on both residual branches (DINOv2's LayerScale).
+    num_registers: register tokens inserted after [CLS] (DINOv2 "reg" models).
+    pos_embed: sincos (fixed, recomputed per grid) | learned (resized bicubically per grid).
+    pos_interp_offset: added to the target grid when resizing a learned table by scale factor
+        (DINOv2: 0.1 for the plain models, 0 = resize to the exact grid for the reg models).
+    pos_interp_antialias: antialias the resize (DINOv2 reg models).
     """
 
     size: str = "small"
     img_size: int = 224
     patch_size: int = 16
     mlp_ratio: float = 4.0
+    layer_scale: bool = False
+    num_registers: int = 0
+    pos_embed: str = "sincos"
+    pos_interp_offset: float = 0.0
+    pos_interp_antialias: bool = False
 
     def __post_init__(self) -> None:
         if self.size not in VIT_SIZES:
             raise ValueError(f"unknown ViT size '{self.size}'; valid: {', '.join(VIT_SIZES)}")
         if self.img_size % self.patch_size:
             raise ValueError(f"img_size {self.img_size} is not divisible by patch_size {self.patch_size}")
+        if self.pos_embed not in ("sincos", "learned"):
+            raise ValueError(f"unknown pos_embed '{self.pos_embed}'; valid: sincos, learned")
+        if self.num_registers < 0:
+            raise ValueError(f"num_registers must be >= 0, got {self.num_registers}")
 
     @property
     def embed_dim(self) -> int:
@@ -119,19 +143,58 @@ class Mlp(nn.Module):
         return self.fc2(self.act(self.fc1(x)))
 
 
-class Block(nn.Module):
-    """Pre-norm transformer block: x + attn(norm1(x)), then x + mlp(norm2(x))."""
+class LayerScale(nn.Module):
+    """x * gamma, one gain per channel (key `gamma`, as DINOv2 and timm name it)."""
 
-    def __init__(self, dim: int, num_heads: int, mlp_ratio: float = 4.0):
+    def __init__(self, dim: int, init: float = 1.0):
+        super().__init__()
+        self.gamma = nn.Parameter(torch.full((dim,), init))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.gamma
+
+
+class Block(nn.Module):
+    """Pre-norm transformer block: x + ls1(attn(norm1(x))), then x + ls2(mlp(norm2(x))).
+
+    Without layer scale ls1/ls2 are identities and hold no parameters (crobo's own layout).
+    """
+
+    def __init__(self, dim: int, num_heads: int, mlp_ratio: float = 4.0, layer_scale: bool = False):
         super().__init__()
         self.norm1 = nn.LayerNorm(dim, eps=1e-6)
         self.attn = Attention(dim, num_heads)
+        self.ls1 = LayerScale(dim) if layer_scale else nn.Identity()
         self.norm2 = nn.LayerNorm(dim, eps=1e-6)
         self.mlp = Mlp(dim, int(dim * mlp_ratio))
+        self.ls2 = LayerScale(dim) if layer_scale else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = x + self.attn(self.norm1(x))
-        return x + self.mlp(self.norm2(x))
+        x = x + self.ls1(self.attn(self.norm1(x)))
+        return x + self.ls2(self.mlp(self.norm2(x)))
+
+
+def resize_pos_table(table: torch.Tensor, grid_h: int, grid_w: int, offset: float = 0.0, antialias: bool = False) -> torch.Tensor:
+    """Learned table (1, 1+M*M, D) -> (1, 1+grid_h*grid_w, D): bicubic over the patch rows, [CLS] row kept.
+
+    With `offset` > 0 the resize is given as a scale factor (grid + offset) / M, DINOv2's way of
+    avoiding floating-point rounding in the output size; with 0 it is given as the exact size.
+    """
+    n = table.shape[1] - 1
+    side = math.isqrt(n)
+    if side * side != n:
+        raise ValueError(f"a learned position table of {n} patch rows is not a square grid")
+    D = table.shape[-1]
+    grid = table[:, 1:].float().reshape(1, side, side, D).permute(0, 3, 1, 2)  # (1, D, M, M)
+    if offset > 0:
+        scale = ((grid_h + offset) / side, (grid_w + offset) / side)
+        grid = F.interpolate(grid, scale_factor=scale, mode="bicubic", antialias=antialias)
+    else:
+        grid = F.interpolate(grid, size=(grid_h, grid_w), mode="bicubic", antialias=antialias)
+    if grid.shape[-2:] != (grid_h, grid_w):
+        raise ValueError(f"resizing the position table gave {tuple(grid.shape[-2:])}, not {(grid_h, grid_w)}")
+    grid = grid.permute(0, 2, 3, 1).reshape(1, grid_h * grid_w, D)  # (1, N, D)
+    return torch.cat([table[:, :1].float(), grid], dim=1).to(table.dtype)
 
 
 def init_weights(module: nn.Module) -> None:
@@ -160,8 +223,14 @@ class VisionTransformer(nn.Module):
         self.patch_size = cfg.patch_size
         self.patch_embed = PatchEmbed(cfg.patch_size, D)
         self.cls_token = nn.Parameter(torch.zeros(1, 1, D))
-        self.register_buffer("pos_embed", sincos_2d(D, cfg.grid, cfg.grid)[None], persistent=True)  # (1, 1+N, D)
-        self.blocks = nn.ModuleList(Block(D, cfg.num_heads, cfg.mlp_ratio) for _ in range(cfg.depth))
+        table = sincos_2d(D, cfg.grid, cfg.grid)[None]  # (1, 1+N, D)
+        if cfg.pos_embed == "learned":
+            self.pos_embed = nn.Parameter(table)
+        else:
+            self.register_buffer("pos_embed", table, persistent=True)
+        if cfg.num_registers:
+            self.register_tokens = nn.Parameter(torch.zeros(1, cfg.num_registers, D))
+        self.blocks = nn.ModuleList(Block(D, cfg.num_heads, cfg.mlp_ratio, cfg.layer_scale) for _ in range(cfg.depth))
         self.norm = nn.LayerNorm(D, eps=1e-6)
         self.apply(init_weights)
         w = self.patch_embed.proj.weight.data
@@ -169,13 +238,17 @@ class VisionTransformer(nn.Module):
         nn.init.normal_(self.cls_token, std=0.02)
 
     def position_table(self, grid_h: int, grid_w: int) -> torch.Tensor:
-        """(1, 1+N, D) for a grid; the stored table when it matches, else recomputed (fixed sin-cos)."""
+        """(1, 1+N, D) for a grid; the stored table when it matches, else recomputed (fixed sin-cos)
+        or resized (learned)."""
         if grid_h == grid_w == self.cfg.grid:
             return self.pos_embed
+        if self.cfg.pos_embed == "learned":
+            return resize_pos_table(self.pos_embed, grid_h, grid_w, self.cfg.pos_interp_offset, self.cfg.pos_interp_antialias)
         return sincos_2d(self.embed_dim, grid_h, grid_w)[None].to(self.pos_embed)
 
     def forward_features(self, x: torch.Tensor, ids_keep: torch.Tensor | None = None) -> torch.Tensor:
-        """x (B, 3, H, W), ids_keep (B, K) or None -> tokens after the final norm (B, 1+K, D); [CLS] first."""
+        """x (B, 3, H, W), ids_keep (B, K) or None -> tokens after the final norm (B, 1+K, D); [CLS] first
+        (register tokens, if any, are left out of the output)."""
         B, _, Himg, Wimg = x.shape
         p = self.patch_size
         if Himg % p or Wimg % p:
@@ -186,10 +259,15 @@ class VisionTransformer(nn.Module):
             idx = ids_keep.unsqueeze(-1).expand(-1, -1, tokens.shape[-1])  # (B, K, D)
             tokens = torch.gather(tokens, 1, idx)  # (B, K, D)
         cls = (self.cls_token + pos[:, :1]).expand(B, -1, -1)  # (B, 1, D)
-        h = torch.cat([cls, tokens], dim=1)  # (B, 1+K, D)
+        R = self.cfg.num_registers
+        if R:
+            h = torch.cat([cls, self.register_tokens.expand(B, -1, -1), tokens], dim=1)  # (B, 1+R+K, D), no position on registers
+        else:
+            h = torch.cat([cls, tokens], dim=1)  # (B, 1+K, D)
         for blk in self.blocks:
             h = blk(h)
-        return self.norm(h)
+        h = self.norm(h)
+        return torch.cat([h[:, :1], h[:, 1 + R :]], dim=1) if R else h  # (B, 1+K, D)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (B, 3, H, W) -> [CLS] after the final norm (B, D)."""
