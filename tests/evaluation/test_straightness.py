@@ -1,0 +1,99 @@
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import run_cli
+from PIL import Image
+
+from crobo.evaluation.clips import find_clips, iter_chunks, prefetch
+from crobo.evaluation.straightness import RunningCurvature, curvature, mean_ci, pca_2d
+
+
+def test_straight_trajectory_has_zero_curvature():
+    t = np.arange(20, dtype=np.float64)[:, None]
+    z = t * np.random.default_rng(0).normal(size=(1, 64)) + 3.0  # points on a line, even spacing
+    assert curvature(z).shape == (18,)
+    # the protocol's u = v / (|v| + 1e-8) is a hair short of unit length: arccos(1 - ~1e-9) ~ 0.004 deg
+    np.testing.assert_allclose(curvature(z), 0.0, atol=0.02)
+    z_uneven = (t**2) * np.ones((1, 8))  # still a line, uneven steps
+    np.testing.assert_allclose(curvature(z_uneven), 0.0, atol=0.02)
+
+
+@pytest.mark.parametrize("angle", [30.0, 90.0, 135.0])
+def test_zigzag_has_its_known_angle(angle):
+    a = np.deg2rad(angle)
+    steps = np.array([[1.0, 0.0], [np.cos(a), np.sin(a)]])  # alternate two directions at `angle`
+    z = np.concatenate([np.zeros((1, 2)), np.cumsum(np.tile(steps, (10, 1)), axis=0)])
+    np.testing.assert_allclose(curvature(z), angle, atol=0.02)
+
+
+def test_random_high_dimensional_steps_are_near_90_degrees():
+    z = np.cumsum(np.random.default_rng(1).normal(size=(200, 4096)), axis=0)
+    c = curvature(z)
+    assert abs(c.mean() - 90.0) < 1.0
+    back = np.array([[0.0], [1.0], [0.0], [1.0], [0.0]]) * np.ones((1, 5))  # jitter: steps point back
+    np.testing.assert_allclose(curvature(back), 180.0, atol=0.02)
+
+
+def test_running_curvature_matches_the_batch_one_chunk_by_chunk():
+    frames = np.random.default_rng(2).integers(0, 256, (11, 6, 5, 3), dtype=np.uint8)
+    run = RunningCurvature()
+    for part in np.array_split(frames, 4):
+        run.push(part)
+    np.testing.assert_allclose(run.angles, curvature(frames.astype(np.float64)), atol=1e-6)
+
+
+def test_mean_ci_and_pca():
+    s = mean_ci([1.0, 2.0, 3.0])
+    assert s["mean"] == 2.0 and s["n"] == 3 and abs(s["ci95"] - 4.303 * 1.0 / np.sqrt(3)) < 1e-2
+    assert mean_ci([5.0])["ci95"] is None
+    xy, share = pca_2d(np.outer(np.arange(10.0), np.ones(7)))
+    assert xy.shape == (10, 2) and share[0] > 0.999
+
+
+def _frames_folder(root: Path, n: int, seed: int) -> Path:
+    root.mkdir(parents=True)
+    rng = np.random.default_rng(seed)
+    base = rng.integers(0, 150, (12, 16, 3)).astype(np.float32)
+    for i in range(n):
+        img = np.clip(base + 6 * i, 0, 255).astype(np.uint8).repeat(4, 0).repeat(4, 1)
+        Image.fromarray(img).save(root / f"{i:05d}.png")
+    return root
+
+
+def test_davis_root_and_frame_folders_are_found(tmp_path):
+    davis = tmp_path / "DAVIS"
+    for name, n in (("bear", 6), ("cows", 4), ("dog", 5)):
+        _frames_folder(davis / "JPEGImages" / "480p" / name, n, len(name))
+    (davis / "ImageSets" / "2017").mkdir(parents=True)
+    (davis / "ImageSets" / "2017" / "val.txt").write_text("bear\ncows\n")
+    clips = find_clips([davis])
+    assert [c.name for c in clips] == ["bear", "cows"]
+    skipped = []
+    chunks = list(prefetch(iter_chunks(clips, frames=5, batch=2, min_frames=5, skipped=skipped)))
+    assert [(c.clip, len(c.frames), c.last) for c in chunks] == [(0, 2, False), (0, 2, False), (0, 1, True)]
+    assert skipped[0][0] == "cows"
+    assert [c.name for c in find_clips([davis / "JPEGImages"])] == ["480p/bear", "480p/cows", "480p/dog"]
+
+
+def test_cli_on_frame_folders_and_a_real_video(tmp_path):
+    import iscc_samples
+
+    video = next(p for p in iscc_samples.videos() if p.suffix == ".mp4")
+    a = _frames_folder(tmp_path / "clips" / "a", 6, 0)
+    _frames_folder(tmp_path / "clips" / "b", 3, 1)  # too short: skipped
+    out = tmp_path / "out"
+    run_cli("eval", "straightness", "--encoder", "random:tiny", "--encoder", "random:tiny:1", "--videos",
+            str(tmp_path / "clips"), str(video), "--frames", "6", "--out", str(out), "--batch", "4", "--threads", "1")
+    res = json.loads((out / "results.json").read_text())
+    assert res["videos"] == ["a", video.name] and res["skipped"][0]["video"] == "b"
+    assert set(res["summary"]) == {"random-tiny#1", "random-tiny#2", "pixels"}
+    for row in res["summary"].values():
+        assert row["n"] == 2 and 0 <= row["mean"] <= 180 and row["ci95"] is not None
+    assert res["per_video"]["pixels"]["a"] < 1.0  # a brightness ramp is a straight line in pixels (until clipping)
+    for fig in res["figures"].values():
+        assert (out / fig).stat().st_size > 1000
+    assert len([k for k in res["figures"] if k.startswith("pca/")]) == 2
+    again = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(a), "--out", str(out), check=False)
+    assert again.returncode == 1 and "--force" in again.stderr
