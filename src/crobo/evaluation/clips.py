@@ -202,3 +202,27 @@ def prefetch(items: Iterator, depth: int = 3) -> Iterator:
             yield item
     finally:
         stop.set()
+
+
+def frames_at(clip: Clip, indices: list[int]) -> dict[int, np.ndarray]:
+    """Random access: {index: (H, W, 3) uint8} for the given frame indices of a clip."""
+    if clip.files:
+        return {i: _load_image(clip.files[i]) for i in set(indices)}
+    with VideoReader(clip.path) as video:
+        return video.frames_at(list(indices))
+
+
+def image_clips(paths: Iterable[str | Path]) -> list[Clip]:
+    """Still images (files, or folders searched recursively), each a one-frame clip."""
+    files: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            files.extend(sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS))
+        elif path.is_file() and path.suffix.lower() in IMAGE_EXTENSIONS:
+            files.append(path)
+        else:
+            raise DataError(f"{path} is neither an image ({', '.join(IMAGE_EXTENSIONS)}) nor a folder of images")
+    if not files:
+        raise DataError(f"no images under {', '.join(map(str, paths))}")
+    return [Clip(p.name, p, (p,)) for p in files]
