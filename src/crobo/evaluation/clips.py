@@ -134,8 +134,9 @@ class Chunk:
 
 def iter_chunks(clips: list[Clip], frames: int, batch: int, min_frames: int = 0,
                 transform: Callable[[np.ndarray], dict] | None = None,
-                skipped: list[tuple[str, str]] | None = None) -> Iterator[Chunk]:
-    """Chunks of the first `frames` frames of each clip with at least `min_frames` frames.
+                skipped: list[tuple[str, str]] | None = None, stride: int = 1) -> Iterator[Chunk]:
+    """Chunks of the first `frames` frames (every `stride`-th of them) of each clip with at least
+    `min_frames` frames.
 
     Clips that are too short or unreadable are left out and recorded in `skipped` as
     (name, reason). `transform(frames)` runs here too (in the loader thread under `prefetch`).
@@ -150,14 +151,18 @@ def iter_chunks(clips: list[Clip], frames: int, batch: int, min_frames: int = 0,
             take = min(frames, total) if frames > 0 else total
             done = 0
             buffer: list[np.ndarray] = []
-            for frame in read_frames(clip, take):
-                buffer.append(frame)
+            for t, frame in enumerate(read_frames(clip, take)):
                 done += 1
+                if t % stride == 0:
+                    buffer.append(frame)
                 if len(buffer) == batch or done == take:
                     if len({f.shape for f in buffer}) > 1:
                         raise BadClipError(clip.path, "decode_error", "frames of different sizes in one clip")
-                    stack = np.stack(buffer)  # (T, H, W, 3)
-                    yield Chunk(index, stack, done == take, transform(stack) if transform else {})
+                    if buffer:
+                        stack = np.stack(buffer)  # (T, H, W, 3)
+                        yield Chunk(index, stack, done == take, transform(stack) if transform else {})
+                    else:  # the clip's last frames all fell between strides: close it empty
+                        yield Chunk(index, np.zeros((0, 1, 1, 3), np.uint8), True)
                     buffer = []
         except BadClipError as err:
             if skipped is None:

@@ -102,7 +102,7 @@ def labels_for(encoders: list[FrozenEncoder]) -> list[str]:
 
 
 def embed_clips(encoders: list[FrozenEncoder], clips: list[Clip], frames: int, min_frames: int, batch: int = 25,
-                pixels: bool = True, progress: bool = True) -> Trajectories:
+                pixels: bool = True, progress: bool = True, stride: int = 1, desc: str = "straightness") -> Trajectories:
     """Decode (in a background thread), preprocess and encode the clips' first frames with every encoder.
 
     Preprocessing happens in the loader thread once per distinct (crop, resize), so the main
@@ -122,8 +122,8 @@ def embed_clips(encoders: list[FrozenEncoder], clips: list[Clip], frames: int, m
     pix: dict[str, np.ndarray] = {}
     parts: dict[str, list[torch.Tensor]] = {label: [] for label in labels}
     n_frames, start = 0, time.perf_counter()
-    bar = tqdm(total=len(clips), unit="video", desc="straightness", disable=not progress)
-    chunks = iter_chunks(clips, frames, batch, min_frames, transform, skipped)
+    bar = tqdm(total=len(clips), unit="video", desc=desc, disable=not progress)
+    chunks = iter_chunks(clips, frames, batch, min_frames, transform, skipped, stride)
 
     def with_pixels(items):
         for chunk in items:  # runs in the loader thread too
@@ -140,7 +140,7 @@ def embed_clips(encoders: list[FrozenEncoder], clips: list[Clip], frames: int, m
             running.pop(chunk.clip, None)
             continue
         with torch.inference_mode():
-            for label, enc in zip(labels, encoders):
+            for label, enc in zip(labels, encoders) if len(chunk.frames) else ():
                 x = chunk.extra[(enc.crop, enc.resize)].to(enc.mean.device)
                 parts[label].append(enc.vit(x).float().cpu())  # (t, D)
         n_frames += len(chunk.frames)

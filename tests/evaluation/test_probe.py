@@ -1,0 +1,73 @@
+import json
+
+import numpy as np
+import pytest
+from clevr_writer import write_clevr_set
+from conftest import run_cli
+
+from crobo.errors import DataError
+from crobo.evaluation.clevr_targets import load_clevr_set
+from crobo.evaluation.probe import Ridge, fit_regression, pixel_error, probe_features, r2
+
+
+def test_ridge_recovers_positions_from_a_known_linear_map():
+    rng = np.random.default_rng(0)
+    Y = rng.uniform(0, 128, (400, 6))  # 3 objects, x and y
+    A = rng.normal(size=(6, 64))
+    X = Y @ A + 0.01 * rng.normal(size=(400, 64)) + 5.0
+    mask = rng.random((400, 6)) > 0.2  # some entries missing
+    m = fit_regression(X[:250], Y[:250], mask[:250], X[250:300], Y[250:300], mask[250:300])
+    pred = m.predict(X[300:])
+    assert r2(Y[300:], pred, mask[300:]) > 0.999
+    assert pixel_error(Y[300:], pred, np.ones((100, 3), bool)) < 0.5
+    noise = rng.normal(size=(400, 64))  # features unrelated to the targets: no skill
+    m = fit_regression(noise[:250], Y[:250], mask[:250], noise[250:300], Y[250:300], mask[250:300])
+    assert r2(Y[300:], m.predict(noise[300:]), mask[300:]) < 0.1
+
+
+def test_ridge_ignores_missing_targets():
+    X = np.arange(20.0)[:, None]
+    Y = 2 * X + 1
+    Y_bad = Y.copy()
+    Y_bad[::2] = 1e6  # junk where the mask says absent
+    mask = np.zeros((20, 1), bool)
+    mask[1::2] = True
+    np.testing.assert_allclose(Ridge(1e-6).fit(X, Y_bad, mask).predict(X), Y, atol=1e-3)
+
+
+def test_targets_follow_the_documented_layout(tmp_path):
+    root = write_clevr_set(tmp_path / "clevr", videos=3, frames=4, test=1)
+    data = load_clevr_set(root, grid=2)
+    assert len(data.split("train")) == 2 and len(data.split("test")) == 1
+    v = data.videos[0]
+    assert v.pixels.shape == (4, data.slots, 2) and v.valid[:, : v.count[0]].all()
+    objects = json.loads((root / "labels" / f"{v.name}.json").read_text())["frames"][0]["objects"]
+    by_pixel = {tuple(o["pixel"]): o["color"] for o in objects}
+    slot_colors = [data.colors.index(by_pixel[tuple(v.pixels[0, k])]) for k in range(v.count[0])]
+    assert slot_colors == sorted(slot_colors)  # slots in colour (vocabulary) order
+    assert v.cell_color.max() <= len(data.colors) and (v.cell_color > 0).sum(1).max() <= v.count.max()
+    # the probe on features that are a linear map of the true positions is near perfect
+    feats = {w.name: np.concatenate([np.nan_to_num(w.pixels).reshape(4, -1), w.valid], 1) @ np.eye(data.slots * 3, 16)
+             for w in data.videos}
+    m = probe_features(data, feats, stride=1, gap=1)["metrics"]
+    assert m["positions"]["error_px"] < m["positions"]["baseline_error_px"]
+    (root / "meta.json").write_text(json.dumps({"format": "other"}))
+    with pytest.raises(DataError, match="not a `crobo data clevr` meta"):
+        load_clevr_set(root)
+
+
+def test_probe_cli_on_a_tiny_set(tmp_path):
+    root = write_clevr_set(tmp_path / "clevr", videos=6, frames=8, test=2)
+    out = tmp_path / "out"
+    run_cli("eval", "probe", "--encoder", "random:tiny", "--data", str(root), "--out", str(out), "--stride", "2",
+            "--gap", "2", "--threads", "1")
+    res = json.loads((out / "results.json").read_text())
+    m = res["results"]["random-tiny"]
+    assert set(m) >= {"positions", "grid_color", "grid_shape", "count", "motion"}
+    assert 0 <= m["grid_color"]["accuracy"] <= 1 and np.isfinite(m["positions"]["error_px"])
+    assert m["rows"]["test"] == 2 * 4 and res["videos"]["test"] == ["clevr_00004", "clevr_00005"]
+    for fig in res["figures"].values():
+        assert (out / fig).stat().st_size > 1000
+    bad = run_cli("eval", "probe", "--encoder", "random:tiny", "--data", str(tmp_path), "--out", str(tmp_path / "o2"),
+                  check=False)
+    assert bad.returncode == 1 and "meta.json" in bad.stderr
