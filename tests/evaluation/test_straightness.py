@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import run_cli
-from PIL import Image
+from straightness_inputs import frames_folder
 
 from crobo.evaluation.clips import find_clips, iter_chunks, prefetch
 from crobo.evaluation.straightness import RunningCurvature, curvature, mean_ci, pca_2d
@@ -52,20 +52,10 @@ def test_mean_ci_and_pca():
     assert xy.shape == (10, 2) and share[0] > 0.999
 
 
-def _frames_folder(root: Path, n: int, seed: int) -> Path:
-    root.mkdir(parents=True)
-    rng = np.random.default_rng(seed)
-    base = rng.integers(0, 150, (12, 16, 3)).astype(np.float32)
-    for i in range(n):
-        img = np.clip(base + 6 * i, 0, 255).astype(np.uint8).repeat(4, 0).repeat(4, 1)
-        Image.fromarray(img).save(root / f"{i:05d}.png")
-    return root
-
-
 def test_davis_root_and_frame_folders_are_found(tmp_path):
     davis = tmp_path / "DAVIS"
     for name, n in (("bear", 6), ("cows", 4), ("dog", 5)):
-        _frames_folder(davis / "JPEGImages" / "480p" / name, n, len(name))
+        frames_folder(davis / "JPEGImages" / "480p" / name, n, len(name))
     (davis / "ImageSets" / "2017").mkdir(parents=True)
     (davis / "ImageSets" / "2017" / "val.txt").write_text("bear\ncows\n")
     clips = find_clips([davis])
@@ -81,8 +71,8 @@ def test_cli_on_frame_folders_and_a_real_video(tmp_path):
     import iscc_samples
 
     video = next(p for p in iscc_samples.videos() if p.suffix == ".mp4")
-    a = _frames_folder(tmp_path / "clips" / "a", 6, 0)
-    _frames_folder(tmp_path / "clips" / "b", 3, 1)  # too short: skipped
+    a = frames_folder(tmp_path / "clips" / "a", 6, 0)
+    frames_folder(tmp_path / "clips" / "b", 3, 1)  # too short: skipped
     out = tmp_path / "out"
     run_cli("eval", "straightness", "--encoder", "random:tiny", "--encoder", "random:tiny:1", "--videos",
             str(tmp_path / "clips"), str(video), "--frames", "6", "--out", str(out), "--batch", "4", "--threads", "1")

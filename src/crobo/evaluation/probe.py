@@ -205,6 +205,7 @@ def run(encoders, data_dir: str | Path, out: Path, grid: int = 3, stride: int = 
     if gap < 1 or gap % stride:
         raise CroboError(f"--gap {gap} must be a positive multiple of --stride {stride}")
     data = load_clevr_set(data_dir, grid, max_videos)
+    out.mkdir(parents=True, exist_ok=True)
     clips = [v.clip for v in data.videos]
     traj = embed_clips(encoders, clips, 0, 0, batch=32, pixels=False, progress=progress, stride=stride,
                        desc="probe features")

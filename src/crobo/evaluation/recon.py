@@ -99,6 +99,7 @@ def run(spec: str, clips: list[Clip], out: Path, samples: int = 8, seed: int = 0
         target: str | None = None, global_scale=None, local_scale=None, flip_prob: float | None = None) -> dict:
     """Reconstruct `samples` view pairs; write figures and results.json under `out`."""
     model, cfg, name = load_pretrain_model(spec)
+    out.mkdir(parents=True, exist_ok=True)
     cfg = override_config(cfg, mask_ratio, target, global_scale, local_scale, flip_prob)
     model.cfg = cfg.model  # same weights; only the mask ratio of the figure changes
     if not model.uses_source:

@@ -212,6 +212,7 @@ def run(encoders: list[FrozenEncoder], videos: list[str], out: Path, frames: int
         batch: int = 25, max_videos: int = 0, plots: int = -1, davis_split: str = "val", progress: bool = True) -> dict:
     """The whole analysis; writes results.json and figures under `out`, returns the results."""
     clips = find_clips(videos, davis_split)
+    out.mkdir(parents=True, exist_ok=True)
     if max_videos:
         clips = clips[:max_videos]
     min_frames = frames if min_frames is None else min_frames

@@ -1,0 +1,44 @@
+import base64
+import json
+import re
+
+import pytest
+from analysis_inputs import write_images, write_tiny_run
+from clevr_writer import write_clevr_set
+from conftest import run_cli
+
+from crobo.errors import CroboError
+from crobo.evaluation.report import parse_analyses
+
+
+def test_compare_writes_one_self_contained_report_naming_every_encoder(tmp_path):
+    run = write_tiny_run(tmp_path / "run", seed=1)
+    images = write_images(tmp_path / "imgs", 2)
+    clevr = write_clevr_set(tmp_path / "clevr", videos=5, frames=6, test=2)
+    from straightness_inputs import frames_folder
+
+    videos = tmp_path / "clips"
+    frames_folder(videos / "a", 5, 0)
+    frames_folder(videos / "b", 5, 1)
+    out = tmp_path / "cmp"
+    run_cli("compare", "--encoders", str(run), "random:tiny", "--out", str(out), "--videos", str(videos),
+            "--frames", "5", "--data", str(clevr), "--stride", "1", "--gap", "2", "--images", str(images),
+            "--samples", "2", "--threads", "1")
+    doc = (out / "report.html").read_text()
+    for name in ("crobo@0", "random-tiny", "pixels", "Perceptual straightness", "What is where", "Reconstructions"):
+        assert name in doc
+    assert "no decoder" in doc  # random:tiny has none
+    images_in = re.findall(r'src="data:image/png;base64,([^"]+)"', doc)
+    assert len(images_in) >= 6 and all(base64.b64decode(i)[:8] == b"\x89PNG\r\n\x1a\n" for i in images_in)
+    assert "src=\"http" not in doc and "<script" not in doc  # nothing to fetch
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["straightness"]) == {"crobo@0", "random-tiny", "pixels"}
+    again = run_cli("compare", "--encoders", "random:tiny", "--out", str(out), "--analyses", "recon", "--images",
+                    str(images), check=False)
+    assert again.returncode == 1 and "--force" in again.stderr
+
+
+def test_analyses_are_checked():
+    assert parse_analyses("probe, recon") == ["probe", "recon"]
+    with pytest.raises(CroboError, match="valid: straightness, probe, recon"):
+        parse_analyses("straightness,pca")
