@@ -42,7 +42,7 @@ class Ridge:
         Y = np.asarray(Y, np.float64)
         self.mu, self.sd = X.mean(0), X.std(0) + 1e-8
         Xs = (X - self.mu) / self.sd
-        D, K = X.shape[1], Y.shape[1]
+        D, K = X.shape[1], Y.shape[1]  # noqa: N806
         self.W, self.b = np.zeros((D, K)), np.zeros(K)
         groups = {None: list(range(K))} if mask is None else {}
         if mask is not None:
@@ -54,8 +54,9 @@ class Ridge:
             if len(Xr) == 0:
                 continue
             xm, ym = Xr.mean(0), Yr.mean(0)  # centre on the rows this group is fitted on
-            Xc = Xr - xm
-            self.W[:, cols] = np.linalg.solve(Xc.T @ Xc + self.alpha * np.eye(D), Xc.T @ (Yr - ym))
+            # W = (Xc^T Xc + a I)^-1 Xc^T Yc = V diag(s / (s^2 + a)) U^T Yc, cheap for n << D too
+            U, sv, Vt = np.linalg.svd(Xr - xm, full_matrices=False)
+            self.W[:, cols] = Vt.T @ ((sv / (sv**2 + self.alpha))[:, None] * (U.T @ (Yr - ym)))
             self.b[cols] = ym - xm @ self.W[:, cols]
         return self
 
