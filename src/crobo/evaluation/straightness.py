@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -270,7 +271,19 @@ def add_encoder_args(parser: argparse.ArgumentParser) -> None:
 def load_encoders(specs: list[str], device: str, threads: int) -> list[FrozenEncoder]:
     if threads:
         torch.set_num_threads(threads)
-    return [load_encoder(spec, device=device) for spec in specs]
+    encoders = [load_encoder(spec, device=device) for spec in specs]
+    for enc in encoders:  # which keys were used, so a wrong file is noticed before the numbers
+        info = enc.load_info
+        ignored = info.get("ignored") or []
+        cfg = info.get("config") or {}
+        if not cfg:
+            print(f"encoder {enc.name} ({info.get('spec')}): random init, seed {info.get('seed')}", file=sys.stderr)
+            continue
+        print(f"encoder {enc.name} ({info.get('spec')}): {info.get('used')} tensors as a {cfg['size']} "
+              f"ViT/{cfg['patch_size']} ({cfg['pos_embed']} positions, {cfg['num_registers']} registers, layer scale "
+              f"{cfg['layer_scale']}); ignored {len(ignored)}"
+              + (f" ({', '.join(ignored[:4])}{' ...' if len(ignored) > 4 else ''})" if ignored else ""), file=sys.stderr)
+    return encoders
 
 
 def main(argv: list[str]) -> int:
