@@ -9,7 +9,7 @@ Measured in one run, on the same encoder and frames:
   crop 224 and the pixel-curvature baseline in a loader thread, the encoder in the main thread);
 - serial: the same steps one after another in one thread (what the loader thread saves);
 - loader alone: decode + transform + pixel curvature without the encoder (the overlap's ceiling).
-The bare rate is measured before and after the pipelines and averaged (the machine is shared).
+The measurements are interleaved over rounds and medians reported (the machine is shared).
 The aim is pipeline >= 80% of bare.
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from crobo.encoders import load_encoder
-from crobo.evaluation.clips import Clip, iter_chunks
+from crobo.evaluation.clips import Clip, iter_chunks, read_frames
 from crobo.evaluation.straightness import RunningCurvature, embed_clips
 
 
@@ -33,8 +33,9 @@ def real_clip() -> Clip:
     return Clip(path.name, path)
 
 
-def bare_rate(enc, frames: int, batch: int) -> float:
-    x = enc.preprocess(np.random.default_rng(0).integers(0, 256, (batch, 144, 176, 3), dtype=np.uint8))
+def bare_rate(enc, clip: Clip, frames: int, batch: int) -> float:
+    """The ViT alone on one preprocessed batch of the clip's frames, repeated `frames` / `batch` times."""
+    x = enc.preprocess(np.stack(list(read_frames(clip, batch))))  # (B, 3, 224, 224)
     with torch.inference_mode():
         enc.vit(x)  # warm-up
         start, done = time.perf_counter(), 0
@@ -70,24 +71,29 @@ def main() -> None:
     parser.add_argument("--size", default="small", help="ViT size (small = ViT-S/16)")
     parser.add_argument("--frames", type=int, default=200, help="frames of the clip per measurement")
     parser.add_argument("--batch", type=int, default=25)
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the three measurements")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     enc = load_encoder(f"random:{args.size}")
     clip = real_clip()
-    bare1 = bare_rate(enc, args.frames, args.batch)
-    traj = embed_clips([enc], [clip], args.frames, 0, args.batch, progress=False)
-    pipe = traj.frames / traj.seconds
-    serial = serial_rate(enc, clip, args.frames, args.batch)
     loader = loader_rate(enc, clip, args.frames, args.batch)
-    bare2 = bare_rate(enc, args.frames, args.batch)
-    bare = (bare1 + bare2) / 2
+    rows = []  # rounds interleave the measurements, so load changes on a shared machine hit all alike
+    for _ in range(args.rounds):
+        bare = bare_rate(enc, clip, args.frames, args.batch)
+        traj = embed_clips([enc], [clip], args.frames, 0, args.batch, progress=False)
+        pipe = traj.frames / traj.seconds
+        serial = serial_rate(enc, clip, args.frames, args.batch)
+        rows.append((bare, pipe, serial))
+    b, p, s = (float(np.median(c)) for c in zip(*rows))
+    ratio = float(np.median([r[1] / r[0] for r in rows]))
+    ratio_serial = float(np.median([r[2] / r[0] for r in rows]))
     print(f"ViT-{args.size[0].upper()}/16 at 224 px, batch {args.batch}, {args.frames} frames of {clip.name} "
-          f"(176x144), torch threads {torch.get_num_threads()}")
-    print(f"bare forward     {bare:7.1f} frames/s  (before {bare1:.1f}, after {bare2:.1f})")
-    print(f"pipeline         {pipe:7.1f} frames/s  = {pipe / bare:.0%} of bare  (decode + transform in a thread)")
-    print(f"serial           {serial:7.1f} frames/s  = {serial / bare:.0%} of bare  (one thread, for reference)")
+          f"(176x144), torch threads {torch.get_num_threads()}, {args.rounds} interleaved rounds (medians)")
+    print(f"bare forward     {b:7.1f} frames/s  rounds: {', '.join(f'{r[0]:.1f}' for r in rows)}")
+    print(f"pipeline         {p:7.1f} frames/s  = {ratio:.0%} of bare  (decode + transform in a thread)")
+    print(f"serial           {s:7.1f} frames/s  = {ratio_serial:.0%} of bare  (one thread, for reference)")
     print(f"loader alone     {loader:7.1f} frames/s  (decode + resize/crop + pixel curvature, no encoder)")
 
 

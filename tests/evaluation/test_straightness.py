@@ -87,3 +87,16 @@ def test_cli_on_frame_folders_and_a_real_video(tmp_path):
     assert len([k for k in res["figures"] if k.startswith("pca/")]) == 2
     again = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(a), "--out", str(out), check=False)
     assert again.returncode == 1 and "--force" in again.stderr
+
+
+def test_broken_videos_are_skipped_with_a_reason_and_loader_errors_reach_the_caller(tmp_path):
+    good = frames_folder(tmp_path / "clips" / "good", 4, 0)
+    (tmp_path / "clips" / "broken.mp4").write_bytes(b"not a video at all")
+    clips = find_clips([tmp_path / "clips"])
+    skipped = []
+    chunks = list(prefetch(iter_chunks(clips, frames=4, batch=8, skipped=skipped)))
+    assert [n for n, _ in skipped] == ["broken.mp4"] and "not a readable video" in skipped[0][1]
+    assert [len(c.frames) for c in chunks if not c.extra.get("broken")] == [4]
+    with pytest.raises(Exception, match="not a readable video"):
+        list(prefetch(iter_chunks(clips, frames=4, batch=8)))  # without a skip list the error propagates
+    assert good.is_dir()
