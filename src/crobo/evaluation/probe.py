@@ -27,7 +27,7 @@ from crobo.errors import CroboError
 from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets, load_clevr_set
 from crobo.evaluation.straightness import _save, add_encoder_args, embed_clips, labels_for, load_encoders, prepare_out
 
-ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4)
+ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6)
 
 
 class Ridge:
