@@ -13,7 +13,8 @@ COLORS = {"gray": (87, 87, 87), "red": (173, 35, 35), "blue": (42, 75, 215), "gr
 SHAPES = ("sphere", "cube", "cylinder")
 
 
-def write_clevr_set(root: Path, videos: int = 8, frames: int = 12, size: int = 64, test: int = 2, seed: int = 0) -> Path:
+def write_clevr_set(root: Path, videos: int = 8, frames: int = 12, size: int = 64, test: int = 2, seed: int = 0,
+                    palette: int = 8) -> Path:
     import av
 
     root = Path(root)
@@ -25,7 +26,7 @@ def write_clevr_set(root: Path, videos: int = 8, frames: int = 12, size: int = 6
         n = int(rng.integers(2, 4))
         pos = rng.uniform(10, size - 10, (n, 2))
         vel = rng.uniform(-2.5, 2.5, (n, 2))
-        colors = rng.choice(list(COLORS), n, replace=False)
+        colors = rng.choice(list(COLORS)[:palette], n, replace=False)
         shapes = rng.choice(SHAPES[:2], n)
         name = f"clevr_{i:05d}"
         label_frames = []

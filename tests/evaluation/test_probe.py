@@ -36,19 +36,19 @@ def test_ridge_ignores_missing_targets():
 
 
 def test_targets_follow_the_documented_layout(tmp_path):
-    root = write_clevr_set(tmp_path / "clevr", videos=3, frames=4, test=1)
+    root = write_clevr_set(tmp_path / "clevr", videos=6, frames=4, test=1, palette=3)
     data = load_clevr_set(root, grid=2)
-    assert len(data.split("train")) == 2 and len(data.split("test")) == 1
+    assert len(data.split("train")) == 5 and len(data.split("test")) == 1
     v = data.videos[0]
-    assert v.pixels.shape == (4, data.slots, 2) and v.valid[:, : v.count[0]].all()
+    assert data.slots == len(data.colors) and v.pixels.shape == (4, data.slots, 2)
     objects = json.loads((root / "labels" / f"{v.name}.json").read_text())["frames"][0]["objects"]
     by_pixel = {tuple(o["pixel"]): o["color"] for o in objects}
-    slot_colors = [data.colors.index(by_pixel[tuple(v.pixels[0, k])]) for k in range(v.count[0])]
-    assert slot_colors == sorted(slot_colors)  # slots in colour (vocabulary) order
+    assert v.valid[0].sum() == len({o["color"] for o in objects})
+    for k in np.flatnonzero(v.valid[0]):  # slot k holds the object of colour k
+        assert by_pixel[tuple(v.pixels[0, k])] == data.colors[k]
     assert v.cell_color.max() <= len(data.colors) and (v.cell_color > 0).sum(1).max() <= v.count.max()
     # the probe on features that are a linear map of the true positions is near perfect
-    feats = {w.name: np.concatenate([np.nan_to_num(w.pixels).reshape(4, -1), w.valid], 1) @ np.eye(data.slots * 3, 16)
-             for w in data.videos}
+    feats = {w.name: np.concatenate([np.nan_to_num(w.pixels).reshape(4, -1), w.valid], 1) for w in data.videos}
     m = probe_features(data, feats, stride=1, gap=1)["metrics"]
     assert m["positions"]["error_px"] < m["positions"]["baseline_error_px"]
     (root / "meta.json").write_text(json.dumps({"format": "other"}))

@@ -4,10 +4,12 @@ Reads the set's documented files directly (DIR/meta.json with `videos`, `vocabul
 `height`; DIR/labels/<name>.json with per-frame objects carrying `id`, `shape`, `color`,
 `material`, `size`, `pixel` (x right, y down, pixels), `in_frame`, `visible`, `visible_pixels`).
 
-Objects fill fixed slots in a canonical order that the image determines: by colour, then shape,
-size and material (vocabulary order), then label id; so slot k means the same kind of object in
-every frame of a video and the probe need not guess an arbitrary id. A slot is valid in a frame
-when its object is in the frame and visible.
+One slot per colour of the vocabulary: slot c holds "the <colour c> object", a question the image
+answers and a linear probe can learn (a label id alone is arbitrary: no probe could know which
+object is "id 0"). Where a video has several objects of one colour, the slot follows the one most
+visible in its first frame (fixed for the whole video, so displacements follow one object); the
+others still count for the grid and the count. A slot is valid in a frame when its object is in
+the frame and visible.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ class VideoTargets:
     name: str
     split: str
     clip: Clip
-    pixels: np.ndarray  # (T, S, 2) float, x and y of each slot's object (nan where no object)
+    pixels: np.ndarray  # (T, S, 2) float, x and y of each colour slot's object (nan where none)
     valid: np.ndarray  # (T, S) bool, in frame and visible
     count: np.ndarray  # (T,) int, visible objects
     cell_color: np.ndarray  # (T, G*G) int, 0 = empty, 1 + colour index of the object in the cell
@@ -46,7 +48,8 @@ class ClevrSet:
     height: int
     colors: tuple[str, ...]
     shapes: tuple[str, ...]
-    slots: int
+    slots: int  # one per colour
+    max_objects: int
     grid: int
     videos: tuple[VideoTargets, ...]
 
@@ -66,12 +69,15 @@ def _json(path: Path, what: str) -> dict:
     return data
 
 
-def _order_key(obj: dict, vocab: dict[str, list[str]]) -> tuple:
-    def rank(field: str) -> int:
-        values = vocab.get(field, [])
-        return values.index(obj[field]) if obj[field] in values else len(values)
-
-    return (rank("color"), rank("shape"), rank("size"), rank("material"), int(obj["id"]))
+def colour_slots(objects: list[dict], colors: list[str]) -> dict[int, int]:
+    """{object id: slot} with slot = colour index, the most visible object of each colour (then lowest id)."""
+    best: dict[int, tuple[int, int]] = {}
+    for obj in objects:
+        c = colors.index(obj["color"])
+        key = (int(obj["visible_pixels"]), -int(obj["id"]))
+        if c not in best or key > best[c]:
+            best[c] = key
+    return {-key[1]: c for c, key in best.items()}
 
 
 def video_targets(entry: dict, root: Path, vocab: dict[str, list[str]], slots: int, grid: int,
@@ -83,8 +89,7 @@ def video_targets(entry: dict, root: Path, vocab: dict[str, list[str]], slots: i
         raise DataError(f"{path}: not a `crobo data clevr` labels file (format {labels.get('format')!r})")
     try:
         frames = labels["frames"]
-        first = sorted(frames[0]["objects"], key=lambda o: _order_key(o, vocab))
-        slot_of = {int(o["id"]): k for k, o in enumerate(first)}
+        slot_of = colour_slots(frames[0]["objects"], vocab["color"])
         T = len(frames)
         pixels = np.full((T, slots, 2), np.nan)
         valid = np.zeros((T, slots), bool)
@@ -94,11 +99,12 @@ def video_targets(entry: dict, root: Path, vocab: dict[str, list[str]], slots: i
         for t, frame in enumerate(frames):
             best = np.full(grid * grid, -1)
             for obj in frame["objects"]:
-                k = slot_of[int(obj["id"])]
                 x, y = map(float, obj["pixel"])
-                pixels[t, k] = (x, y)
                 seen = bool(obj["in_frame"]) and bool(obj["visible"]) and 0 <= x < width and 0 <= y < height
-                valid[t, k] = seen
+                k = slot_of.get(int(obj["id"]))
+                if k is not None:
+                    pixels[t, k] = (x, y)
+                    valid[t, k] = seen
                 if not seen:
                     continue
                 count[t] += 1
@@ -125,7 +131,8 @@ def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> Clev
         vocab = {k: list(v) for k, v in meta["vocabulary"].items()}
         entries = list(meta["videos"])
         width, height = int(meta["width"]), int(meta["height"])
-        slots = max(int(e["num_objects"]) for e in entries)
+        slots = len(vocab["color"])
+        max_objects = max(int(e["num_objects"]) for e in entries)
     except (KeyError, TypeError, ValueError) as err:
         raise DataError(f"{root}/meta.json lacks {err}; regenerate the set with `crobo data clevr`") from None
     if max_videos:
@@ -134,4 +141,4 @@ def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> Clev
     for split in ("train", "test"):
         if not any(v.split == split for v in videos):
             raise DataError(f"{root}: no {split} videos; the probe needs both splits (see meta.json 'split')")
-    return ClevrSet(root, width, height, tuple(vocab["color"]), tuple(vocab["shape"]), slots, grid, videos)
+    return ClevrSet(root, width, height, tuple(vocab["color"]), tuple(vocab["shape"]), slots, max_objects, grid, videos)

@@ -6,12 +6,12 @@
 Ridge probes (closed form, features standardised, the penalty picked on the last 20% of the
 training videos, then refit on all of them) are fitted on the set's training videos and scored on
 its test videos (the split in meta.json):
-- positions: each object's pixel centre (slots in a fixed order, see clevr_targets): R^2 and mean
-  error in pixels;
+- positions: the pixel centre of the object of each colour (see clevr_targets): R^2 (against the
+  training mean, so > 0 means better than guessing it) and mean error in pixels;
 - grid: which colour and which shape sits in each cell of a G x G grid (or none): accuracy;
 - count: how many objects are visible: accuracy;
-- motion: each object's displacement between frames t and t+gap from both frames' [CLS]: R^2 and
-  mean error in pixels.
+- motion: each colour's object's displacement between frames t and t+gap from both frames' [CLS]:
+  R^2 and mean error in pixels.
 Each metric has a baseline that ignores the image (training mean, majority class, no motion).
 """
 
@@ -64,13 +64,22 @@ class Ridge:
         return ((np.asarray(X, np.float64) - self.mu) / self.sd) @ self.W + self.b
 
 
-def r2(y: np.ndarray, pred: np.ndarray, mask: np.ndarray) -> float:
-    """Pooled R^2 over the present entries (each column centred on its own test mean)."""
-    yy = np.where(mask, y, np.nan)
-    mean = np.nanmean(yy, axis=0, keepdims=True)
-    sse = np.nansum(np.where(mask, (y - pred) ** 2, np.nan))
-    sst = np.nansum(np.where(mask, (y - mean) ** 2, np.nan))
+def r2(y: np.ndarray, pred: np.ndarray, mask: np.ndarray, reference: np.ndarray | None = None) -> float:
+    """Pooled R^2 over the present entries: 1 - SSE / SS about `reference` per column (the training
+    mean: out-of-sample R^2, > 0 exactly when the probe beats guessing the training mean; default:
+    the test mean, the textbook R^2)."""
+    if reference is None:
+        reference = np.nanmean(np.where(mask, y, np.nan), axis=0)
+    ref = np.nan_to_num(np.asarray(reference, np.float64))[None]
+    sse = np.sum(np.where(mask, (y - pred) ** 2, 0.0))
+    sst = np.sum(np.where(mask, (y - ref) ** 2, 0.0))
     return float(1 - sse / sst) if sst > 0 else float("nan")
+
+
+def column_mean(y: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per-column mean over present entries (nan where a column has none)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(mask, y, 0.0).sum(0) / mask.sum(0)
 
 
 def pixel_error(y: np.ndarray, pred: np.ndarray, valid: np.ndarray) -> float:
@@ -150,8 +159,10 @@ def probe_features(data: ClevrSet, feats: dict[str, np.ndarray], stride: int, ga
     res: dict = {}
     m = fit_regression(f["X"], f["pix"], rep(f["valid"]), va["X"], va["pix"], rep(va["valid"]))
     pred = m.predict(te["X"])
-    base = np.nanmean(np.where(rep(f["valid"]), f["pix"], np.nan), axis=0, keepdims=True).repeat(len(te["X"]), 0)
-    res["positions"] = {"r2": r2(te["pix"], pred, rep(te["valid"])), "error_px": pixel_error(te["pix"], pred, te["valid"]),
+    train_mean = column_mean(np.concatenate([f["pix"], va["pix"]]), rep(np.concatenate([f["valid"], va["valid"]])))
+    base = np.nan_to_num(train_mean)[None].repeat(len(te["X"]), 0)
+    res["positions"] = {"r2": r2(te["pix"], pred, rep(te["valid"]), train_mean),
+                        "error_px": pixel_error(te["pix"], pred, te["valid"]),
                         "baseline_error_px": pixel_error(te["pix"], np.nan_to_num(base), te["valid"]), "alpha": m.alpha}
     preds = {"positions": (te["pix"], pred, te["valid"])}
     C = len(data.colors) + 1
@@ -159,7 +170,7 @@ def probe_features(data: ClevrSet, feats: dict[str, np.ndarray], stride: int, ga
         c = fit_classifier(f["X"], f[key], va["X"], va[key], classes)
         res[f"grid_{key}"] = {"accuracy": float((predict_classes(c, te["X"], classes) == te[key]).mean()),
                               "baseline": majority(np.concatenate([f[key], va[key]]), te[key]), "alpha": c.alpha}
-    K = data.slots + 1
+    K = data.max_objects + 1
     c = fit_classifier(f["X"], f["count"][:, None], va["X"], va["count"][:, None], K)
     res["count"] = {"accuracy": float((predict_classes(c, te["X"], K)[:, 0] == te["count"]).mean()),
                     "baseline": majority(np.concatenate([f["count"], va["count"]])[:, None], te["count"][:, None]),
@@ -167,7 +178,8 @@ def probe_features(data: ClevrSet, feats: dict[str, np.ndarray], stride: int, ga
     if "Xpair" in f and "Xpair" in va and "Xpair" in te:
         m = fit_regression(f["Xpair"], f["disp"], rep(f["dvalid"]), va["Xpair"], va["disp"], rep(va["dvalid"]))
         pred = m.predict(te["Xpair"])
-        res["motion"] = {"r2": r2(te["disp"], pred, rep(te["dvalid"])),
+        disp_mean = column_mean(np.concatenate([f["disp"], va["disp"]]), rep(np.concatenate([f["dvalid"], va["dvalid"]])))
+        res["motion"] = {"r2": r2(te["disp"], pred, rep(te["dvalid"]), disp_mean),
                          "error_px": pixel_error(te["disp"], pred, te["dvalid"]),
                          "baseline_error_px": pixel_error(te["disp"], np.zeros_like(pred), te["dvalid"]),
                          "gap_frames": gap, "alpha": m.alpha}
@@ -223,9 +235,9 @@ def run(encoders, data_dir: str | Path, out: Path, grid: int = 3, stride: int = 
     if all("motion" in p for p in preds.values()):
         figures["motion"] = str(plot_predictions(preds, "motion", f"displacement over {gap} frames (test videos)",
                                                  out / "probe_motion.png").relative_to(out))
-    res = {"analysis": "probe", "data": str(data_dir), "grid": grid, "stride": stride, "slots": data.slots,
+    res = {"analysis": "probe", "data": str(data_dir), "grid": grid, "stride": stride,
            "videos": {s: [v.name for v in data.split(s)] for s in ("train", "test")},
-           "slot_order": "colour, shape, size, material (vocabulary order), then label id",
+           "slots": "one per colour (the most visible object of that colour in a video's first frame)",
            "encoders": {lb: {"name": e.name, "spec": e.load_info.get("spec", e.name)} for lb, e in zip(labels, encoders)},
            "results": results, "figures": figures}
     (out / "results.json").write_text(json.dumps(res, indent=1))

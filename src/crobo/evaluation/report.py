@@ -89,7 +89,7 @@ def section_probe(res: dict, out: Path) -> str:
     parts = ["<h2>What is where (linear probes on CLEVR-style videos)</h2>",
              f'<p class="note">Ridge probes on frozen [CLS] features; fitted on {len(res["videos"]["train"])} training '
              f'videos, scored on {len(res["videos"]["test"])} held-out videos. Grid: {g}x{g} cells, each "none" or the '
-             f'colour / shape of its most visible object. Object slots ordered by {html.escape(res["slot_order"])}. '
+             f'colour / shape of its most visible object. Position and motion targets: {html.escape(res["slots"])}. '
              "Bracketed columns: baselines that ignore the image.</p>", _table(head, rows)]
     parts += [_img(out / f, f"probe predictions: {k}") for k, f in res["figures"].items()]
     return "\n".join(parts)
