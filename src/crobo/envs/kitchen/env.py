@@ -1,0 +1,200 @@
+"""A single-task Franka Kitchen environment on MuJoCo directly (R3M protocol).
+
+    env = make("micro_open", seed=0, camera="left_cap2")
+    proprio = env.reset(seed=3)              # (9,) robot joint positions
+    frame = env.render()                     # (256, 256, 3) uint8
+    result = env.step(np.zeros(9))           # StepResult(proprio, solved, done)
+    env.success                              # solved on more than 5 of the 50 steps
+
+Actions are the 9 robot joint velocities (7 arm joints, 2 fingers) normalised to [-1, 1],
+interpreted as D4RL's / RoboHive's kitchen does (`act_mode="vel"`, `act_amp=2`): the action
+is clipped to [-1, 1], scaled by 2 to rad/s (m/s for the fingers), integrated over one
+control step (frame_skip 40 x 2 ms = 0.08 s) from the current joint positions, clipped to
+the actuator limits, and handed to the model's position servos as their target. So an action
+of 1 asks a joint to move 0.16 rad in the step. Unlike D4RL we integrate from the true joint
+positions, not from noise-corrupted observations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from crobo.envs.kitchen.model import build_model, check_camera, joint_ranges
+from crobo.envs.kitchen.tasks import OBJECT_JOINTS, KitchenTask, get_task
+from crobo.errors import CroboError
+
+HORIZON = 50
+FRAME_SKIP = 40
+ACTION_SCALE = 2.0             # normalised action -> joint velocity (rad/s), D4RL's act_amp
+SOLVED_FRACTION = 0.15         # solved: every object joint within 0.15 x its range of its goal
+SUCCESS_MIN_SOLVED_STEPS = 5   # success: solved on more than this many steps of an episode
+ROBOT_NOISE = 0.05             # reset noise: 0.05 * (U[0,1) - 0.5) * joint range
+DESK_POS = np.array([-0.1, 0.75, 0.0])
+DESK_SHIFT = 0.1               # desk moved by U(-0.1, 0.1) per axis
+MAX_RESET_DRAWS = 100
+N_ROBOT = 9
+
+
+@dataclass
+class StepResult:
+    """What one control step returns."""
+
+    proprio: np.ndarray  # (9,) joint positions after the step
+    solved: bool         # the task's solved test on this step
+    done: bool           # the 50-step horizon is reached
+
+
+class KitchenEnv:
+    """One Franka Kitchen task with R3M's reset randomisation, success rule and cameras.
+
+    Args:
+        task: a task name (see `crobo.envs.kitchen.TASKS`).
+        seed: seeds the episodes that `reset()` draws when it is given no seed.
+        camera: the default camera of `render()` (`left_cap2` or `right_cap2`).
+        size: rendered image side in pixels.
+    """
+
+    horizon = HORIZON
+    action_dim = N_ROBOT
+
+    def __init__(self, task: str | KitchenTask, seed: int | None = None,
+                 camera: str = "left_cap2", size: int = 256) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.task = task if isinstance(task, KitchenTask) else get_task(task)
+        self.camera = check_camera(camera)
+        self.size = int(size)
+        self.model = build_model()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._desk = m.body("desk").id
+        kettle = m.joint("kettle")
+        self._kettle_pos = slice(kettle.qposadr[0], kettle.qposadr[0] + 3)
+        self._init_qpos = m.key_qpos[0].copy()
+        self._robot_range = joint_ranges(m, tuple(m.joint(i).name for i in range(N_ROBOT)))
+        self._ctrl_range = m.actuator_ctrlrange[:N_ROBOT].copy()
+        self._obj_adr = np.array([m.joint(n).qposadr[0] for n in OBJECT_JOINTS])
+        obj_range = joint_ranges(m, OBJECT_JOINTS)
+        self._obj_tol = SOLVED_FRACTION * (obj_range[:, 1] - obj_range[:, 0])
+        self._task_index = OBJECT_JOINTS.index(self.task.joint)
+        self.dt = FRAME_SKIP * m.opt.timestep
+        self._rng = np.random.default_rng(seed)
+        self._renderer = None
+        self._nominal_contacts = self._place(np.zeros(3), np.zeros(N_ROBOT))
+        self.goal = np.zeros(len(OBJECT_JOINTS))
+        self.t = 0
+        self.solved_steps = 0
+        self.episode_seed: int | None = None
+        self.reset()
+
+    # ---- episode -------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Start an episode (seeded if `seed` is given) and return the (9,) joint positions.
+
+        Robot joints get 0.05 * (U[0,1) - 0.5) * range noise; the desk (the whole kitchen)
+        moves by U(-0.1, 0.1)^3, the kettle with it, redrawn while the scene has more contacts
+        than the unperturbed scene (the robot would start inside the furniture).
+        """
+        if seed is None:
+            seed = int(self._rng.integers(2**31 - 1))
+        self.episode_seed = int(seed)
+        rng = np.random.default_rng(self.episode_seed)
+        span = self._robot_range[:, 1] - self._robot_range[:, 0]
+        for _ in range(MAX_RESET_DRAWS):
+            noise = ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * span
+            shift = rng.uniform(-DESK_SHIFT, DESK_SHIFT, size=3)
+            if self._place(shift, noise) <= self._nominal_contacts:
+                break
+        else:
+            raise CroboError(f"kitchen reset: no contact-free start in {MAX_RESET_DRAWS} draws "
+                             f"(seed {seed}); the model file may have changed")
+        self.goal = self.data.qpos[self._obj_adr].copy()
+        self.goal[self._task_index] = self.task.goal
+        self.t = 0
+        self.solved_steps = 0
+        return self.proprio
+
+    def _place(self, shift: np.ndarray, noise: np.ndarray) -> int:
+        """Set the start state for a desk shift and robot noise; return the contact count."""
+        m, d = self.model, self.data
+        self._mj.mj_resetData(m, d)
+        m.body_pos[self._desk] = DESK_POS + shift
+        qpos = self._init_qpos.copy()
+        qpos[:N_ROBOT] += noise
+        qpos[self._kettle_pos] += shift
+        d.qpos[:] = qpos
+        d.ctrl[:] = np.clip(qpos[:N_ROBOT], self._ctrl_range[:, 0], self._ctrl_range[:, 1])
+        self._mj.mj_forward(m, d)
+        return int(d.ncon)
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Apply a 9-d normalised joint-velocity action for one control step (40 physics steps)."""
+        if self.t >= self.horizon:
+            raise CroboError(f"kitchen episode is over ({self.horizon} steps); call reset()")
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (N_ROBOT,):
+            raise CroboError(f"kitchen action must have {N_ROBOT} values, got shape {action.shape}")
+        velocity = ACTION_SCALE * np.clip(action, -1.0, 1.0)
+        target = self.data.qpos[:N_ROBOT] + velocity * self.dt
+        self.data.ctrl[:] = np.clip(target, self._ctrl_range[:, 0], self._ctrl_range[:, 1])
+        self._mj.mj_step(self.model, self.data, nstep=FRAME_SKIP)
+        self.t += 1
+        solved = self.is_solved()
+        self.solved_steps += int(solved)
+        return StepResult(self.proprio, solved, self.t >= self.horizon)
+
+    # ---- state ---------------------------------------------------------------------------
+    @property
+    def proprio(self) -> np.ndarray:
+        """(9,) robot joint positions (7 arm joints, 2 fingers)."""
+        return self.data.qpos[:N_ROBOT].copy()
+
+    def object_qpos(self) -> np.ndarray:
+        """(9,) object joint positions, in `OBJECT_JOINTS` order."""
+        return self.data.qpos[self._obj_adr].copy()
+
+    def set_object_qpos(self, values: np.ndarray) -> None:
+        """Put the object joints at `values` (for tests and demonstrations of the rule)."""
+        self.data.qpos[self._obj_adr] = values
+        self._mj.mj_forward(self.model, self.data)
+
+    def is_solved(self) -> bool:
+        """Every object joint within 0.15 x its range of its goal (others: their start value)."""
+        return bool(np.all(np.abs(self.object_qpos() - self.goal) < self._obj_tol))
+
+    def task_progress(self) -> float:
+        """The task joint's value now (for experts and logs)."""
+        return float(self.data.qpos[self._obj_adr[self._task_index]])
+
+    @property
+    def success(self) -> bool:
+        """The episode counts as a success: solved on more than 5 of its steps."""
+        return self.solved_steps > SUCCESS_MIN_SOLVED_STEPS
+
+    # ---- images --------------------------------------------------------------------------
+    def render(self, camera: str | None = None) -> np.ndarray:
+        """(size, size, 3) uint8 RGB from `camera` (default: the env's camera); no shadows,
+        reflections or multisampling."""
+        cam = check_camera(camera) if camera is not None else self.camera
+        if self._renderer is None:
+            self._renderer = self._mj.Renderer(self.model, self.size, self.size)
+            flags = self._renderer.scene.flags
+            flags[self._mj.mjtRndFlag.mjRND_SHADOW] = 0
+            flags[self._mj.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._renderer.update_scene(self.data, camera=cam)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        """Free the renderer's GL context."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> "KitchenEnv":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

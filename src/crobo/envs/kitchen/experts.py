@@ -1,0 +1,174 @@
+"""Scripted experts for the five kitchen tasks: reach the handle, then move it with the object.
+
+Each task is a `Plan` (data, no per-task code): a gripper orientation, where the fingertips
+go relative to the object's interaction site, from which side they come in, whether the
+fingers close on a handle, and how far ahead of the object's joint to lead. The expert then
+runs the same phases for every task:
+
+1. approach: fingertips to a point in front of the contact point;
+2. insert: fingertips to the contact point (straddling the knob bar, beside the switch or
+   the sliding door's handle, around a door handle);
+3. grip: close the fingers (door handles only);
+4. follow: command the pose the contact point would have if the object joint were `lead`
+   further toward its goal (rotated about the joint's axis through its anchor for hinges,
+   shifted along the axis for slides), so the hand drags or pushes the object along its own
+   path; this also holds the object at its goal for the rest of the episode.
+
+Poses become actions through `control.pose_action` (damped least squares on `mj_jacSite`).
+
+Success under the reset randomisation (robot joint noise + desk shift), measured with
+`python benchmarks/kitchen_env.py --episodes 50` (seeds 0-49): see docs/kitchen.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from crobo.envs.kitchen.control import N_ARM, pose_action, site_pose
+from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
+
+OPEN = 0.04    # finger opening (m each) with the fingers apart
+CLOSED = 0.0
+
+# Site frame columns (x, y, z): z is the approach direction, fingers open along y.
+FACING_WALL = np.array([[0.0, 1.0, 0.0],
+                        [0.0, 0.0, 1.0],
+                        [1.0, 0.0, 0.0]])  # z = +y (toward the kitchen), fingers along world x
+
+
+def _facing(yaw: float) -> np.ndarray:
+    """FACING_WALL turned by `yaw` about the vertical (for the microwave, turned 0.3 rad)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ FACING_WALL
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How the expert does one task.
+
+    Args:
+        rot: (3, 3) gripper orientation at contact, world frame.
+        contact: fingertip point relative to the interaction site (world frame, metres).
+        approach: pre-contact point relative to the contact point.
+        fingers_in: finger opening while approaching and inserting.
+        grasp: close the fingers on the handle before moving it.
+        lead: how far ahead of the object joint to command (rad or m, signed toward the goal).
+        stop: joint value the command never goes beyond.
+    """
+
+    rot: np.ndarray
+    contact: tuple[float, float, float]
+    approach: tuple[float, float, float]
+    fingers_in: float
+    grasp: bool
+    lead: float
+    stop: float
+
+
+PLANS: dict[str, Plan] = {
+    # Fingers open around the knob's vertical bar, then the wrist turns with the knob.
+    "knob1_on": Plan(FACING_WALL, (0.0, -0.005, 0.0), (0.0, -0.12, 0.0), OPEN, False, -0.4, -1.57),
+    # Closed fingers beside the switch lever, on the side it must swing away from.
+    "light_on": Plan(FACING_WALL, (0.05, 0.015, 0.0), (0.0, -0.1, 0.0), CLOSED, False, -0.3, -0.7),
+    # Closed fingers on the left of the sliding door's handle, pushing it right.
+    "sdoor_open": Plan(FACING_WALL, (-0.05, 0.0, 0.0), (0.0, -0.1, 0.0), CLOSED, False, 0.1, 0.44),
+    # Fingers close around the door handle, then the hand swings with the door.
+    "ldoor_open": Plan(FACING_WALL, (0.0, 0.0, 0.0), (0.0, -0.12, 0.0), OPEN, True, -0.3, -1.4),
+    "micro_open": Plan(_facing(0.3), (0.0, 0.0, 0.0), (-0.036, -0.115, 0.0), OPEN, True, -0.3, -1.3),
+}
+
+
+class ScriptedExpert:
+    """Closed-loop scripted controller for a `KitchenEnv`; call `reset()` after each env reset.
+
+    Args:
+        env: the environment (its task selects the plan).
+    """
+
+    def __init__(self, env: KitchenEnv) -> None:
+        self.env = env
+        self.plan = PLANS[env.task.name]
+        self.reset()
+
+    def reset(self) -> None:
+        """Read the start state: contact pose, its pose in the object body's frame, posture."""
+        env, plan = self.env, self.plan
+        m, d = env.model, env.data
+        self._joint = m.joint(env.task.joint)
+        self._body = self._joint.bodyid[0]
+        self._slide = int(self._joint.type[0]) == 2  # mjJNT_SLIDE
+        site_pos, _ = site_pose(m, d, env.task.site)
+        self._contact = site_pos + np.asarray(plan.contact)
+        self._pre = self._contact + np.asarray(plan.approach)
+        body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
+        self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
+        self._rel_rot = body_rot.T @ plan.rot
+        self._posture = d.qpos[:N_ARM].copy()
+        self.phase = "approach"
+        self._phase_steps = 0
+
+    def _follow_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Contact pose if the object joint were `lead` further on (capped at `stop`)."""
+        d, plan = self.env.data, self.plan
+        q = float(d.qpos[self._joint.qposadr[0]])
+        cmd = q + plan.lead
+        cmd = min(cmd, plan.stop) if plan.lead > 0 else max(cmd, plan.stop)
+        delta = cmd - q
+        axis, anchor = d.xaxis[self._joint.id], d.xanchor[self._joint.id]
+        body_pos, body_rot = d.xpos[self._body], d.xmat[self._body].reshape(3, 3)
+        if self._slide:
+            turn = np.eye(3)
+            body_pos = body_pos + axis * delta
+        else:
+            turn = _axis_rotation(axis, delta)
+            body_pos = anchor + turn @ (body_pos - anchor)
+        body_rot = turn @ body_rot
+        return body_pos + body_rot @ self._rel_pos, body_rot @ self._rel_rot
+
+    def act(self) -> np.ndarray:
+        """(9,) action for the current state; advances the phase machine."""
+        env, plan = self.env, self.plan
+        m, d = env.model, env.data
+        pos, _ = site_pose(m, d)
+        self._phase_steps += 1
+        fingers = plan.fingers_in
+        if self.phase == "approach":
+            target, rot = self._pre, plan.rot
+            if np.linalg.norm(pos - target) < 0.03 or self._phase_steps > 14:
+                self._next("insert")
+        elif self.phase == "insert":
+            target, rot = self._contact, plan.rot
+            if np.linalg.norm(pos - target) < 0.012 or self._phase_steps > 8:
+                self._next("grip" if plan.grasp else "follow")
+        elif self.phase == "grip":
+            target, rot = self._contact, plan.rot
+            fingers = CLOSED
+            if self._phase_steps >= 3:
+                self._next("follow")
+        if self.phase == "follow":
+            target, rot = self._follow_pose()
+            fingers = CLOSED if plan.grasp else plan.fingers_in
+        return pose_action(m, d, target, rot, fingers, self._posture, env.dt, ACTION_SCALE)
+
+    def _next(self, phase: str) -> None:
+        self.phase = phase
+        self._phase_steps = 0
+
+
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by `angle` about unit `axis` (Rodrigues)."""
+    a = axis / np.linalg.norm(axis)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def run_episode(env: KitchenEnv, seed: int, expert: ScriptedExpert | None = None) -> bool:
+    """Reset `env` with `seed`, run the expert for the full horizon, return the success flag."""
+    env.reset(seed=seed)
+    expert = expert or ScriptedExpert(env)
+    expert.reset()
+    for _ in range(env.horizon):
+        env.step(expert.act())
+    return env.success
