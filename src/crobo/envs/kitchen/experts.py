@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crobo.envs.kitchen.control import N_ARM, pose_action, site_pose
+from crobo.envs.kitchen.control import N_ARM, joint_action, site_pose, solve_ik, solve_ik_restarts
 from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 
 OPEN = 0.04    # finger opening (m each) with the fingers apart
@@ -49,29 +49,35 @@ class Plan:
     """How the expert does one task.
 
     Args:
-        rot: (3, 3) gripper orientation at contact, world frame.
+        rot: (3, 3) gripper orientation at contact, world frame; None keeps the start
+            orientation (for pushes, where it does not matter and turning costs time).
         contact: fingertip point relative to the interaction site (world frame, metres).
         approach: pre-contact point relative to the contact point.
         fingers_in: finger opening while approaching and inserting.
         grasp: close the fingers on the handle before moving it.
         lead: how far ahead of the object joint to command (rad or m, signed toward the goal).
         stop: joint value the command never goes beyond.
+        turn_hand: while following a hinge, turn the hand with the object (a grasped
+            handle) or keep its orientation and only move the contact point along the arc
+            (a push; much faster than turning the wrist).
     """
 
-    rot: np.ndarray
+    rot: np.ndarray | None
     contact: tuple[float, float, float]
     approach: tuple[float, float, float]
     fingers_in: float
     grasp: bool
     lead: float
     stop: float
+    turn_hand: bool = True
 
 
 PLANS: dict[str, Plan] = {
-    # Fingers open around the knob's vertical bar, then the wrist turns with the knob.
-    "knob1_on": Plan(FACING_WALL, (0.0, -0.005, 0.0), (0.0, -0.12, 0.0), OPEN, False, -0.4, -1.57),
+    # Closed fingers push the upper half of the knob's vertical bar to the right, along its arc.
+    "knob1_on": Plan(FACING_WALL, (-0.035, 0.0, 0.03), (0.0, -0.08, 0.0), CLOSED, False, -0.6, -1.57,
+                     turn_hand=False),
     # Closed fingers beside the switch lever, on the side it must swing away from.
-    "light_on": Plan(FACING_WALL, (0.05, 0.015, 0.0), (0.0, -0.1, 0.0), CLOSED, False, -0.3, -0.7),
+    "light_on": Plan(FACING_WALL, (0.05, 0.015, 0.0), (0.0, -0.1, 0.0), CLOSED, False, -0.8, -0.7),
     # Closed fingers on the left of the sliding door's handle, pushing it right.
     "sdoor_open": Plan(FACING_WALL, (-0.05, 0.0, 0.0), (0.0, -0.1, 0.0), CLOSED, False, 0.1, 0.44),
     # Fingers close around the door handle, then the hand swings with the door.
@@ -104,8 +110,18 @@ class ScriptedExpert:
         self._pre = self._contact + np.asarray(plan.approach)
         body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
         self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
-        self._rel_rot = body_rot.T @ plan.rot
+        _, start_rot = site_pose(m, d)
+        self._rot = start_rot if plan.rot is None else plan.rot
+        self._rel_rot = body_rot.T @ self._rot
         self._posture = d.qpos[:N_ARM].copy()
+        self._scratch = env._mj.MjData(m)
+        self._scratch.qpos[:] = d.qpos
+        # The restarts are seeded by the episode, so an expert episode is a function of its seed.
+        rng = np.random.default_rng(env.episode_seed)
+        self._q_contact, self.reach_error = solve_ik_restarts(
+            m, self._scratch, self._posture, self._contact, self._rot, rng)
+        self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
+                                  iters=150, posture=self._q_contact)
         self.phase = "approach"
         self._phase_steps = 0
 
@@ -125,32 +141,36 @@ class ScriptedExpert:
             turn = _axis_rotation(axis, delta)
             body_pos = anchor + turn @ (body_pos - anchor)
         body_rot = turn @ body_rot
-        return body_pos + body_rot @ self._rel_pos, body_rot @ self._rel_rot
+        rot = body_rot @ self._rel_rot if plan.turn_hand else self._rot
+        return body_pos + body_rot @ self._rel_pos, rot
 
     def act(self) -> np.ndarray:
         """(9,) action for the current state; advances the phase machine."""
         env, plan = self.env, self.plan
         m, d = env.model, env.data
-        pos, _ = site_pose(m, d)
+        q = d.qpos[:N_ARM]
         self._phase_steps += 1
         fingers = plan.fingers_in
         if self.phase == "approach":
-            target, rot = self._pre, plan.rot
-            if np.linalg.norm(pos - target) < 0.03 or self._phase_steps > 14:
+            goal = self._q_pre
+            if np.max(np.abs(q - goal)) < 0.2 or self._phase_steps > 22:
                 self._next("insert")
         elif self.phase == "insert":
-            target, rot = self._contact, plan.rot
-            if np.linalg.norm(pos - target) < 0.012 or self._phase_steps > 8:
+            goal = self._q_contact
+            pos, _ = site_pose(m, d)
+            if np.linalg.norm(pos - self._contact) < 0.015 or self._phase_steps > 6:
                 self._next("grip" if plan.grasp else "follow")
         elif self.phase == "grip":
-            target, rot = self._contact, plan.rot
+            goal = self._q_contact
             fingers = CLOSED
             if self._phase_steps >= 3:
                 self._next("follow")
         if self.phase == "follow":
             target, rot = self._follow_pose()
+            self._scratch.qpos[:] = d.qpos
+            goal, _ = solve_ik(m, self._scratch, q, target, rot, iters=20, posture=self._q_contact)
             fingers = CLOSED if plan.grasp else plan.fingers_in
-        return pose_action(m, d, target, rot, fingers, self._posture, env.dt, ACTION_SCALE)
+        return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE)
 
     def _next(self, phase: str) -> None:
         self.phase = phase
