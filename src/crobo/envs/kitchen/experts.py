@@ -32,16 +32,27 @@ from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 OPEN = 0.04    # finger opening (m each) with the fingers apart
 CLOSED = 0.0
 
-# Site frame columns (x, y, z): z is the approach direction, fingers open along y.
+# Hand frame columns (x, y, z) of the end-effector site: z points out of the fingers, the
+# fingers open along y. FACING_WALL points the hand at the kitchen (+y), fingers along world x.
 FACING_WALL = np.array([[0.0, 1.0, 0.0],
                         [0.0, 0.0, 1.0],
-                        [1.0, 0.0, 0.0]])  # z = +y (toward the kitchen), fingers along world x
+                        [1.0, 0.0, 0.0]])
 
 
-def _facing(yaw: float) -> np.ndarray:
-    """FACING_WALL turned by `yaw` about the vertical (for the microwave, turned 0.3 rad)."""
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by `angle` about unit `axis` (Rodrigues)."""
+    a = axis / np.linalg.norm(axis)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+
+
+def hand(yaw: float = 0.0, pitch: float = 0.0) -> np.ndarray:
+    """(3, 3) hand orientation: FACING_WALL turned by `yaw` about the vertical, then tipped
+    about the finger axis by `pitch` (negative: pointing down). The Franka reaches the
+    kitchen's handles far more easily pointing down ~35 deg than level."""
     c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ FACING_WALL
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ FACING_WALL
+    return _axis_rotation(rot[:, 1], pitch) @ rot
 
 
 @dataclass(frozen=True)
@@ -51,8 +62,10 @@ class Plan:
     Args:
         rot: (3, 3) gripper orientation at contact, world frame; None keeps the start
             orientation (for pushes, where it does not matter and turning costs time).
+        align: match `rot` fully (None) or only this hand axis ('y': fingers across a
+            vertical handle, hand free to pitch; 'z': pointing direction only).
         contact: fingertip point relative to the interaction site (world frame, metres).
-        approach: pre-contact point relative to the contact point.
+        approach: the hand comes in along its pointing axis from this far back (m).
         fingers_in: finger opening while approaching and inserting.
         grasp: close the fingers on the handle before moving it.
         lead: how far ahead of the object joint to command (rad or m, signed toward the goal).
@@ -63,8 +76,9 @@ class Plan:
     """
 
     rot: np.ndarray | None
+    align: str | None
     contact: tuple[float, float, float]
-    approach: tuple[float, float, float]
+    approach: float
     fingers_in: float
     grasp: bool
     lead: float
@@ -74,15 +88,15 @@ class Plan:
 
 PLANS: dict[str, Plan] = {
     # Closed fingers push the upper half of the knob's vertical bar to the right, along its arc.
-    "knob1_on": Plan(FACING_WALL, (-0.035, 0.0, 0.03), (0.0, -0.08, 0.0), CLOSED, False, -0.6, -1.57,
+    "knob1_on": Plan(hand(pitch=-0.6), None, (-0.035, 0.0, 0.03), 0.08, CLOSED, False, -0.6, -1.57,
                      turn_hand=False),
     # Closed fingers beside the switch lever, on the side it must swing away from.
-    "light_on": Plan(FACING_WALL, (0.05, 0.015, 0.0), (0.0, -0.1, 0.0), CLOSED, False, -0.8, -0.7),
+    "light_on": Plan(hand(pitch=-0.6), None, (0.05, 0.015, 0.0), 0.1, CLOSED, False, -0.8, -0.7),
     # Closed fingers on the left of the sliding door's handle, pushing it right.
-    "sdoor_open": Plan(FACING_WALL, (-0.05, 0.0, 0.0), (0.0, -0.1, 0.0), CLOSED, False, 0.1, 0.44),
+    "sdoor_open": Plan(hand(pitch=-0.3), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.1, 0.44),
     # Fingers close around the door handle, then the hand swings with the door.
-    "ldoor_open": Plan(FACING_WALL, (0.0, 0.0, 0.0), (0.0, -0.12, 0.0), OPEN, True, -0.3, -1.4),
-    "micro_open": Plan(_facing(0.3), (0.0, 0.0, 0.0), (-0.036, -0.115, 0.0), OPEN, True, -0.3, -1.3),
+    "ldoor_open": Plan(FACING_WALL, "y", (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.4),
+    "micro_open": Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.3),
 }
 
 
@@ -107,11 +121,11 @@ class ScriptedExpert:
         self._slide = int(self._joint.type[0]) == 2  # mjJNT_SLIDE
         site_pos, _ = site_pose(m, d, env.task.site)
         self._contact = site_pos + np.asarray(plan.contact)
-        self._pre = self._contact + np.asarray(plan.approach)
         body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
         self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
         _, start_rot = site_pose(m, d)
         self._rot = start_rot if plan.rot is None else plan.rot
+        self._pre = self._contact - plan.approach * self._rot[:, 2]
         self._rel_rot = body_rot.T @ self._rot
         self._posture = d.qpos[:N_ARM].copy()
         self._scratch = env._mj.MjData(m)
@@ -119,9 +133,9 @@ class ScriptedExpert:
         # The restarts are seeded by the episode, so an expert episode is a function of its seed.
         rng = np.random.default_rng(env.episode_seed)
         self._q_contact, self.reach_error = solve_ik_restarts(
-            m, self._scratch, self._posture, self._contact, self._rot, rng)
+            m, self._scratch, self._posture, self._contact, self._rot, rng, align=plan.align)
         self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
-                                  iters=150, posture=self._q_contact)
+                                  align=plan.align, iters=150, posture=self._q_contact)
         self.phase = "approach"
         self._phase_steps = 0
 
@@ -153,12 +167,12 @@ class ScriptedExpert:
         fingers = plan.fingers_in
         if self.phase == "approach":
             goal = self._q_pre
-            if np.max(np.abs(q - goal)) < 0.2 or self._phase_steps > 22:
+            if np.max(np.abs(q - goal)) < 0.12 or self._phase_steps > 25:
                 self._next("insert")
         elif self.phase == "insert":
             goal = self._q_contact
             pos, _ = site_pose(m, d)
-            if np.linalg.norm(pos - self._contact) < 0.015 or self._phase_steps > 6:
+            if np.linalg.norm(pos - self._contact) < 0.012 or self._phase_steps > 8:
                 self._next("grip" if plan.grasp else "follow")
         elif self.phase == "grip":
             goal = self._q_contact
@@ -168,20 +182,14 @@ class ScriptedExpert:
         if self.phase == "follow":
             target, rot = self._follow_pose()
             self._scratch.qpos[:] = d.qpos
-            goal, _ = solve_ik(m, self._scratch, q, target, rot, iters=20, posture=self._q_contact)
+            goal, _ = solve_ik(m, self._scratch, q, target, rot, align=plan.align, iters=20,
+                               posture=self._q_contact)
             fingers = CLOSED if plan.grasp else plan.fingers_in
         return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE)
 
     def _next(self, phase: str) -> None:
         self.phase = phase
         self._phase_steps = 0
-
-
-def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """(3, 3) rotation by `angle` about unit `axis` (Rodrigues)."""
-    a = axis / np.linalg.norm(axis)
-    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
 
 
 def run_episode(env: KitchenEnv, seed: int, expert: ScriptedExpert | None = None) -> bool:
