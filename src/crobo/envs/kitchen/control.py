@@ -20,6 +20,14 @@ import numpy as np
 
 N_ARM = 7
 SITE = "end_effector"
+# Joint travel (rad) per control step at a full action, measured in this model: the servos'
+# force limits and joint damping, not the action scale, cap the speed. IK spreads motion by it.
+STEP_SPEED = np.array([0.067, 0.056, 0.083, 0.072, 0.086, 0.088, 0.091])
+
+
+def travel_steps(q_from: np.ndarray, q_to: np.ndarray) -> float:
+    """Control steps the slowest joint needs to go from `q_from` to `q_to` (both (7,))."""
+    return float(np.max(np.abs(q_to - q_from) / STEP_SPEED))
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
@@ -97,7 +105,9 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
         mujoco.mj_jacSite(model, scratch, jacp, jacr, sid)
         jac = np.vstack([jacp[:, :N_ARM], rot_weight * jacr[:, :N_ARM]])  # (6, 7)
         twist = np.concatenate([e_pos, rot_weight * e_rot])                # (6,)
-        pinv = jac.T @ np.linalg.inv(jac @ jac.T + damping**2 * np.eye(6))  # (7, 6)
+        # Weighted damped pseudo-inverse: minimises sum((dq / STEP_SPEED)^2), i.e. time, not angle.
+        wjt = ((STEP_SPEED / STEP_SPEED.max())**2)[:, None] * jac.T         # (7, 6)
+        pinv = wjt @ np.linalg.inv(jac @ wjt + damping**2 * np.eye(6))      # (7, 6)
         dq = pinv @ twist + (np.eye(N_ARM) - pinv @ jac) @ (null_gain * (ref - q))
         peak = np.max(np.abs(dq))
         if peak > step_cap:
@@ -107,33 +117,36 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
 
 
 def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarray,
-                      rng: np.random.Generator, *, align: str | None = None, restarts: int = 8,
+                      rng: np.random.Generator, *, align: str | None = None, restarts: int = 24,
                       tol: float = 0.005, iters: int = 150) -> tuple[np.ndarray, float]:
-    """`solve_ik` from `q_start`, and if that misses by more than `tol`, from random joint
-    configurations too; returns the reachable solution closest to `q_start` (else the best)."""
+    """`solve_ik` from `q_start` and from `restarts` perturbed starts (near `q_start` first,
+    then anywhere in the joint ranges); returns the reachable solution the arm gets to in the
+    fewest control steps (`travel_steps`), else the closest miss."""
     lo, hi = model.jnt_range[:N_ARM, 0], model.jnt_range[:N_ARM, 1]
     best_q, best_err = solve_ik(model, scratch, q_start, pos, rot, align=align, iters=iters)
-    if best_err <= tol:
-        return best_q, best_err
-    found = []
-    for _ in range(restarts):
-        q0 = rng.uniform(lo, hi)
-        q, err = solve_ik(model, scratch, q0, pos, rot, align=align, iters=iters, null_gain=0.0)
+    found = [best_q] if best_err <= tol else []
+    for k in range(restarts):
+        if k < restarts // 2:
+            q0 = np.clip(q_start + rng.normal(0.0, 0.4, N_ARM), lo, hi)
+        else:
+            q0 = rng.uniform(lo, hi)
+        q, err = solve_ik(model, scratch, q0, pos, rot, align=align, iters=iters, posture=q_start)
         if err <= tol:
             found.append(q)
-        elif err < best_err:
+        elif not found and err < best_err:
             best_q, best_err = q, err
     if found:
-        return min(found, key=lambda c: float(np.max(np.abs(c - q_start)))), 0.0
+        return min(found, key=lambda c: travel_steps(q_start, c)), 0.0
     return best_q, best_err
 
 
 def joint_action(model, data, q_goal: np.ndarray, fingers: float, dt: float,
-                 action_scale: float) -> np.ndarray:
+                 action_scale: float, gain: float = 1.0) -> np.ndarray:
     """(9,) normalised action that drives the arm toward joint positions `q_goal` (7,) as fast
     as the servos allow (each joint clipped on its own), with gravity sag fed forward, and
-    each finger toward opening `fingers` (m)."""
+    each finger toward opening `fingers` (m). `gain` > 1 asks for more than the remaining
+    distance, since the servos only cover part of a commanded step within the step."""
     sag = data.qfrc_bias[:N_ARM] / model.actuator_gainprm[:N_ARM, 0]  # (7,) rad
-    arm = (q_goal - data.qpos[:N_ARM] + sag) / (action_scale * dt)
+    arm = (gain * (q_goal - data.qpos[:N_ARM]) + sag) / (action_scale * dt)
     finger = (fingers - data.qpos[N_ARM:N_ARM + 2]) / (action_scale * dt)
     return np.clip(np.concatenate([arm, finger]), -1.0, 1.0)

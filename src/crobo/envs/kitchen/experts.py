@@ -55,6 +55,16 @@ def hand(yaw: float = 0.0, pitch: float = 0.0) -> np.ndarray:
     return _axis_rotation(rot[:, 1], pitch) @ rot
 
 
+def side_grip(yaw: float = 0.0) -> np.ndarray:
+    """(3, 3) hand pointing along a door's face toward +x of the door (turned `yaw`), fingers
+    opening along the door's normal: one finger slips between a vertical handle and the door,
+    so pulling the hand back drags the handle instead of sliding off it."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    z = np.array([c, s, 0.0])      # along the door
+    y = np.array([-s, c, 0.0])     # across the door
+    return np.stack([np.cross(y, z), y, z], axis=1)
+
+
 @dataclass(frozen=True)
 class Plan:
     """How the expert does one task.
@@ -73,6 +83,9 @@ class Plan:
         turn_hand: while following a hinge, turn the hand with the object (a grasped
             handle) or keep its orientation and only move the contact point along the arc
             (a push; much faster than turning the wrist).
+        squeeze: while following a hinge, aim this far (m) toward the hinge axis. A handle
+            pulled along its arc slides out of the fingers, which only hold it by friction;
+            pressing it sideways against a finger (the hinge takes the force) adds grip.
     """
 
     rot: np.ndarray | None
@@ -84,19 +97,21 @@ class Plan:
     lead: float
     stop: float
     turn_hand: bool = True
+    squeeze: float = 0.0
 
 
 PLANS: dict[str, Plan] = {
     # Closed fingers push the upper half of the knob's vertical bar to the right, along its arc.
-    "knob1_on": Plan(hand(pitch=-0.6), None, (-0.035, 0.0, 0.03), 0.08, CLOSED, False, -0.6, -1.57,
+    "knob1_on": Plan(hand(0.3, -0.3), None, (0.035, 0.0, -0.025), 0.08, CLOSED, False, -0.6, -1.57,
                      turn_hand=False),
     # Closed fingers beside the switch lever, on the side it must swing away from.
-    "light_on": Plan(hand(pitch=-0.6), None, (0.05, 0.015, 0.0), 0.1, CLOSED, False, -0.8, -0.7),
+    "light_on": Plan(hand(pitch=-0.2), None, (0.05, 0.015, 0.0), 0.1, CLOSED, False, -0.8, -0.7),
     # Closed fingers on the left of the sliding door's handle, pushing it right.
     "sdoor_open": Plan(hand(pitch=-0.3), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.1, 0.44),
     # Fingers close around the door handle, then the hand swings with the door.
     "ldoor_open": Plan(FACING_WALL, "y", (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.4),
-    "micro_open": Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.3),
+    "micro_open": Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+                       turn_hand=False, squeeze=0.03),
 }
 
 
@@ -127,6 +142,11 @@ class ScriptedExpert:
         self._rot = start_rot if plan.rot is None else plan.rot
         self._pre = self._contact - plan.approach * self._rot[:, 2]
         self._rel_rot = body_rot.T @ self._rot
+        if plan.squeeze and not self._slide:
+            anchor, axis = d.xanchor[self._joint.id], d.xaxis[self._joint.id]
+            radial = anchor - self._contact
+            radial -= axis * float(radial @ axis)  # (3,) toward the hinge, across the axis
+            self._rel_pos = self._rel_pos + plan.squeeze * body_rot.T @ (radial / np.linalg.norm(radial))
         self._posture = d.qpos[:N_ARM].copy()
         self._scratch = env._mj.MjData(m)
         self._scratch.qpos[:] = d.qpos
@@ -185,7 +205,8 @@ class ScriptedExpert:
             goal, _ = solve_ik(m, self._scratch, q, target, rot, align=plan.align, iters=20,
                                posture=self._q_contact)
             fingers = CLOSED if plan.grasp else plan.fingers_in
-        return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE)
+        gain = 2.0 if self.phase in ("approach", "insert") else 1.0
+        return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain)
 
     def _next(self, phase: str) -> None:
         self.phase = phase
