@@ -20,6 +20,10 @@ import numpy as np
 
 N_ARM = 7
 SITE = "end_effector"
+# The model's `end_effector` site sits at the base of the finger pads; the pads reach 5 cm
+# further out along the hand's z axis. Poses here are of the point between the middle of
+# the pads (the "tool point"), where a handle is held or a switch is pushed.
+TOOL = 0.03
 # Joint travel (rad) per control step at a full action, measured in this model: the servos'
 # force limits and joint damping, not the action scale, cap the speed. IK spreads motion by it.
 STEP_SPEED = np.array([0.067, 0.056, 0.083, 0.072, 0.086, 0.088, 0.091])
@@ -66,11 +70,17 @@ def site_pose(model, data, site: str = SITE) -> tuple[np.ndarray, np.ndarray]:
     return s.xpos.copy(), s.xmat.reshape(3, 3).copy()
 
 
+def tool_pose(model, data) -> tuple[np.ndarray, np.ndarray]:
+    """(3,) tool point (mid finger pads) and (3, 3) hand orientation, world frame."""
+    pos, rot = site_pose(model, data)
+    return pos + TOOL * rot[:, 2], rot
+
+
 def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarray, *,
              align: str | None = None, iters: int = 60, rot_weight: float = 0.3,
              damping: float = 0.03, step_cap: float = 0.3, posture: np.ndarray | None = None,
              null_gain: float = 0.05) -> tuple[np.ndarray, float]:
-    """Arm joint positions that put the end effector at (pos, rot), by damped least squares.
+    """Arm joint positions that put the tool point and hand at (pos, rot), by damped least squares.
 
     Args:
         scratch: an MjData of the same model (its object joints should match the scene).
@@ -90,6 +100,7 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
     q = np.clip(np.asarray(q_start, dtype=np.float64).copy(), lo, hi)
     ref = q.copy() if posture is None else np.asarray(posture, dtype=np.float64)
     sid = model.site(SITE).id
+    bid = model.site(SITE).bodyid[0]
     jacp = np.zeros((3, model.nv))
     jacr = np.zeros((3, model.nv))
     err = np.inf
@@ -97,12 +108,14 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
         scratch.qpos[:N_ARM] = q
         mujoco.mj_kinematics(model, scratch)
         mujoco.mj_comPos(model, scratch)
-        e_pos = pos - scratch.site_xpos[sid]
-        e_rot = orientation_error(rot, scratch.site_xmat[sid].reshape(3, 3), align)
+        cur_rot = scratch.site_xmat[sid].reshape(3, 3)
+        tool = scratch.site_xpos[sid] + TOOL * cur_rot[:, 2]
+        e_pos = pos - tool
+        e_rot = orientation_error(rot, cur_rot, align)
         err = float(np.linalg.norm(e_pos))
         if err < 1e-3 and np.linalg.norm(e_rot) < 1e-2:
             break
-        mujoco.mj_jacSite(model, scratch, jacp, jacr, sid)
+        mujoco.mj_jac(model, scratch, jacp, jacr, tool, bid)
         jac = np.vstack([jacp[:, :N_ARM], rot_weight * jacr[:, :N_ARM]])  # (6, 7)
         twist = np.concatenate([e_pos, rot_weight * e_rot])                # (6,)
         # Weighted damped pseudo-inverse: minimises sum((dq / STEP_SPEED)^2), i.e. time, not angle.

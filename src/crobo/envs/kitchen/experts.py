@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crobo.envs.kitchen.control import N_ARM, joint_action, site_pose, solve_ik, solve_ik_restarts
+from crobo.envs.kitchen.control import N_ARM, joint_action, site_pose, solve_ik, solve_ik_restarts, tool_pose
 from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 
 OPEN = 0.04    # finger opening (m each) with the fingers apart
@@ -191,7 +191,7 @@ class ScriptedExpert:
                 self._next("insert")
         elif self.phase == "insert":
             goal = self._q_contact
-            pos, _ = site_pose(m, d)
+            pos, _ = tool_pose(m, d)
             if np.linalg.norm(pos - self._contact) < 0.012 or self._phase_steps > 8:
                 self._next("grip" if plan.grasp else "follow")
         elif self.phase == "grip":
@@ -205,7 +205,7 @@ class ScriptedExpert:
             goal, _ = solve_ik(m, self._scratch, q, target, rot, align=plan.align, iters=20,
                                posture=self._q_contact)
             fingers = CLOSED if plan.grasp else plan.fingers_in
-        gain = 2.0 if self.phase in ("approach", "insert") else 1.0
+        gain = 2.0 if self.phase in ("approach", "insert") else (1.0 if plan.grasp else 3.0)
         return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain)
 
     def _next(self, phase: str) -> None:
