@@ -86,6 +86,8 @@ class Plan:
         squeeze: while following a hinge, aim this far (m) toward the hinge axis. A handle
             pulled along its arc slides out of the fingers, which only hold it by friction;
             pressing it sideways against a finger (the hinge takes the force) adds grip.
+        depth: move the contact this far further along the hand's pointing axis (m), e.g.
+            to hold a handle deep between the finger pads.
     """
 
     rot: np.ndarray | None
@@ -98,48 +100,104 @@ class Plan:
     stop: float
     turn_hand: bool = True
     squeeze: float = 0.0
+    depth: float = 0.0
 
 
-PLANS: dict[str, Plan] = {
-    # Closed fingers push the upper half of the knob's vertical bar to the right, along its arc.
-    "knob1_on": Plan(hand(0.3, -0.3), None, (0.035, 0.0, -0.025), 0.08, CLOSED, False, -0.6, -1.57,
-                     turn_hand=False),
-    # Closed fingers beside the switch lever, on the side it must swing away from.
-    "light_on": Plan(hand(pitch=-0.2), None, (0.05, 0.015, 0.0), 0.1, CLOSED, False, -0.8, -0.7),
+# Candidate plans per task, tried in order in a private rehearsal (see ScriptedExpert).
+PLANS: dict[str, tuple[Plan, ...]] = {
+    # Closed fingers push one end of the knob's vertical bar along its quarter turn.
+    "knob1_on": (
+        Plan(hand(0.0, -0.6), None, (-0.03, -0.01, 0.02), 0.08, CLOSED, False, -1.0, -1.57,
+             turn_hand=False),
+        Plan(hand(0.3, -0.3), None, (0.03, -0.01, -0.02), 0.08, CLOSED, False, -1.0, -1.57,
+             turn_hand=False),
+    ),
+    # Closed fingers beside the switch lever near its pivot, on the side it swings away from.
+    "light_on": (
+        Plan(hand(0.0, 0.0), None, (0.05, 0.045, -0.005), 0.1, CLOSED, False, -0.8, -0.7),
+        Plan(hand(0.0, -0.2), None, (0.055, 0.045, -0.005), 0.1, CLOSED, False, -0.8, -0.7),
+        Plan(hand(0.0, -0.2), None, (0.05, 0.045, 0.01), 0.1, CLOSED, False, -0.8, -0.7),
+    ),
     # Closed fingers on the left of the sliding door's handle, pushing it right.
-    "sdoor_open": Plan(hand(pitch=-0.3), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.1, 0.44),
+    "sdoor_open": (
+        Plan(hand(0.0, -0.3), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.1, 0.44),
+        Plan(hand(0.0, -0.5), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.15, 0.44),
+    ),
     # Fingers close around the door handle, then the hand swings with the door.
-    "ldoor_open": Plan(FACING_WALL, "y", (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.4),
-    "micro_open": Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
-                       turn_hand=False, squeeze=0.03),
+    "ldoor_open": (
+        Plan(FACING_WALL, "y", (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.4),
+    ),
+    # Fingers close around the handle; the hand keeps its orientation while it follows the
+    # door's arc, so as the door turns the handle presses on a finger instead of sliding out.
+    "micro_open": (
+        Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.025),
+        Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.035),
+        Plan(hand(0.3, -0.8), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.025),
+    ),
 }
 
 
 class ScriptedExpert:
     """Closed-loop scripted controller for a `KitchenEnv`; call `reset()` after each env reset.
 
+    With `rehearse` (the default) the expert is an oracle that plans: at reset it runs each of
+    the task's candidate plans in a private copy of the episode (same seed, so the same desk
+    shift and joint noise) and then acts with the first that succeeds there (else the one
+    that got the object closest to its goal). MuJoCo is deterministic, so the real episode
+    repeats the rehearsed one.
+
     Args:
-        env: the environment (its task selects the plan).
+        env: the environment (its task selects the plans).
+        plans: candidate plans (default: `PLANS[task]`).
+        rehearse: rehearse the candidates; without it the first plan is always used.
     """
 
-    def __init__(self, env: KitchenEnv) -> None:
+    def __init__(self, env: KitchenEnv, plans: tuple[Plan, ...] | None = None,
+                 rehearse: bool = True) -> None:
         self.env = env
-        self.plan = PLANS[env.task.name]
+        self.plans = tuple(plans) if plans is not None else PLANS[env.task.name]
+        self.rehearse = rehearse and len(self.plans) > 1
+        self._private: KitchenEnv | None = None
         self.reset()
 
     def reset(self) -> None:
+        """Choose a plan for the episode the env has just started, and prepare it."""
+        self.plan = self._choose() if self.rehearse else self.plans[0]
+        self._prepare(self.plan)
+
+    def _choose(self) -> Plan:
+        env = self.env
+        if self._private is None:
+            self._private = KitchenEnv(env.task, size=16)
+        best, best_score = self.plans[0], -np.inf
+        for plan in self.plans:
+            self._private.reset(seed=env.episode_seed)
+            trial = ScriptedExpert(self._private, (plan,), rehearse=False)
+            for _ in range(self._private.horizon):
+                self._private.step(trial.act())
+            if self._private.success:
+                return plan
+            score = self._private.solved_steps - abs(self._private.task_progress() - env.task.goal)
+            if score > best_score:
+                best, best_score = plan, score
+        return best
+
+    def _prepare(self, plan: Plan) -> None:
         """Read the start state: contact pose, its pose in the object body's frame, posture."""
-        env, plan = self.env, self.plan
+        env = self.env
         m, d = env.model, env.data
         self._joint = m.joint(env.task.joint)
         self._body = self._joint.bodyid[0]
         self._slide = int(self._joint.type[0]) == 2  # mjJNT_SLIDE
-        site_pos, _ = site_pose(m, d, env.task.site)
-        self._contact = site_pos + np.asarray(plan.contact)
-        body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
-        self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
         _, start_rot = site_pose(m, d)
         self._rot = start_rot if plan.rot is None else plan.rot
+        site_pos, _ = site_pose(m, d, env.task.site)
+        self._contact = site_pos + np.asarray(plan.contact) + plan.depth * self._rot[:, 2]
+        body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
+        self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
         self._pre = self._contact - plan.approach * self._rot[:, 2]
         self._rel_rot = body_rot.T @ self._rot
         if plan.squeeze and not self._slide:
@@ -216,8 +274,10 @@ class ScriptedExpert:
 def run_episode(env: KitchenEnv, seed: int, expert: ScriptedExpert | None = None) -> bool:
     """Reset `env` with `seed`, run the expert for the full horizon, return the success flag."""
     env.reset(seed=seed)
-    expert = expert or ScriptedExpert(env)
-    expert.reset()
+    if expert is None:
+        expert = ScriptedExpert(env)  # its constructor prepares for this episode
+    else:
+        expert.reset()
     for _ in range(env.horizon):
         env.step(expert.act())
     return env.success
