@@ -1,0 +1,147 @@
+"""Franka Kitchen single-task environments (R3M protocol) and their scripted experts."""
+
+import numpy as np
+import pytest
+
+from crobo.envs.kitchen import CAMERAS, OBJECT_JOINTS, TASKS, make
+from crobo.envs.kitchen.env import HORIZON
+from crobo.envs.kitchen.experts import PLANS, ScriptedExpert, run_episode
+from crobo.errors import ConfigError, CroboError
+
+pytest.importorskip("gymnasium_robotics")
+
+
+@pytest.fixture(scope="module")
+def envs():
+    made = {task: make(task, seed=0, size=48) for task in TASKS}
+    yield made
+    for env in made.values():
+        env.close()
+
+
+def test_registry_lists_valid_names_on_unknown_task():
+    with pytest.raises(ConfigError) as err:
+        make("kettle_push")
+    for name in TASKS:
+        assert name in str(err.value)
+
+
+def test_unknown_camera_lists_cameras(envs):
+    with pytest.raises(ConfigError, match="left_cap2"):
+        envs["light_on"].render("overhead")
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_reset_and_render_both_cameras(envs, task):
+    env = envs[task]
+    proprio = env.reset(seed=1)
+    assert proprio.shape == (9,) and np.all(np.isfinite(proprio))
+    for camera in CAMERAS:
+        image = env.render(camera)
+        assert image.shape == (48, 48, 3) and image.dtype == np.uint8
+        assert image.std() > 5.0  # a scene, not a blank frame
+
+
+def test_cameras_see_different_views(envs):
+    env = envs["micro_open"]
+    env.reset(seed=0)
+    assert np.abs(env.render("left_cap2").astype(int) - env.render("right_cap2").astype(int)).mean() > 10
+
+
+def test_full_size_render():
+    with make("knob1_on", seed=0) as env:
+        assert env.render().shape == (256, 256, 3)
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_solved_rule_on_hand_set_states(envs, task):
+    env = envs[task]
+    env.reset(seed=2)
+    start = env.object_qpos()
+    assert not env.is_solved()  # every task starts unsolved
+    solved = start.copy()
+    solved[OBJECT_JOINTS.index(env.task.joint)] = env.task.goal
+    env.set_object_qpos(solved)
+    assert env.is_solved()
+    # Within 0.15 x range of the goal still counts, beyond it does not.
+    lo, hi = env.model.joint(env.task.joint).range
+    near = solved.copy()
+    near[OBJECT_JOINTS.index(env.task.joint)] -= np.sign(env.task.goal) * 0.1 * (hi - lo)
+    env.set_object_qpos(near)
+    assert env.is_solved()
+    far = solved.copy()
+    far[OBJECT_JOINTS.index(env.task.joint)] -= np.sign(env.task.goal) * 0.2 * (hi - lo)
+    env.set_object_qpos(far)
+    assert not env.is_solved()
+    # Disturbing another object breaks it: its goal is where it started.
+    other = solved.copy()
+    k = (OBJECT_JOINTS.index(env.task.joint) + 1) % len(OBJECT_JOINTS)
+    lo_k, hi_k = env.model.joint(OBJECT_JOINTS[k]).range
+    other[k] = lo_k if abs(start[k] - lo_k) > abs(start[k] - hi_k) else hi_k
+    env.set_object_qpos(other)
+    assert not env.is_solved()
+
+
+def test_success_needs_more_than_five_solved_steps(envs):
+    env = envs["sdoor_open"]
+    env.reset(seed=0)
+    solved = env.object_qpos()
+    solved[OBJECT_JOINTS.index("slide_cabinet")] = 0.44
+    env.set_object_qpos(solved)
+    for step in range(6):
+        assert env.step(np.zeros(9)).solved
+        assert env.success == (step + 1 > 5)
+    assert env.solved_steps == 6
+
+
+def test_reset_is_seeded_and_randomised(envs):
+    env = envs["light_on"]
+    a = env.reset(seed=5)
+    desk_a = env.model.body("desk").pos.copy()
+    b = env.reset(seed=5)
+    assert np.array_equal(a, b) and np.array_equal(desk_a, env.model.body("desk").pos)
+    c = env.reset(seed=6)
+    assert not np.allclose(a, c)
+    shift = env.model.body("desk").pos - np.array([-0.1, 0.75, 0.0])
+    assert np.all(np.abs(shift) <= 0.1) and np.any(shift != 0)
+
+
+def test_actions_are_clipped_and_horizon_enforced(envs):
+    env = envs["knob1_on"]
+    env.reset(seed=0)
+    env.step(np.full(9, 5.0))
+    big = env.proprio
+    env.reset(seed=0)
+    env.step(np.ones(9))
+    assert np.allclose(big, env.proprio)
+    with pytest.raises(CroboError, match="9 values"):
+        env.step(np.zeros(7))
+    for _ in range(HORIZON - 1):
+        result = env.step(np.zeros(9))
+    assert result.done
+    with pytest.raises(CroboError, match="over"):
+        env.step(np.zeros(9))
+
+
+def test_every_task_has_plans():
+    assert set(PLANS) == set(TASKS)
+
+
+def test_expert_opens_the_sliding_door(envs):
+    env = envs["sdoor_open"]
+    expert = None
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        expert = expert or ScriptedExpert(env)
+        assert run_episode(env, seed, expert)
+        assert env.task_progress() > 0.374
+
+
+# Seeds on which the expert is known to succeed (docs/kitchen.md has the rates over 50 seeds).
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["knob1_on", "light_on", "sdoor_open", "micro_open"])
+def test_expert_solves_each_task(task):
+    with make(task, seed=0, size=32) as env:
+        expert = ScriptedExpert(env)
+        wins = sum(run_episode(env, seed, expert) for seed in range(5))
+    assert wins >= 3, f"{task}: expert solved {wins}/5"
