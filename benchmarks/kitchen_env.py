@@ -1,0 +1,80 @@
+"""Franka Kitchen figures: rendered frames/s per camera, simulation steps/s, and the scripted
+expert's success rate per task (single plan and rehearsed) with episodes/s.
+
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 5 --tasks light_on,micro_open
+
+Episode seeds are 0 .. episodes-1 (the reset randomisation: robot joint noise + desk shift).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def render_rate(camera: str, size: int, frames: int) -> float:
+    from crobo.envs.kitchen import make
+
+    with make("micro_open", seed=0, camera=camera, size=size) as env:
+        env.render()  # the GL context is made on the first call
+        start = time.perf_counter()
+        for i in range(frames):
+            if i % 10 == 0:
+                env.step(np.zeros(9))
+            env.render()
+        return frames / (time.perf_counter() - start)
+
+
+def step_rate(steps: int) -> float:
+    from crobo.envs.kitchen import make
+
+    env = make("light_on", seed=0)
+    start = time.perf_counter()
+    for i in range(steps):
+        if env.t >= env.horizon:
+            env.reset()
+        env.step(np.zeros(9))
+    return steps / (time.perf_counter() - start)
+
+
+def expert_rate(task: str, episodes: int, rehearse: bool) -> tuple[int, float]:
+    from crobo.envs.kitchen import make
+    from crobo.envs.kitchen.experts import ScriptedExpert, run_episode
+
+    env = make(task, seed=0, size=16)
+    expert = None
+    wins = 0
+    start = time.perf_counter()
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        expert = expert or ScriptedExpert(env, rehearse=rehearse)
+        wins += run_episode(env, seed, expert)
+    return wins, episodes / (time.perf_counter() - start)
+
+
+def main() -> None:
+    from crobo.envs.kitchen import CAMERAS, TASKS
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument("--size", type=int, default=256)
+    p.add_argument("--frames", type=int, default=200)
+    args = p.parse_args()
+    for camera in CAMERAS:
+        print(f"render {camera} {args.size}x{args.size}: {render_rate(camera, args.size, args.frames):.1f} frames/s",
+              flush=True)
+    print(f"simulation (frame skip 40, no render): {step_rate(500):.0f} control steps/s", flush=True)
+    for task in args.tasks.split(","):
+        for rehearse in (False, True):
+            wins, rate = expert_rate(task, args.episodes, rehearse)
+            label = "rehearsed" if rehearse else "first plan"
+            print(f"expert {task:<11} {label:<10}: {wins}/{args.episodes} = {100 * wins / args.episodes:.0f}% "
+                  f"success, {rate:.2f} episodes/s", flush=True)
+
+
+if __name__ == "__main__":
+    main()
