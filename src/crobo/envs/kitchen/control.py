@@ -29,6 +29,10 @@ TOOL = 0.03
 STEP_SPEED = np.array([0.067, 0.056, 0.083, 0.072, 0.086, 0.088, 0.091])
 
 
+# Relative torque limits of the arm's servos (87 Nm shoulder and elbow, 12 Nm wrist).
+STRENGTH = np.array([1.0, 1.0, 1.0, 1.0, 0.14, 0.14, 0.14])
+
+
 def travel_steps(q_from: np.ndarray, q_to: np.ndarray) -> float:
     """Control steps the slowest joint needs to go from `q_from` to `q_to` (both (7,))."""
     return float(np.max(np.abs(q_to - q_from) / STEP_SPEED))
@@ -79,7 +83,7 @@ def tool_pose(model, data) -> tuple[np.ndarray, np.ndarray]:
 def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarray, *,
              align: str | None = None, iters: int = 60, rot_weight: float = 0.3,
              damping: float = 0.03, step_cap: float = 0.3, posture: np.ndarray | None = None,
-             null_gain: float = 0.05) -> tuple[np.ndarray, float]:
+             null_gain: float = 0.05, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Arm joint positions that put the tool point and hand at (pos, rot), by damped least squares.
 
     Args:
@@ -90,6 +94,9 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
         rot_weight: metres per radian when position and orientation errors are traded.
         posture: (7,) the null space pulls toward it (default `q_start`), so the solution stays
             a natural configuration near the start instead of a twisted one.
+        weights: (7,) how freely each joint moves (default: by speed, for the fastest motion;
+            `STRENGTH` when pushing or pulling, so the strong shoulder and elbow do the work
+            instead of the weak wrist).
 
     Returns:
         (7,) joint positions (within limits) and the remaining position error in metres.
@@ -99,6 +106,7 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
     lo, hi = model.jnt_range[:N_ARM, 0], model.jnt_range[:N_ARM, 1]
     q = np.clip(np.asarray(q_start, dtype=np.float64).copy(), lo, hi)
     ref = q.copy() if posture is None else np.asarray(posture, dtype=np.float64)
+    w = (STEP_SPEED / STEP_SPEED.max())**2 if weights is None else np.asarray(weights, dtype=np.float64)
     sid = model.site(SITE).id
     bid = model.site(SITE).bodyid[0]
     jacp = np.zeros((3, model.nv))
@@ -118,8 +126,8 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
         mujoco.mj_jac(model, scratch, jacp, jacr, tool, bid)
         jac = np.vstack([jacp[:, :N_ARM], rot_weight * jacr[:, :N_ARM]])  # (6, 7)
         twist = np.concatenate([e_pos, rot_weight * e_rot])                # (6,)
-        # Weighted damped pseudo-inverse: minimises sum((dq / STEP_SPEED)^2), i.e. time, not angle.
-        wjt = ((STEP_SPEED / STEP_SPEED.max())**2)[:, None] * jac.T         # (7, 6)
+        # Weighted damped pseudo-inverse: minimises sum(dq^2 / w).
+        wjt = w[:, None] * jac.T                                             # (7, 6)
         pinv = wjt @ np.linalg.inv(jac @ wjt + damping**2 * np.eye(6))      # (7, 6)
         dq = pinv @ twist + (np.eye(N_ARM) - pinv @ jac) @ (null_gain * (ref - q))
         peak = np.max(np.abs(dq))

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crobo.envs.kitchen.control import N_ARM, joint_action, site_pose, solve_ik, solve_ik_restarts, tool_pose
+from crobo.envs.kitchen.control import (N_ARM, STRENGTH, joint_action, site_pose, solve_ik, solve_ik_restarts,
+                                        tool_pose)
 from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 
 OPEN = 0.04    # finger opening (m each) with the fingers apart
@@ -88,6 +89,13 @@ class Plan:
             pressing it sideways against a finger (the hinge takes the force) adds grip.
         depth: move the contact this far further along the hand's pointing axis (m), e.g.
             to hold a handle deep between the finger pads.
+        push: for a hinge, instead of leading along the arc (whose chord cuts inside a short
+            lever and slips over its end), aim this far (m) ahead of the contact point where it
+            is now, along the arc's tangent.
+        come_from: approach from this world direction instead of along the hand's axis, e.g.
+            sideways, so the end of the approach already sweeps the lever along.
+        strong: while following, move the arm with its strong shoulder and elbow joints
+            rather than its fast wrist (pushing against a heavily damped knob).
     """
 
     rot: np.ndarray | None
@@ -101,16 +109,21 @@ class Plan:
     turn_hand: bool = True
     squeeze: float = 0.0
     depth: float = 0.0
+    push: float = 0.0
+    come_from: tuple[float, float, float] | None = None
+    strong: bool = False
 
 
 # Candidate plans per task, tried in order in a private rehearsal (see ScriptedExpert).
 PLANS: dict[str, tuple[Plan, ...]] = {
     # Closed fingers push one end of the knob's vertical bar along its quarter turn.
     "knob1_on": (
-        Plan(hand(0.0, -0.6), None, (-0.03, -0.01, 0.02), 0.08, CLOSED, False, -1.0, -1.57,
-             turn_hand=False),
-        Plan(hand(0.3, -0.3), None, (0.03, -0.01, -0.02), 0.08, CLOSED, False, -1.0, -1.57,
-             turn_hand=False),
+        Plan(hand(-0.3, -0.3), None, (-0.026, -0.01, 0.005), 0.05, CLOSED, False, -1.0, -1.57,
+             turn_hand=False, push=0.035, strong=True),
+        Plan(hand(0.0, -0.6), None, (-0.026, -0.01, 0.015), 0.05, CLOSED, False, -1.0, -1.57,
+             turn_hand=False, push=0.035, strong=True),
+        Plan(hand(0.0, -0.3), None, (0.026, -0.01, -0.015), 0.05, CLOSED, False, -1.0, -1.57,
+             turn_hand=False, push=0.035, strong=True),
     ),
     # Closed fingers beside the switch lever near its pivot, on the side it swings away from.
     "light_on": (
@@ -198,7 +211,8 @@ class ScriptedExpert:
         self._contact = site_pos + np.asarray(plan.contact) + plan.depth * self._rot[:, 2]
         body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
         self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
-        self._pre = self._contact - plan.approach * self._rot[:, 2]
+        back = -self._rot[:, 2] if plan.come_from is None else np.asarray(plan.come_from, dtype=float)
+        self._pre = self._contact + plan.approach * back / np.linalg.norm(back)
         self._rel_rot = body_rot.T @ self._rot
         if plan.squeeze and not self._slide:
             anchor, axis = d.xanchor[self._joint.id], d.xaxis[self._joint.id]
@@ -234,7 +248,13 @@ class ScriptedExpert:
             body_pos = anchor + turn @ (body_pos - anchor)
         body_rot = turn @ body_rot
         rot = body_rot @ self._rel_rot if plan.turn_hand else self._rot
-        return body_pos + body_rot @ self._rel_pos, rot
+        point = body_pos + body_rot @ self._rel_pos
+        if plan.push and not self._slide and delta != 0.0:
+            # The contact point's position now (delta undone), nudged along the arc's tangent.
+            now = anchor + turn.T @ (point - anchor)
+            tangent = np.cross(axis, now - anchor) * np.sign(delta)
+            point = now + plan.push * tangent / np.linalg.norm(tangent)
+        return point, rot
 
     def act(self) -> np.ndarray:
         """(9,) action for the current state; advances the phase machine."""
@@ -261,7 +281,8 @@ class ScriptedExpert:
             target, rot = self._follow_pose()
             self._scratch.qpos[:] = d.qpos
             goal, _ = solve_ik(m, self._scratch, q, target, rot, align=plan.align, iters=20,
-                               posture=self._q_contact)
+                               posture=self._q_contact,
+                               weights=STRENGTH if plan.strong else None)
             fingers = CLOSED if plan.grasp else plan.fingers_in
         gain = 2.0 if self.phase in ("approach", "insert") else (1.0 if plan.grasp else 3.0)
         return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain)
