@@ -141,8 +141,9 @@ def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot:
                       rng: np.random.Generator, *, align: str | None = None, restarts: int = 24,
                       tol: float = 0.005, iters: int = 150) -> tuple[np.ndarray, float]:
     """`solve_ik` from `q_start` and from `restarts` perturbed starts (near `q_start` first,
-    then anywhere in the joint ranges); returns the reachable solution the arm gets to in the
-    fewest control steps (`travel_steps`), else the closest miss."""
+    then anywhere in the joint ranges); returns the reachable solution with the best
+    `motion_cost` (quick to reach along a joint-space line that keeps the hand near the
+    straight path), else the closest miss."""
     lo, hi = model.jnt_range[:N_ARM, 0], model.jnt_range[:N_ARM, 1]
     best_q, best_err = solve_ik(model, scratch, q_start, pos, rot, align=align, iters=iters)
     found = [best_q] if best_err <= tol else []
@@ -157,8 +158,32 @@ def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot:
         elif not found and err < best_err:
             best_q, best_err = q, err
     if found:
-        return min(found, key=lambda c: travel_steps(q_start, c)), 0.0
+        return min(found, key=lambda c: motion_cost(model, scratch, q_start, c)), 0.0
     return best_q, best_err
+
+
+DETOUR_COST = 30.0  # control steps per metre the hand strays from the straight path
+
+
+def motion_cost(model, scratch, q_from: np.ndarray, q_to: np.ndarray) -> float:
+    """Steps to move the arm from `q_from` to `q_to` in joint space, plus a charge for how far
+    the tool point strays from the straight line on the way (a wild swing hits furniture)."""
+    import mujoco
+
+    sid = model.site(SITE).id
+    points = []
+    for frac in (0.0, 0.25, 0.5, 0.75, 1.0):
+        scratch.qpos[:N_ARM] = q_from + frac * (q_to - q_from)
+        mujoco.mj_kinematics(model, scratch)
+        points.append(scratch.site_xpos[sid].copy())
+    start, end = points[0], points[-1]
+    line = end - start
+    length = max(float(np.linalg.norm(line)), 1e-9)
+    detour = 0.0
+    for p in points[1:-1]:
+        along = float((p - start) @ line) / length
+        detour = max(detour, float(np.linalg.norm(p - start - along * line / length)))
+    return travel_steps(q_from, q_to) + DETOUR_COST * detour
 
 
 def joint_action(model, data, q_goal: np.ndarray, fingers: float, dt: float,
