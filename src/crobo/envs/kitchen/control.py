@@ -187,12 +187,21 @@ def motion_cost(model, scratch, q_from: np.ndarray, q_to: np.ndarray) -> float:
 
 
 def joint_action(model, data, q_goal: np.ndarray, fingers: float, dt: float,
-                 action_scale: float, gain: float = 1.0) -> np.ndarray:
+                 action_scale: float, gain: float = 1.0, synchronized: bool = False) -> np.ndarray:
     """(9,) normalised action that drives the arm toward joint positions `q_goal` (7,) as fast
     as the servos allow (each joint clipped on its own), with gravity sag fed forward, and
     each finger toward opening `fingers` (m). `gain` > 1 asks for more than the remaining
-    distance, since the servos only cover part of a commanded step within the step."""
+    distance, since the servos only cover part of a commanded step within the step.
+    `synchronized` slows the joints with less to go so that all arrive together: the arm then
+    follows the straight joint-space line (whose hand path `motion_cost` checked) instead of
+    swinging wide while the slowest joint catches up."""
     sag = data.qfrc_bias[:N_ARM] / model.actuator_gainprm[:N_ARM, 0]  # (7,) rad
-    arm = (gain * (q_goal - data.qpos[:N_ARM]) + sag) / (action_scale * dt)
+    move = gain * (q_goal - data.qpos[:N_ARM])                          # (7,) rad
+    steps = float(np.max(np.abs(move) / STEP_SPEED))
+    if synchronized and steps > 1.0:
+        # A full action moves joint j by about STEP_SPEED[j] per step: give each its share.
+        arm = move / (steps * STEP_SPEED) + sag / (action_scale * dt)
+    else:
+        arm = (move + sag) / (action_scale * dt)
     finger = (fingers - data.qpos[N_ARM:N_ARM + 2]) / (action_scale * dt)
     return np.clip(np.concatenate([arm, finger]), -1.0, 1.0)

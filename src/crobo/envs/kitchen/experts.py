@@ -285,7 +285,8 @@ class ScriptedExpert:
                                weights=STRENGTH if plan.strong else None)
             fingers = CLOSED if plan.grasp else plan.fingers_in
         gain = 2.0 if self.phase in ("approach", "insert") else (1.0 if plan.grasp else 3.0)
-        return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain)
+        return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain,
+                            synchronized=self.phase == "approach")
 
     def _next(self, phase: str) -> None:
         self.phase = phase
