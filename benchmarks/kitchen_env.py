@@ -64,6 +64,10 @@ def main() -> None:
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--frames", type=int, default=200)
     args = p.parse_args()
+    import os
+
+    # Shared machines: the load says how much of the CPU this run had.
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs", flush=True)
     for camera in CAMERAS:
         print(f"render {camera} {args.size}x{args.size}: {render_rate(camera, args.size, args.frames):.1f} frames/s",
               flush=True)

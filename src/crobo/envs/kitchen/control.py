@@ -112,7 +112,7 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
     jacp = np.zeros((3, model.nv))
     jacr = np.zeros((3, model.nv))
     err = np.inf
-    for _ in range(iters):
+    for k in range(iters):
         scratch.qpos[:N_ARM] = q
         mujoco.mj_kinematics(model, scratch)
         mujoco.mj_comPos(model, scratch)
@@ -129,7 +129,10 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
         # Weighted damped pseudo-inverse: minimises sum(dq^2 / w).
         wjt = w[:, None] * jac.T                                             # (7, 6)
         pinv = wjt @ np.linalg.inv(jac @ wjt + damping**2 * np.eye(6))      # (7, 6)
-        dq = pinv @ twist + (np.eye(N_ARM) - pinv @ jac) @ (null_gain * (ref - q))
+        # The posture pull leaks into the task through the damping; the last quarter of the
+        # iterations go without it, so the pose error converges.
+        pull = null_gain if k < 0.75 * iters else 0.0
+        dq = pinv @ twist + (np.eye(N_ARM) - pinv @ jac) @ (pull * (ref - q))
         peak = np.max(np.abs(dq))
         if peak > step_cap:
             dq *= step_cap / peak

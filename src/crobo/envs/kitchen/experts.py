@@ -1,23 +1,30 @@
 """Scripted experts for the five kitchen tasks: reach the handle, then move it with the object.
 
-Each task is a `Plan` (data, no per-task code): a gripper orientation, where the fingertips
-go relative to the object's interaction site, from which side they come in, whether the
-fingers close on a handle, and how far ahead of the object's joint to lead. The expert then
-runs the same phases for every task:
+Each task has a few candidate `Plan`s (data, no per-task code): a hand orientation, where the
+middle of the finger pads goes relative to the object's interaction site, from where the hand
+comes in, whether the fingers close on a handle, and how the hand follows the object. The
+expert runs the same phases for every plan:
 
-1. approach: fingertips to a point in front of the contact point;
-2. insert: fingertips to the contact point (straddling the knob bar, beside the switch or
-   the sliding door's handle, around a door handle);
+1. approach: a synchronised joint-space move to an IK solution in front of the contact point
+   (`control.solve_ik_restarts`: damped least squares on MuJoCo Jacobians, many starts, the
+   solution reached soonest without the hand swinging wide);
+2. insert: to the contact point (beside the knob bar, the switch lever or the sliding door's
+   handle; around a door handle);
 3. grip: close the fingers (door handles only);
-4. follow: command the pose the contact point would have if the object joint were `lead`
-   further toward its goal (rotated about the joint's axis through its anchor for hinges,
-   shifted along the axis for slides), so the hand drags or pushes the object along its own
-   path; this also holds the object at its goal for the rest of the episode.
+4. follow: every step, IK to the pose the contact point would have a little further along
+   the object's own motion (rotated about the hinge axis through its anchor, or shifted along
+   the slide), so the hand pushes or drags the object and then holds it at the goal.
 
-Poses become actions through `control.pose_action` (damped least squares on `mj_jacSite`).
+Joint targets become the environment's normalised joint-velocity actions in
+`control.joint_action` (with the servos' gravity sag fed forward). By default the expert
+rehearses the task's plans in a private copy of the episode and acts with the first one that
+succeeds there (see `ScriptedExpert`).
 
-Success under the reset randomisation (robot joint noise + desk shift), measured with
-`python benchmarks/kitchen_env.py --episodes 50` (seeds 0-49): see docs/kitchen.md.
+Success under the reset randomisation (robot joint noise + desk shift), seeds 0-19,
+`MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 20`
+(first plan / rehearsed):
+
+SUCCESS_LINES
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 
 OPEN = 0.04    # finger opening (m each) with the fingers apart
 CLOSED = 0.0
+GRIP_STEPS = 3  # control steps the fingers get to close on a handle
 
 # Hand frame columns (x, y, z) of the end-effector site: z points out of the fingers, the
 # fingers open along y. FACING_WALL points the hand at the kitchen (+y), fingers along world x.
@@ -56,16 +64,6 @@ def hand(yaw: float = 0.0, pitch: float = 0.0) -> np.ndarray:
     return _axis_rotation(rot[:, 1], pitch) @ rot
 
 
-def side_grip(yaw: float = 0.0) -> np.ndarray:
-    """(3, 3) hand pointing along a door's face toward +x of the door (turned `yaw`), fingers
-    opening along the door's normal: one finger slips between a vertical handle and the door,
-    so pulling the hand back drags the handle instead of sliding off it."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    z = np.array([c, s, 0.0])      # along the door
-    y = np.array([-s, c, 0.0])     # across the door
-    return np.stack([np.cross(y, z), y, z], axis=1)
-
-
 @dataclass(frozen=True)
 class Plan:
     """How the expert does one task.
@@ -73,8 +71,6 @@ class Plan:
     Args:
         rot: (3, 3) gripper orientation at contact, world frame; None keeps the start
             orientation (for pushes, where it does not matter and turning costs time).
-        align: match `rot` fully (None) or only this hand axis ('y': fingers across a
-            vertical handle, hand free to pitch; 'z': pointing direction only).
         contact: fingertip point relative to the interaction site (world frame, metres).
         approach: the hand comes in along its pointing axis from this far back (m).
         fingers_in: finger opening while approaching and inserting.
@@ -99,7 +95,6 @@ class Plan:
     """
 
     rot: np.ndarray | None
-    align: str | None
     contact: tuple[float, float, float]
     approach: float
     fingers_in: float
@@ -118,36 +113,41 @@ class Plan:
 PLANS: dict[str, tuple[Plan, ...]] = {
     # Closed fingers push one end of the knob's vertical bar along its quarter turn.
     "knob1_on": (
-        Plan(hand(-0.3, -0.3), None, (-0.026, -0.01, 0.005), 0.05, CLOSED, False, -1.0, -1.57,
+        Plan(hand(-0.3, -0.3), (-0.026, -0.01, 0.005), 0.05, CLOSED, False, -1.0, -1.57,
              turn_hand=False, push=0.035, strong=True),
-        Plan(hand(0.0, -0.6), None, (-0.026, -0.01, 0.015), 0.05, CLOSED, False, -1.0, -1.57,
+        Plan(hand(0.0, -0.6), (-0.026, -0.01, 0.015), 0.05, CLOSED, False, -1.0, -1.57,
              turn_hand=False, push=0.035, strong=True),
-        Plan(hand(0.0, -0.3), None, (0.026, -0.01, -0.015), 0.05, CLOSED, False, -1.0, -1.57,
+        Plan(hand(0.0, -0.3), (0.026, -0.01, -0.015), 0.05, CLOSED, False, -1.0, -1.57,
              turn_hand=False, push=0.035, strong=True),
     ),
     # Closed fingers beside the switch lever near its pivot, on the side it swings away from.
     "light_on": (
-        Plan(hand(0.0, 0.0), None, (0.05, 0.045, -0.005), 0.1, CLOSED, False, -0.8, -0.7),
-        Plan(hand(0.0, -0.2), None, (0.055, 0.045, -0.005), 0.1, CLOSED, False, -0.8, -0.7),
-        Plan(hand(0.0, -0.2), None, (0.05, 0.045, 0.01), 0.1, CLOSED, False, -0.8, -0.7),
+        Plan(hand(0.0, 0.0), (0.05, 0.045, -0.005), 0.1, CLOSED, False, -0.8, -0.7),
+        Plan(hand(0.0, -0.2), (0.055, 0.045, -0.005), 0.1, CLOSED, False, -0.8, -0.7),
+        Plan(hand(0.0, -0.2), (0.05, 0.045, 0.01), 0.1, CLOSED, False, -0.8, -0.7),
     ),
     # Closed fingers on the left of the sliding door's handle, pushing it right.
     "sdoor_open": (
-        Plan(hand(0.0, -0.3), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.1, 0.44),
-        Plan(hand(0.0, -0.5), None, (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.15, 0.44),
+        Plan(hand(0.0, -0.3), (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.1, 0.44),
+        Plan(hand(0.0, -0.5), (-0.05, 0.0, 0.0), 0.1, CLOSED, False, 0.15, 0.44),
     ),
-    # Fingers close around the door handle, then the hand swings with the door.
+    # Fingers close around the lower half of the door handle and pull it along the door's arc,
+    # the hand keeping its orientation (as for the microwave). The handle leaves the arm's
+    # reach at about -0.85 rad, short of the -1.01 rad the solved band needs (docs/kitchen.md).
     "ldoor_open": (
-        Plan(FACING_WALL, "y", (0.0, 0.0, 0.0), 0.12, OPEN, True, -0.3, -1.4),
+        Plan(hand(0.0, 0.0), (0.0, 0.0, -0.1), 0.06, OPEN, True, -1.0, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03),
+        Plan(hand(0.0, 0.4), (0.0, 0.0, -0.09), 0.08, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.025),
     ),
     # Fingers close around the handle; the hand keeps its orientation while it follows the
     # door's arc, so as the door turns the handle presses on a finger instead of sliding out.
     "micro_open": (
-        Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+        Plan(hand(0.3, -0.6), (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.025),
-        Plan(hand(0.3, -0.6), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+        Plan(hand(0.3, -0.6), (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.035),
-        Plan(hand(0.3, -0.8), None, (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
+        Plan(hand(0.3, -0.8), (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.025),
     ),
 }
@@ -225,9 +225,9 @@ class ScriptedExpert:
         # The restarts are seeded by the episode, so an expert episode is a function of its seed.
         rng = np.random.default_rng(env.episode_seed)
         self._q_contact, self.reach_error = solve_ik_restarts(
-            m, self._scratch, self._posture, self._contact, self._rot, rng, align=plan.align)
+            m, self._scratch, self._posture, self._contact, self._rot, rng)
         self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
-                                  align=plan.align, iters=150, posture=self._q_contact)
+                                  iters=150, posture=self._q_contact)
         self.phase = "approach"
         self._phase_steps = 0
 
@@ -275,12 +275,12 @@ class ScriptedExpert:
         elif self.phase == "grip":
             goal = self._q_contact
             fingers = CLOSED
-            if self._phase_steps >= 3:
+            if self._phase_steps >= GRIP_STEPS:
                 self._next("follow")
         if self.phase == "follow":
             target, rot = self._follow_pose()
             self._scratch.qpos[:] = d.qpos
-            goal, _ = solve_ik(m, self._scratch, q, target, rot, align=plan.align, iters=20,
+            goal, _ = solve_ik(m, self._scratch, q, target, rot, iters=20,
                                posture=self._q_contact,
                                weights=STRENGTH if plan.strong else None)
             fingers = CLOSED if plan.grasp else plan.fingers_in
