@@ -224,12 +224,23 @@ class ScriptedExpert:
         self._scratch.qpos[:] = d.qpos
         # The restarts are seeded by the episode, so an expert episode is a function of its seed.
         rng = np.random.default_rng(env.episode_seed)
+        then = self._end_pose() if plan.turn_hand and not self._slide else None
         self._q_contact, self.reach_error = solve_ik_restarts(
-            m, self._scratch, self._posture, self._contact, self._rot, rng)
+            m, self._scratch, self._posture, self._contact, self._rot, rng, then=then)
         self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
                                   iters=150, posture=self._q_contact)
         self.phase = "approach"
         self._phase_steps = 0
+
+    def _end_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Contact pose with the object joint at its goal (hand turned with the object)."""
+        d = self.env.data
+        axis, anchor = d.xaxis[self._joint.id], d.xanchor[self._joint.id]
+        q = float(d.qpos[self._joint.qposadr[0]])
+        turn = _axis_rotation(axis, self.env.task.goal - q)
+        body_pos, body_rot = d.xpos[self._body], d.xmat[self._body].reshape(3, 3)
+        body_rot = turn @ body_rot
+        return anchor + turn @ (body_pos - anchor) + body_rot @ self._rel_pos, body_rot @ self._rel_rot
 
     def _follow_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Contact pose if the object joint were `lead` further on (capped at `stop`)."""
