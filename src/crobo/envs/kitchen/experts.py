@@ -24,7 +24,9 @@ Success under the reset randomisation (robot joint noise + desk shift), seeds 0-
 `MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 20`
 (first plan / rehearsed):
 
-SUCCESS_LINES
+    sdoor_open  20/20 / 20/20      light_on  18/20 / 19/20      micro_open  6/20 / 6/20
+    knob1_on     0/20 /  2/20      ldoor_open 0/20 / 0/20
+(the knob, microwave and left door experts miss the >= 90% target; docs/kitchen.md says why).
 """
 
 from __future__ import annotations
