@@ -139,7 +139,7 @@ def test_expert_opens_the_sliding_door(envs):
 
 # Seeds on which the (rehearsed) expert succeeded when docs/kitchen.md was measured: a
 # regression test of the expert, not a rate (the rates over seeds 0-19 are in the docs).
-@pytest.mark.slow
+# About 15 s in all on 2 cores.
 @pytest.mark.parametrize("task, seeds", [
     ("knob1_on", (6,)),
     ("light_on", (1, 2, 3)),
