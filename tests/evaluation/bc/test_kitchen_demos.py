@@ -118,3 +118,12 @@ def test_bad_r3m_pickles_name_the_file(tmp_path):
     (tmp_path / "final_paths_multiview_rb_200").mkdir()
     with pytest.raises(DataError, match="missing"):
         load_demos(tmp_path, task="light_on", camera="left_cap2")
+
+
+def test_cli_gives_up_when_the_expert_keeps_failing(tmp_path):
+    # The left-door expert does not solve its task (docs/kitchen.md); one try is enough here.
+    proc = run_cli("demos", "kitchen", "ldoor_open", "--episodes", "1", "--out", tmp_path,
+                   "--size", "16", "--max-attempts", "1", check=False)
+    assert proc.returncode == 1 and "failed too often" in proc.stderr
+    index = read_index(tmp_path)
+    assert index["episodes"] == [] and index["rejected_seeds"] == [0] and index["next_seed"] == 1

@@ -145,7 +145,7 @@ def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size
     env = make(task, seed=seed, camera=camera, size=size)
     expert = ScriptedExpert(env)
     needed = episodes - len(index["episodes"])
-    budget = max_attempts if max_attempts is not None else 4 * max(needed, 0) + 10
+    budget = max_attempts if max_attempts is not None else 10 * max(needed, 0) + 10
     bar = tqdm(total=episodes, initial=min(len(index["episodes"]), episodes), unit="demo",
                desc=f"{task} {camera}", disable=not progress)
     try:
@@ -269,6 +269,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--seed", type=int, default=0, help="first seed to try; later seeds follow in order")
     p.add_argument("--size", type=int, default=256, help="rendered frame size in pixels (square)")
+    p.add_argument("--max-attempts", type=int, default=None,
+                   help="expert episodes to try in this call before giving up (default 10 per missing demo + 10)")
     args = p.parse_args(argv)
     get_task(args.task)
     check_camera(args.camera)
@@ -276,7 +278,7 @@ def main(argv: list[str]) -> int:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     if args.size < 8:
         raise ConfigError(f"--size must be >= 8 pixels, got {args.size}")
-    index = record(args.task, args.camera, args.episodes, args.out, args.seed, args.size)
+    index = record(args.task, args.camera, args.episodes, args.out, args.seed, args.size, args.max_attempts)
     print(f"{len(index['episodes'])} successful {args.task} demos from {args.camera} in {args.out} "
           f"({len(index['rejected_seeds'])} failed expert seeds skipped)")
     return 0
