@@ -152,6 +152,10 @@ class KitchenEnv:
         """(9,) robot joint positions (7 arm joints, 2 fingers)."""
         return self.data.qpos[:N_ROBOT].copy()
 
+    def state(self) -> np.ndarray:
+        """(18,) the 9 robot and the 9 object joint positions (a privileged state, for BC ceilings)."""
+        return np.concatenate([self.proprio, self.object_qpos()])
+
     def object_qpos(self) -> np.ndarray:
         """(9,) object joint positions, in `OBJECT_JOINTS` order."""
         return self.data.qpos[self._obj_adr].copy()

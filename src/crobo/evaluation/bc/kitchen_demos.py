@@ -19,6 +19,7 @@ Folder layout (the open format shared with `crobo demos dmc`):
                          proprio (T, 9) float32, the 9 robot joint positions before action t
                          actions (T, 9) float32, in [-1, 1]
                          solved (T,) bool, the task's solved test after action t
+                         states (T, 18) float32, robot + object joint positions (privileged)
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ class Episode:
     success: bool | None             # the R3M success rule; None for R3M's files
     seed: int | None
     source: str                      # file (and position) it came from, for messages
+    states: np.ndarray | None = None  # (T, 18) robot + object joint positions, crobo demos only
 
     def __post_init__(self) -> None:
         t = len(self.frames)
@@ -73,23 +75,26 @@ def record_episode(env, expert, seed: int) -> Episode:
     """Run the expert for one episode from `seed`; frames[t] is the view before actions[t]."""
     env.reset(seed=seed)
     expert.reset()
-    frames, proprio, actions, solved = [], [], [], []
+    frames, proprio, actions, solved, states = [], [], [], [], []
     for _ in range(env.horizon):
         frames.append(env.render())
         proprio.append(env.proprio)
+        states.append(env.state())
         action = expert.act()
         actions.append(action)
         solved.append(env.step(action).solved)
     return Episode(np.stack(frames), np.asarray(proprio, np.float32), np.asarray(actions, np.float32),
-                   np.asarray(solved, bool), env.success, seed, f"seed {seed}")
+                   np.asarray(solved, bool), env.success, seed, f"seed {seed}",
+                   np.asarray(states, np.float32))
 
 
 def save_episode(path: Path, episode: Episode) -> None:
     """Write an episode as compressed npz via a temp file and a rename."""
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, frames=episode.frames, proprio=episode.proprio,
-                            actions=episode.actions, solved=episode.solved)
+        arrays = {"frames": episode.frames, "proprio": episode.proprio, "actions": episode.actions,
+                  "solved": episode.solved, "states": episode.states}
+        np.savez_compressed(f, **{k: v for k, v in arrays.items() if v is not None})
     tmp.replace(path)
 
 
@@ -192,7 +197,7 @@ def _load_npz(path: Path, entry: dict) -> Episode:
         raise DataError(f"cannot read demonstration {path} ({err}); delete it and record it again") from err
     return Episode(arrays["frames"], arrays["proprio"].astype(np.float32),
                    arrays["actions"].astype(np.float32), arrays.get("solved"),
-                   entry.get("success"), entry.get("seed"), str(path))
+                   entry.get("success"), entry.get("seed"), str(path), arrays.get("states"))
 
 
 def r3m_pickle_path(root: Path, task: str, camera: str) -> Path:
