@@ -1,0 +1,158 @@
+"""Train a DMC expert with stable-baselines3 SAC on the flattened state; export the actor.
+
+    PYTHONPATH=src nice -n 19 python scripts/train_dmc_expert.py --task walker/stand --steps 500000 \
+        > runs/dmc_experts/walker_stand.log 2>&1 &
+
+Needs the `rl` extra (pip install 'crobo[rl]'). Run it again with the same arguments to resume:
+the SAC model, its optimiser and replay buffer are checkpointed into --work-dir every
+--ckpt-minutes (temp file + rename). Every --eval-every steps the deterministic actor is copied
+into a crobo StateMLP and scored on --eval-episodes fixed seeds; when the mean return beats the
+best so far it is written to src/crobo/assets/experts/<domain>_<task>.safetensors with a JSON
+holding that measured return, the seeds and this command. Torch runs on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from crobo.envs.dmc import DMCEnv, get_task
+from crobo.envs.dmc_experts import EXPERT_DIR, MLPExpert, StateMLP, evaluate_expert, save_mlp_expert
+
+
+class StateEnv(gym.Env):
+    """gymnasium view of a DMCEnv on state; dm_control's time limit is a truncation, not a termination."""
+
+    def __init__(self, task: str, action_repeat: int, seed: int) -> None:
+        self.env = DMCEnv(task, action_repeat=action_repeat, seed=seed, render=False)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.env.state_dim,), np.float32)
+        self.action_space = gym.spaces.Box(self.env.action_low, self.env.action_high, dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        return self.env.reset(seed=seed).state, {}
+
+    def step(self, action):
+        step = self.env.step(action)
+        return step.state, step.reward, False, step.last, {}
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def actor_to_mlp(model) -> StateMLP:
+    """Copy SAC's deterministic actor (latent_pi -> mu, then tanh) into a crobo StateMLP."""
+    actor = model.actor
+    linears = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
+    mlp = StateMLP(linears[0].in_features, linears[-1].out_features, tuple(m.out_features for m in linears[:-1]))
+    targets = [m for m in mlp.net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for dst, src in zip(targets, linears):
+            dst.weight.copy_(src.weight)
+            dst.bias.copy_(src.bias)
+    return mlp
+
+
+def atomic_save(save, path: Path) -> None:
+    """save(tmp_path) then rename, so a kill mid-write keeps the previous checkpoint."""
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    save(str(tmp))
+    tmp.replace(path)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--task", required=True)
+    p.add_argument("--steps", type=int, default=500_000, help="total environment steps (agent decisions)")
+    p.add_argument("--action-repeat", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--work-dir", type=Path, default=None, help="checkpoints; default runs/dmc_experts/<domain>_<task>")
+    p.add_argument("--export-root", type=Path, default=EXPERT_DIR)
+    p.add_argument("--ckpt-minutes", type=float, default=5.0)
+    p.add_argument("--eval-every", type=int, default=20_000)
+    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--buffer", type=int, default=300_000)
+    p.add_argument("--threads", type=int, default=1)
+    return p.parse_args(argv)
+
+
+def main(argv: list[str]) -> int:
+    args = parse_args(argv)
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(args.threads)
+    spec = get_task(args.task)
+    work = args.work_dir or Path("runs/dmc_experts") / f"{spec.domain}_{spec.task}"
+    work.mkdir(parents=True, exist_ok=True)
+    state_path, model_path, buffer_path = work / "state.json", work / "model.zip", work / "buffer.pkl"
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"best": -1.0, "history": []}
+    exported = (args.export_root / f"{spec.domain}_{spec.task}.json")
+    if exported.is_file():  # never replace a shipped expert with a worse one after a resume
+        state["best"] = max(state["best"], float(json.loads(exported.read_text())["mean_return"]))
+    command = "PYTHONPATH=src python scripts/train_dmc_expert.py " + " ".join(shlex.quote(a) for a in argv)
+    env = StateEnv(args.task, args.action_repeat, args.seed)
+    eval_seeds = list(range(10_000, 10_000 + args.eval_episodes))  # disjoint from demo seeds
+
+    if model_path.is_file():
+        model = SAC.load(str(model_path), env=env, device="cpu")
+        if buffer_path.is_file():
+            model.load_replay_buffer(str(buffer_path))
+        print(f"resumed at step {model.num_timesteps} (best so far {state['best']:.1f})", flush=True)
+    else:
+        model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=args.buffer, batch_size=256,
+                    learning_starts=5_000, tau=0.005, gamma=0.99, policy_kwargs={"net_arch": [256, 256]},
+                    seed=args.seed, device="cpu", verbose=0)
+
+    def checkpoint() -> None:
+        atomic_save(model.save, model_path)
+        atomic_save(model.save_replay_buffer, buffer_path)
+        state_path.write_text(json.dumps(state, indent=1))
+
+    class Monitor(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.t0, self.n0, self.last_ckpt = time.time(), self.num_timesteps, time.time()
+
+        def _on_step(self) -> bool:
+            n = self.num_timesteps
+            if n % 2_000 == 0:
+                rate = (n - self.n0) / max(time.time() - self.t0, 1e-6)
+                eta = (args.steps - n) / max(rate, 1e-6) / 60
+                print(f"step {n}/{args.steps}  {rate:.0f} steps/s  ETA {eta:.0f} min", flush=True)
+            if n % args.eval_every == 0:
+                mlp = actor_to_mlp(model)
+                returns = evaluate_expert(MLPExpert(args.task, mlp), args.task, eval_seeds, args.action_repeat)
+                mean = float(np.mean(returns))
+                state["history"].append({"step": n, "mean_return": mean})
+                print(f"eval step {n}: mean return {mean:.1f} over {len(returns)} episodes", flush=True)
+                if mean > state["best"]:
+                    state["best"] = mean
+                    save_mlp_expert(mlp, args.task, {
+                        "task": args.task, "mean_return": mean, "returns": returns, "eval_seeds": eval_seeds,
+                        "action_repeat": args.action_repeat, "train_steps": n, "algorithm": "SAC (stable-baselines3)",
+                        "command": command}, args.export_root)
+                    print(f"exported expert (mean return {mean:.1f})", flush=True)
+            if time.time() - self.last_ckpt > args.ckpt_minutes * 60:
+                checkpoint()
+                self.last_ckpt = time.time()
+            return True
+
+    remaining = args.steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=Monitor(), reset_num_timesteps=False)
+        checkpoint()
+    print(f"done: {model.num_timesteps} steps, best mean return {state['best']:.1f}", flush=True)
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
