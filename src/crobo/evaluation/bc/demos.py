@@ -1,0 +1,137 @@
+"""Demonstrations in an open format, shared by the BC suites.
+
+A demo folder holds one `episode_XXXX.npz` per episode and an `index.json`:
+
+    index.json   {"format": "crobo-demos", "version": 1, "suite": "dmc", "task": ..., "settings": {...},
+                  "episodes": [{"file": "episode_0000.npz", "seed": 0, "return": 971.2, "steps": 1000}, ...]}
+    episode_XXXX.npz
+        frames   (T, H, W, 3) uint8   the observation before action t
+        actions  (T, A) float32
+        rewards  (T,) float32
+        states   (T, S) float32      the expert's state observation (optional)
+        physics  (T, Q) float64      the simulator state, enough to replay the scene (optional)
+        proprio  (T, P) float32      robot proprioception (optional; Franka Kitchen)
+
+`DemoRef` is a lazy handle: the feature cache encodes one episode at a time, so a set of
+100 x 1,000 frames never has to sit in memory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from crobo.errors import DataError
+
+INDEX = "index.json"
+FORMAT = "crobo-demos"
+
+
+@dataclass
+class Episode:
+    """One demonstration loaded into memory (T steps)."""
+
+    frames: np.ndarray  # (T, H, W, 3) uint8
+    actions: np.ndarray  # (T, A) float32
+    rewards: np.ndarray | None = None  # (T,)
+    states: np.ndarray | None = None  # (T, S)
+    physics: np.ndarray | None = None  # (T, Q)
+    proprio: np.ndarray | None = None  # (T, P)
+
+    def __post_init__(self) -> None:
+        if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
+            raise DataError(f"frames must be (T, H, W, 3) uint8, got {self.frames.shape} {self.frames.dtype}")
+        if self.actions.ndim != 2 or len(self.actions) != len(self.frames):
+            raise DataError(f"actions must be (T, A) with T = {len(self.frames)} frames, got {self.actions.shape}")
+
+
+class DemoRef(Protocol):
+    """A demonstration that can be loaded on demand."""
+
+    key: str  # identity of the content (file digest), keys the feature cache
+    source: str  # where it came from, for messages
+
+    def load(self) -> Episode: ...
+
+
+def file_digest(path: Path) -> str:
+    """sha1 of a file's bytes (first 16 hex digits), so a re-recorded file gets a new key."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha1").hexdigest()[:16]
+
+
+@dataclass
+class NpzDemo:
+    """One `episode_XXXX.npz` file."""
+
+    path: Path
+    key: str
+    source: str
+
+    @classmethod
+    def open(cls, path: Path) -> "NpzDemo":
+        if not path.is_file():
+            raise DataError(f"demonstration file {path} is missing; record it again with `crobo demos ...`")
+        return cls(path, file_digest(path), str(path))
+
+    def load(self) -> Episode:
+        try:
+            with np.load(self.path) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+            raise DataError(f"cannot read demonstration {self.path} ({err}); delete it and record it again") from err
+        for name in ("frames", "actions"):
+            if name not in arrays:
+                raise DataError(f"demonstration {self.path} has no '{name}' array (has {sorted(arrays)})")
+        try:
+            return Episode(arrays["frames"], arrays["actions"].astype(np.float32), arrays.get("rewards"),
+                           arrays.get("states"), arrays.get("physics"), arrays.get("proprio"))
+        except DataError as err:
+            raise DataError(f"{self.path}: {err}") from None
+
+
+def save_episode(path: Path, episode: Episode) -> None:
+    """Write an episode as compressed npz via a temp file + rename (a kill leaves no half file)."""
+    arrays = {k: v for k, v in vars(episode).items() if v is not None}
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    tmp.replace(path)
+
+
+def read_index(folder: Path) -> dict:
+    """Parse a demo folder's index.json; missing or corrupt gives a DataError naming the file."""
+    path = folder / INDEX
+    if not path.is_file():
+        raise DataError(f"{folder} has no {INDEX}: not a crobo demo folder (record one with `crobo demos ...`)")
+    try:
+        index = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise DataError(f"{path} is not valid JSON ({err}); record the demos again") from err
+    if index.get("format") != FORMAT:
+        raise DataError(f"{path} is not a crobo demo index (format {index.get('format')!r})")
+    return index
+
+
+def write_index(folder: Path, index: dict) -> None:
+    tmp = folder / (INDEX + ".tmp")
+    tmp.write_text(json.dumps(index, indent=1) + "\n")
+    tmp.replace(folder / INDEX)
+
+
+def open_folder(folder: Path, count: int | None = None) -> tuple[dict, list[NpzDemo]]:
+    """The index and the first `count` episodes (all when None) of a demo folder."""
+    index = read_index(folder)
+    entries = index["episodes"]
+    if count is not None:
+        if len(entries) < count:
+            raise DataError(f"{folder} holds {len(entries)} demonstrations, {count} are needed; "
+                            f"record more with `crobo demos ... --episodes {count}` (finished ones are kept)")
+        entries = entries[:count]
+    return index, [NpzDemo.open(folder / e["file"]) for e in entries]

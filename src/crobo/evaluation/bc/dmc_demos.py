@@ -1,0 +1,184 @@
+"""`crobo demos dmc`: record expert demonstrations on a DMC task; read them (and CortexBench's).
+
+    crobo demos dmc walker/stand --episodes 100 --out demos/walker_stand --workers 2
+    crobo demos dmc reacher/easy --episodes 3 --out /tmp/d --size 64 --max-steps 50
+
+Episode i is rolled out from seed `--seed + i`, so a folder can be extended or finished after a
+kill: finished `episode_XXXX.npz` files are kept (each is written to a temp file and renamed),
+and only missing ones are recorded. Settings (size, action repeat, horizon) must match the
+folder's index, so one folder never mixes renders of different sizes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from crobo.errors import ConfigError, DataError
+from crobo.evaluation.bc.demos import FORMAT, INDEX, DemoRef, Episode, NpzDemo, file_digest, open_folder, \
+    read_index, save_episode, write_index
+
+
+def record_episode(task: str, seed: int, size: int, action_repeat: int, max_steps: int | None) -> tuple[Episode, float]:
+    """Roll out the task's expert once; frames[t] is the view before actions[t]."""
+    from crobo.envs.dmc import DMCEnv
+    from crobo.envs.dmc_experts import load_expert
+
+    expert = load_expert(task)
+    frames, actions, rewards, states, physics = [], [], [], [], []
+    with DMCEnv(task, size=size, action_repeat=action_repeat, seed=seed) as env:
+        step = env.reset(seed=seed)
+        horizon = env.max_steps if max_steps is None else min(max_steps, env.max_steps)
+        for _ in range(horizon):
+            action = expert.act(env, step.state)
+            frames.append(step.frame)
+            states.append(step.state)
+            physics.append(env.physics_state())
+            step = env.step(action)
+            actions.append(action)
+            rewards.append(step.reward)
+            if step.last:
+                break
+    episode = Episode(np.stack(frames), np.stack(actions).astype(np.float32), np.asarray(rewards, np.float32),
+                      np.stack(states).astype(np.float32), np.stack(physics))
+    return episode, float(np.sum(rewards))
+
+
+def _record_job(job: tuple) -> dict:
+    """Worker: record one episode to its file and return its index entry."""
+    task, index, seed, size, action_repeat, max_steps, out = job
+    episode, total = record_episode(task, seed, size, action_repeat, max_steps)
+    name = f"episode_{index:04d}.npz"
+    save_episode(Path(out) / name, episode)
+    return {"file": name, "seed": seed, "return": total, "steps": int(len(episode.actions))}
+
+
+def record(task: str, episodes: int, out: Path, size: int = 256, action_repeat: int = 1, seed: int = 0,
+           workers: int = 1, max_steps: int | None = None) -> dict:
+    """Record missing episodes into `out` (parallel processes) and write the index; returns it."""
+    from crobo.envs.dmc import get_task
+    from crobo.envs.dmc_experts import load_expert
+
+    get_task(task)
+    load_expert(task)  # fail before any work if the expert is missing
+    settings = {"size": size, "action_repeat": action_repeat, "seed": seed, "max_steps": max_steps, "camera": 0}
+    out.mkdir(parents=True, exist_ok=True)
+    done: dict[int, dict] = {}
+    if (out / INDEX).is_file():
+        old = read_index(out)
+        if old.get("task") != task or old.get("settings") != settings:
+            raise ConfigError(f"{out} already holds demos of {old.get('task')} with settings {old.get('settings')}; "
+                              f"asked for {task} with {settings}. Use another --out folder.")
+        done = {int(e["file"][8:12]): e for e in old["episodes"] if (out / e["file"]).is_file()}
+    todo = [(task, i, seed + i, size, action_repeat, max_steps, str(out)) for i in range(episodes) if i not in done]
+    bar = tqdm(total=episodes, initial=episodes - len(todo), desc=f"demos {task}", unit="ep")
+    if workers <= 1:
+        results = map(_record_job, todo)
+    else:
+        pool = mp.get_context("spawn").Pool(workers)
+        results = pool.imap_unordered(_record_job, todo)
+    try:
+        for entry in results:
+            done[int(entry["file"][8:12])] = entry
+            bar.set_postfix(last_return=f"{entry['return']:.0f}")
+            bar.update()
+    finally:
+        bar.close()
+        if workers > 1:
+            pool.terminate()
+        entries = [done[i] for i in sorted(done)]
+        index = {"format": FORMAT, "version": 1, "suite": "dmc", "task": task, "settings": settings,
+                 "expert": load_expert(task).name, "episodes": entries,
+                 "mean_return": float(np.mean([e["return"] for e in entries])) if entries else None}
+        write_index(out, index)  # also after a kill: what finished is listed
+    return index
+
+
+@dataclass
+class PickleDemo:
+    """One path of a CortexBench demo pickle (`dmc_<domain>_<task>-v1.pickle`)."""
+
+    path: Path
+    position: int
+    key: str
+    source: str
+    _paths: list | None = None
+
+    def load(self) -> Episode:
+        paths = self._paths if self._paths is not None else read_pickle(self.path)
+        item = paths[self.position]
+        try:
+            frames = np.asarray(item["images"], dtype=np.uint8)
+            actions = np.asarray(item["actions"], dtype=np.float32)
+            rewards = np.asarray(item["rewards"], dtype=np.float32) if "rewards" in item else None
+            physics = item.get("env_infos", {}).get("internal_state")
+        except (KeyError, TypeError, AttributeError) as err:
+            raise DataError(f"{self.source}: a path needs 'images' and 'actions' ({err})") from err
+        try:
+            return Episode(frames, actions, rewards, None, None if physics is None else np.asarray(physics))
+        except DataError as err:
+            raise DataError(f"{self.source}: {err}") from None
+
+
+def read_pickle(path: Path) -> list:
+    """The list of paths in a CortexBench pickle (only open pickles you trust: pickle runs code)."""
+    try:
+        with open(path, "rb") as f:
+            paths = pickle.load(f)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as err:
+        raise DataError(f"cannot read demonstration pickle {path} ({err})") from err
+    if not isinstance(paths, list) or not all(isinstance(p, dict) for p in paths):
+        raise DataError(f"{path} should hold a list of path dicts (CortexBench layout), got {type(paths).__name__}")
+    return paths
+
+
+def load_demos(path: Path, count: int | None = None) -> list[DemoRef]:
+    """Demos from a crobo folder (index.json + npz) or a CortexBench `.pickle`; first `count`."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"demonstrations not found at {path}; record them with `crobo demos dmc TASK --out {path}`")
+    if path.is_dir():
+        return list(open_folder(path, count)[1])
+    if path.suffix in (".pickle", ".pkl"):
+        paths = read_pickle(path)
+        if count is not None and len(paths) < count:
+            raise DataError(f"{path} holds {len(paths)} paths, {count} are needed")
+        digest = file_digest(path)
+        n = len(paths) if count is None else count
+        return [PickleDemo(path, i, f"{digest}-{i}", f"{path}[{i}]", paths) for i in range(n)]
+    raise DataError(f"{path} is neither a demo folder nor a .pickle file")
+
+
+def cortexbench_name(task: str) -> str:
+    """CortexBench's file name for a task: walker/stand -> dmc_walker_stand-v1.pickle."""
+    domain, name = task.split("/")
+    return f"dmc_{domain}_{name}-v1.pickle"
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="crobo demos dmc", description="Record expert demonstrations on a DMC task.")
+    p.add_argument("task", help="walker/stand, walker/walk, reacher/easy or finger/spin")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--size", type=int, default=256, help="rendered frame size in pixels (square)")
+    p.add_argument("--action-repeat", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--max-steps", type=int, default=None, help="cap episode length (default: the task's 1,000 steps)")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
+    index = record(args.task, args.episodes, args.out, args.size, args.action_repeat, args.seed, args.workers,
+                   args.max_steps)
+    print(f"{len(index['episodes'])} episodes of {args.task} in {args.out} "
+          f"(expert {index['expert']}, mean return {index['mean_return']:.1f}, action repeat {args.action_repeat})")
+    return 0
+
+
+__all__ = ["record", "load_demos", "read_pickle", "cortexbench_name", "NpzDemo", "PickleDemo", "main"]
