@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -59,6 +60,8 @@ class DemoRef(Protocol):
 
     def load(self) -> Episode: ...
 
+    def read(self, *names: str) -> dict[str, np.ndarray]: ...  # only these arrays, no frames decoded
+
 
 def file_digest(path: Path) -> str:
     """sha1 of a file's bytes (first 16 hex digits), so a re-recorded file gets a new key."""
@@ -80,12 +83,19 @@ class NpzDemo:
             raise DataError(f"demonstration file {path} is missing; record it again with `crobo demos ...`")
         return cls(path, file_digest(path), str(path))
 
-    def load(self) -> Episode:
+    def read(self, *names: str) -> dict[str, np.ndarray]:
+        """The named arrays (all when none are named); npz members are decompressed one by one."""
         try:
             with np.load(self.path) as z:
-                arrays = {k: z[k] for k in z.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+                missing = [n for n in names if n not in z.files]
+                if missing:
+                    raise DataError(f"demonstration {self.path} has no {missing} array (has {sorted(z.files)})")
+                return {k: z[k] for k in (names or z.files)}
+        except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as err:
             raise DataError(f"cannot read demonstration {self.path} ({err}); delete it and record it again") from err
+
+    def load(self) -> Episode:
+        arrays = self.read()
         for name in ("frames", "actions"):
             if name not in arrays:
                 raise DataError(f"demonstration {self.path} has no '{name}' array (has {sorted(arrays)})")

@@ -110,9 +110,21 @@ class PickleDemo:
     source: str
     _paths: list | None = None
 
-    def load(self) -> Episode:
+    def _item(self) -> dict:
         paths = self._paths if self._paths is not None else read_pickle(self.path)
-        item = paths[self.position]
+        return paths[self.position]
+
+    def read(self, *names: str) -> dict[str, np.ndarray]:
+        """Arrays under crobo's names: frames (images), actions, rewards, physics (internal_state)."""
+        episode = self.load()
+        arrays = {k: v for k, v in vars(episode).items() if v is not None}
+        missing = [n for n in names if n not in arrays]
+        if missing:
+            raise DataError(f"{self.source} has no {missing} (CortexBench paths hold images, actions, rewards)")
+        return {k: arrays[k] for k in (names or arrays)}
+
+    def load(self) -> Episode:
+        item = self._item()
         try:
             frames = np.asarray(item["images"], dtype=np.uint8)
             actions = np.asarray(item["actions"], dtype=np.float32)

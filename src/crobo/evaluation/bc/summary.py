@@ -1,0 +1,75 @@
+"""BC outputs people read: a learning-curve PNG per task and the summary table (paper layout)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from crobo.evaluation.bc.stats import mean_ci
+
+
+def plot_curves(task: str, runs_by_encoder: dict[str, list[dict]], path: Path, unit: str, normalize,
+                ylabel: str) -> None:
+    """Score vs epoch/step: a line per encoder (mean over seeds) and a band (min..max over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for encoder, runs in runs_by_encoder.items():
+        xs = [u for u, _ in runs[0]["curve"]]
+        scores = np.array([[normalize(s) for _, s in r["curve"]] for r in runs if len(r["curve"]) == len(xs)])
+        ax.plot(xs, scores.mean(0), marker="o", ms=3, label=f"{encoder} (n={len(scores)})")
+        if len(scores) > 1:
+            ax.fill_between(xs, scores.min(0), scores.max(0), alpha=0.2)
+    ax.set_xlabel(unit)
+    ax.set_ylabel(ylabel)
+    ax.set_title(task)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
+    """Per (encoder, task): mean and 95% CI of the normalized peak over seeds; plus the task mean."""
+    table: dict = {}
+    for enc in encoders:
+        row = {}
+        for task in tasks:
+            peaks = [r["normalized_peak"] for r in runs if r["encoder_spec"] == enc and r["task"] == task]
+            if peaks:
+                ci = mean_ci(peaks)
+                row[task] = {"mean": ci.mean, "ci95": ci.half_width, "n": ci.n, "peaks": peaks}
+        if row and len(row) == len(tasks):
+            row["mean"] = {"mean": float(np.mean([row[t]["mean"] for t in tasks])), "n": len(tasks)}
+        table[enc] = row
+    return table
+
+
+def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], metric: str) -> None:
+    """summary.json and summary.md: rows = encoders, columns = tasks (+ mean), cells = mean ± CI."""
+    (out / "summary.json").write_text(json.dumps({"tasks": tasks, "table": table, "notes": notes}, indent=1) + "\n")
+    cols = tasks + (["mean"] if len(tasks) > 1 else [])
+    lines = ["| model | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
+    for enc, row in table.items():
+        cells = []
+        for c in cols:
+            cell = row.get(c)
+            if cell is None:
+                cells.append("-")
+            elif c == "mean":
+                cells.append(f"{cell['mean']:.1f}")
+            else:
+                cells.append(f"{cell['mean']:.1f} ± {cell['ci95']:.1f} (n={cell['n']})" if cell["n"] > 1
+                             else f"{cell['mean']:.1f} (n=1)")
+        lines.append(f"| {enc} | " + " | ".join(cells) + " |")
+    text = f"{metric[:1].upper()}{metric[1:]} (peak over evaluations, mean ± 95% CI over seeds)\n\n" + "\n".join(lines)
+    text += "\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
+    (out / "summary.md").write_text(text)
