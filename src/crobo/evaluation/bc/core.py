@@ -154,25 +154,25 @@ def _episode_job(job: tuple) -> tuple[float, int]:
 class Evaluator:
     """Online evaluation for one encoder; rollouts in `workers` spawned processes (0 = here).
 
-    The pool lives as long as the Evaluator, so workers load the encoder once for all the
-    tasks and seeds of a command.
+    The pool starts at the first evaluation and lives as long as the Evaluator, so workers load
+    the encoder once for all the tasks and seeds of a command.
     """
 
     def __init__(self, suite: Suite, featurizer, workers: int) -> None:
         self.suite, self.featurizer, self.workers = suite, featurizer, workers
         self.pool = None
-        if workers > 0:
-            self.pool = mp.get_context("spawn").Pool(workers, _init_worker, (featurizer.spec, 1))
         self.frames_encoded = 0  # online frames through the encoder, all evaluations
 
     def evaluate(self, task: str, env: dict, policy: nn.Module, spec: PolicySpec, seeds: list[int]) -> list[float]:
         """One score per seed (episode return or success)."""
         state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
         jobs = [(self.suite, task, s, spec, state, env) for s in seeds]
-        if self.pool is None:
+        if self.workers <= 0:
             _WORKER["featurizer"] = self.featurizer
             results = [_episode_job(j) for j in jobs]
         else:
+            if self.pool is None:
+                self.pool = mp.get_context("spawn").Pool(self.workers, _init_worker, (self.featurizer.spec, 1))
             results = self.pool.map(_episode_job, jobs)
         self.frames_encoded += sum(n for _, n in results)
         return [s for s, _ in results]

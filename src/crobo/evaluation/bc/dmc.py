@@ -119,13 +119,13 @@ class DMCSuite:
             horizon = sim.max_steps if env.get("max_steps") is None else min(int(env["max_steps"]), sim.max_steps)
             first = featurizer.step(step.frame, step.state)  # (D,)
             history = deque([first] * self.history, maxlen=self.history)  # at reset: the first embedding
-            for _ in range(horizon):
+            for t in range(horizon):
                 x = flare_fuse(np.stack(history), self.history)[-1]  # (3D,)
                 action = policy(torch.from_numpy(x)[None])[0].numpy()  # (A,)
                 step = sim.step(action)  # clipped to the action box inside
                 total += step.reward
-                if step.last:
-                    break
+                if step.last or t == horizon - 1:
+                    break  # no embedding of a frame nobody acts on
                 history.append(featurizer.step(step.frame, step.state))
         return total
 

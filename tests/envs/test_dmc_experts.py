@@ -1,0 +1,49 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from crobo.envs.dmc import TASKS, DMCEnv
+from crobo.envs.dmc_experts import (EXPERT_DIR, ReacherExpert, StateMLP, evaluate_expert, expert_path, load_expert,
+                                    load_mlp_expert, save_mlp_expert)
+from crobo.errors import CheckpointError, ConfigError
+
+
+def test_scripted_reacher_reaches_the_target():
+    returns = evaluate_expert(ReacherExpert(), "reacher/easy", seeds=[0, 1])
+    assert np.mean(returns) > 900
+
+
+def test_mlp_expert_round_trip(tmp_path):
+    model = StateMLP(24, 6)
+    save_mlp_expert(model, "walker/stand", {"mean_return": 1.0}, root=tmp_path)
+    expert = load_mlp_expert("walker/stand", root=tmp_path)
+    x = torch.randn(3, 24)
+    assert torch.allclose(expert.model(x), model(x))
+    with DMCEnv("walker/stand", render=False) as env:
+        action = expert.act(env, env.reset().state)
+    assert action.shape == (6,) and np.all(np.abs(action) <= 1)
+
+
+def test_missing_or_corrupt_expert_is_a_clear_error(tmp_path):
+    with pytest.raises(CheckpointError, match="train_dmc_expert.py --task finger/spin"):
+        load_mlp_expert("finger/spin", root=tmp_path)
+    expert_path("finger/spin", tmp_path).write_bytes(b"not a safetensors file")
+    with pytest.raises(CheckpointError, match="cannot read"):
+        load_mlp_expert("finger/spin", root=tmp_path)
+    with pytest.raises(ConfigError, match="Valid"):
+        load_expert("cheetah/run")
+
+
+@pytest.mark.parametrize("task", [t for t in TASKS if t != "reacher/easy"])
+def test_shipped_expert_matches_its_task_and_record(task):
+    path = expert_path(task)
+    if not path.is_file():
+        pytest.skip(f"no shipped expert for {task} yet (train with scripts/train_dmc_expert.py)")
+    info = json.loads(path.with_suffix(".json").read_text())
+    assert info["task"] == task and "command" in info and len(info["returns"]) >= 1
+    with DMCEnv(task, render=False) as env:
+        expert = load_expert(task)
+        assert expert.act(env, env.reset().state).shape == (env.action_dim,)
+    assert path.stat().st_size < 2_000_000 and path.parent == EXPERT_DIR

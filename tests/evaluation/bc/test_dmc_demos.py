@@ -1,0 +1,66 @@
+from dmc_fixtures import reacher_demos  # noqa: F401  (fixture)
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+from crobo.errors import ConfigError, DataError
+from crobo.evaluation.bc.dmc import DMCSuite
+from crobo.evaluation.bc.dmc_demos import load_demos, record
+
+
+def test_recorded_demos_are_aligned_and_indexed(reacher_demos):
+    index = json.loads((reacher_demos / "index.json").read_text())
+    assert index["task"] == "reacher/easy" and index["settings"]["size"] == 32
+    assert [e["seed"] for e in index["episodes"]] == [0, 1, 2]
+    ep = load_demos(reacher_demos)[0].load()
+    assert ep.frames.shape == (30, 32, 32, 3) and ep.frames.dtype == np.uint8
+    assert ep.actions.shape == (30, 2) and ep.rewards.shape == (30,) and ep.states.shape == (30, 6)
+    assert ep.physics.shape == (30, 4)
+    assert index["episodes"][0]["return"] == pytest.approx(float(ep.rewards.sum()))
+
+
+def test_resume_keeps_finished_episodes_and_refuses_other_settings(tmp_path):
+    out = tmp_path / "d"
+    record("reacher/easy", 1, out, size=16, max_steps=5)
+    first = (out / "episode_0000.npz").stat().st_mtime_ns
+    index = record("reacher/easy", 2, out, size=16, max_steps=5)
+    assert len(index["episodes"]) == 2 and (out / "episode_0000.npz").stat().st_mtime_ns == first
+    with pytest.raises(ConfigError, match="another --out"):
+        record("reacher/easy", 2, out, size=32, max_steps=5)
+
+
+def test_missing_and_corrupt_demos_are_clear_errors(tmp_path, reacher_demos):
+    with pytest.raises(DataError, match="not found"):
+        load_demos(tmp_path / "nothing")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "index.json").write_text((reacher_demos / "index.json").read_text())
+    (broken / "episode_0000.npz").write_bytes(b"garbage")
+    refs = load_demos(broken, 1)
+    with pytest.raises(DataError, match="cannot read demonstration .*episode_0000.npz"):
+        refs[0].load()
+    with pytest.raises(DataError, match="episode_0001.npz is missing"):
+        load_demos(broken, 2)
+    with pytest.raises(DataError, match="3 demonstrations, 5 are needed"):
+        load_demos(reacher_demos, 5)
+
+
+def test_cortexbench_pickle_is_read(tmp_path):
+    rng = np.random.default_rng(0)
+    paths = [{"images": rng.integers(0, 255, (7, 24, 24, 3), dtype=np.uint8),
+              "actions": rng.uniform(-1, 1, (7, 2)), "rewards": np.full(7, 0.5),
+              "env_infos": {"internal_state": rng.normal(size=(7, 4))}} for _ in range(2)]
+    path = tmp_path / "dmc_reacher_easy-v1.pickle"
+    path.write_bytes(pickle.dumps(paths))
+    refs = load_demos(path)
+    assert len(refs) == 2 and refs[0].key != refs[1].key
+    ep = refs[1].load()
+    np.testing.assert_array_equal(ep.frames, paths[1]["images"])
+    assert ep.actions.dtype == np.float32 and ep.physics.shape == (7, 4)
+    demo_set = DMCSuite().open_demos("reacher/easy", tmp_path, 2)
+    assert demo_set.env["size"] == 24 and demo_set.expert_return == pytest.approx(3.5)
+    path.write_bytes(pickle.dumps({"not": "a list"}))
+    with pytest.raises(DataError, match="list of path dicts"):
+        load_demos(path)
