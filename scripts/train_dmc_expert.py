@@ -9,6 +9,9 @@ the SAC model, its optimiser and replay buffer are checkpointed into --work-dir 
 into a crobo StateMLP and scored on --eval-episodes fixed seeds; when the mean return beats the
 best so far it is written to src/crobo/assets/experts/<domain>_<task>.safetensors with a JSON
 holding that measured return, the seeds and this command. Torch runs on one thread.
+
+reacher/easy has a scripted expert: `--task reacher/easy` only scores it on --eval-episodes
+seeds and writes reacher_easy.json (no weights).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import numpy as np
 import torch
 
 from crobo.envs.dmc import DMCEnv, get_task
-from crobo.envs.dmc_experts import EXPERT_DIR, MLPExpert, StateMLP, evaluate_expert, save_mlp_expert
+from crobo.envs.dmc_experts import EXPERT_DIR, MLPExpert, ReacherExpert, StateMLP, evaluate_expert, save_mlp_expert
 
 
 class StateEnv(gym.Env):
@@ -68,6 +71,19 @@ def atomic_save(save, path: Path) -> None:
     tmp.replace(path)
 
 
+def score_scripted(args: argparse.Namespace, eval_seeds: list[int], command: str) -> int:
+    """Score the scripted reacher expert and record the result beside the learned ones."""
+    expert = ReacherExpert()
+    returns = evaluate_expert(expert, args.task, eval_seeds, args.action_repeat)
+    info = {"task": args.task, "mean_return": float(np.mean(returns)), "returns": returns, "eval_seeds": eval_seeds,
+            "action_repeat": args.action_repeat, "algorithm": "scripted operational-space PD",
+            "gains": {"kp": expert.kp, "kd": expert.kd}, "command": command}
+    path = args.export_root / "reacher_easy.json"
+    path.write_text(json.dumps(info, indent=2) + "\n")
+    print(f"scripted reacher/easy expert: mean return {info['mean_return']:.1f} over {len(returns)} episodes -> {path}")
+    return 0
+
+
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", required=True)
@@ -91,6 +107,10 @@ def main(argv: list[str]) -> int:
 
     torch.set_num_threads(args.threads)
     spec = get_task(args.task)
+    command = "PYTHONPATH=src python scripts/train_dmc_expert.py " + " ".join(shlex.quote(a) for a in argv)
+    eval_seeds = list(range(10_000, 10_000 + args.eval_episodes))  # disjoint from demo seeds
+    if args.task == "reacher/easy":
+        return score_scripted(args, eval_seeds, command)
     work = args.work_dir or Path("runs/dmc_experts") / f"{spec.domain}_{spec.task}"
     work.mkdir(parents=True, exist_ok=True)
     state_path, model_path, buffer_path = work / "state.json", work / "model.zip", work / "buffer.pkl"
@@ -98,9 +118,7 @@ def main(argv: list[str]) -> int:
     exported = (args.export_root / f"{spec.domain}_{spec.task}.json")
     if exported.is_file():  # never replace a shipped expert with a worse one after a resume
         state["best"] = max(state["best"], float(json.loads(exported.read_text())["mean_return"]))
-    command = "PYTHONPATH=src python scripts/train_dmc_expert.py " + " ".join(shlex.quote(a) for a in argv)
     env = StateEnv(args.task, args.action_repeat, args.seed)
-    eval_seeds = list(range(10_000, 10_000 + args.eval_episodes))  # disjoint from demo seeds
 
     if model_path.is_file():
         model = SAC.load(str(model_path), env=env, device="cpu")

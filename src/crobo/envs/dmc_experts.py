@@ -81,7 +81,7 @@ class ReacherExpert:
 
     name = "reacher/easy:scripted"
 
-    def __init__(self, kp: float = 200.0, kd: float = 0.5) -> None:
+    def __init__(self, kp: float = 800.0, kd: float = 1.0) -> None:
         self.kp = kp
         self.kd = kd
 
