@@ -117,19 +117,21 @@ class RunResult:
 
 def training_data(suite: Suite, task: str, featurizer, demos: DemoSet, cache: Path | None) -> tuple[np.ndarray, np.ndarray]:
     """Policy inputs (N, I) and target actions (N, A) of all demos, features from the cache."""
-    feats = demo_features(featurizer, demos.refs, cache)
     act_dim = suite.action_dim(task)
-    xs, ys = [], []
-    for f, ref in zip(feats, demos.refs):
-        actions = ref.read("actions")["actions"].astype(np.float32)  # (T, A)
-        if actions.ndim != 2 or actions.shape[1] != act_dim:
-            raise DataError(f"{ref.source}: actions have shape {actions.shape}, {task} takes {act_dim} values per "
+    actions = []
+    for ref in demos.refs:  # checked before any encoding, so a wrong folder fails in seconds
+        a = ref.read("actions")["actions"].astype(np.float32)  # (T, A)
+        if a.ndim != 2 or a.shape[1] != act_dim:
+            raise DataError(f"{ref.source}: actions have shape {a.shape}, {task} takes {act_dim} values per "
                             "step; these demos belong to another task")
-        if len(actions) != len(f):
-            raise DataError(f"{ref.source}: {len(f)} features but {len(actions)} actions; delete its cache entry")
+        actions.append(a)
+    feats = demo_features(featurizer, demos.refs, cache)
+    xs = []
+    for f, a, ref in zip(feats, actions, demos.refs):
+        if len(a) != len(f):
+            raise DataError(f"{ref.source}: {len(f)} features but {len(a)} actions; delete its cache entry")
         xs.append(suite.policy_inputs(f, ref))
-        ys.append(actions)
-    return np.concatenate(xs), np.concatenate(ys)
+    return np.concatenate(xs), np.concatenate(actions)
 
 
 _WORKER: dict = {}
