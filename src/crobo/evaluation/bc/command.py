@@ -85,26 +85,27 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def run_encoder(suite: Suite, spec: str, featurizer, evaluator: Evaluator, tasks: list[str], demo_sets: dict,
-                budget: Budget, out: Path, cache: Path) -> list[dict]:
-    """All runs of one encoder (tasks x seeds); finished runs on disk are kept and reused."""
+def run_encoder(suite: Suite, spec: str, featurizer, evaluator: Evaluator, demo_sets: dict, budget: Budget,
+                out: Path, cache: Path) -> list[dict]:
+    """All runs of one encoder ((task, variant) x seeds); finished runs on disk are kept and reused."""
     runs: list[dict] = []
-    for task in tasks:
+    for (task, variant), demos in demo_sets.items():
         for seed in budget.seeds:
-            path = out / "runs" / slug(task) / slug(spec) / f"seed{seed}.json"
-            settings = {"budget": dataclasses.asdict(budget), "env": demo_sets[task].env,
-                        "demo_source": demo_sets[task].source}
+            name = f"{slug(variant)}_seed{seed}.json" if variant else f"seed{seed}.json"
+            path = out / "runs" / slug(task) / slug(spec) / name
+            label = f"{task}{' ' + variant if variant else ''} | {spec} | seed {seed}"
+            settings = {"budget": dataclasses.asdict(budget), "env": demos.env, "demo_source": demos.source}
             if path.is_file():
                 old = json.loads(path.read_text())
                 if old.get("settings") != json.loads(json.dumps(settings)):
                     raise ConfigError(f"{path} holds a run with other settings; use another --out "
                                       "(existing results were left as they are)")
-                print(f"{task} | {spec} | seed {seed}: kept {path} (peak {old['normalized_peak']:.1f})")
+                print(f"{label}: kept {path} (peak {old['normalized_peak']:.1f})")
                 runs.append(old)
                 continue
-            print(f"{task} | {spec} | seed {seed}: training ({budget.name} budget)", flush=True)
-            result = run_bc(suite, task, featurizer, demo_sets[task], budget, seed, cache, evaluator)
-            record = result.to_dict() | {"encoder_spec": spec, "settings": settings}
+            print(f"{label}: training ({budget.name} budget)", flush=True)
+            result = run_bc(suite, task, featurizer, demos, budget, seed, cache, evaluator)
+            record = result.to_dict() | {"encoder_spec": spec, "variant": variant, "settings": settings}
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(".tmp")
             tmp.write_text(json.dumps(record, indent=1) + "\n")
@@ -127,12 +128,13 @@ def main(argv: list[str]) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     cache = args.cache or out / "features"
-    demo_sets = {task: suite.open_demos(task, args.demos, budget.demos) for task in args.tasks}  # fail early
+    demo_sets = {(task, v): suite.open_demos(task, args.demos, budget.demos, v)  # fail before any training
+                 for task in args.tasks for v in suite.variants(task)}
     runs: list[dict] = []
     for spec in args.encoders:
         featurizer = load_featurizer(spec)
         with Evaluator(suite, featurizer, args.workers) as evaluator:
-            runs += run_encoder(suite, spec, featurizer, evaluator, args.tasks, demo_sets, budget, out, cache)
+            runs += run_encoder(suite, spec, featurizer, evaluator, demo_sets, budget, out, cache)
     for task in args.tasks:
         by_encoder = {spec: [r for r in runs if r["task"] == task and r["encoder_spec"] == spec] for spec in args.encoders}
         plot_curves(task, by_encoder, out / f"curves_{slug(task)}.png", budget.schedule.unit, suite.normalize,
@@ -141,9 +143,10 @@ def main(argv: list[str]) -> int:
     notes = [f"suite {suite.name}, budget {budget.name}: {budget.demos} demos, {budget.schedule.total} "
              f"{budget.schedule.unit}s, evaluation every {budget.schedule.eval_every}, {budget.rollouts} rollouts, "
              f"seeds {list(budget.seeds)}"]
-    for task, ds in demo_sets.items():
+    for (task, variant), ds in demo_sets.items():
         expert = f"{ds.expert_return:.1f}" if ds.expert_return is not None else "unknown"
-        notes.append(f"{task}: demos {ds.source} (expert mean return {expert}), render {ds.env.get('size')} px, "
+        name = f"{task} {variant}" if variant else task
+        notes.append(f"{name}: demos {ds.source} (expert mean return {expert}), render {ds.env.get('size')} px, "
                      f"action repeat {ds.env.get('action_repeat')}, horizon {ds.env.get('max_steps') or 'full'}")
     write_summary(out, table, args.tasks, notes, suite.report_name)
     print((out / "summary.md").read_text())

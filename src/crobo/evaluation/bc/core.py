@@ -76,7 +76,12 @@ class DemoSet:
 
 
 class Suite(Protocol):
-    """What a BC suite provides to the core (implemented by bc/dmc.py and bc/kitchen.py)."""
+    """What a BC suite provides to the core (implemented by bc/dmc.py and bc/kitchen.py).
+
+    A variant is a setting that multiplies the runs and is pooled with the seeds in the
+    reported mean (Franka Kitchen: the two cameras, 5 seeds x 2 cameras = 10 runs); DMC has
+    none. The DemoSet's `env` dict carries whatever run_episode needs (render size, camera).
+    """
 
     name: str
     tasks: tuple[str, ...]
@@ -84,7 +89,8 @@ class Suite(Protocol):
     report_name: str  # what normalize() gives, e.g. "normalized score"
 
     def budget(self, name: str) -> Budget: ...
-    def open_demos(self, task: str, root: Path | None, count: int) -> DemoSet: ...
+    def variants(self, task: str) -> tuple[str, ...]: ...  # runs per seed, pooled in the score ("" = one)
+    def open_demos(self, task: str, root: Path | None, count: int, variant: str = "") -> DemoSet: ...
     def action_dim(self, task: str) -> int: ...
     def policy_inputs(self, feats: np.ndarray, demo: DemoRef) -> np.ndarray: ...  # (T, D) -> (T, I)
     def policy_spec(self, in_dim: int, act_dim: int) -> PolicySpec: ...

@@ -67,7 +67,10 @@ class DMCSuite:
             raise ConfigError(f"unknown budget '{name}'. Valid: {', '.join(BUDGETS)}")
         return BUDGETS[name]
 
-    def open_demos(self, task: str, root: Path | None, count: int) -> DemoSet:
+    def variants(self, task: str) -> tuple[str, ...]:
+        return ("",)  # one camera, so one run per seed
+
+    def open_demos(self, task: str, root: Path | None, count: int, variant: str = "") -> DemoSet:
         """Demos of `task` under root: <root>/<domain>_<task>/ (crobo), <root>/dmc_<domain>_<task>-v1.pickle
         (CortexBench), or root itself when it is that task's crobo folder or pickle."""
         get_task(task)
