@@ -69,3 +69,17 @@ def test_subset_encoding_equals_encoding_those_patches_alone():
 def test_unknown_size_names_valid_ones():
     with pytest.raises(ValueError, match="tiny, small, base, large"):
         ViTConfig(size="huge")
+
+
+def test_cpu_bf16_attention_path_matches_sdpa():
+    import torch.nn.functional as F
+
+    from crobo.models.vit import attention
+
+    torch.manual_seed(0)
+    q, k, v = (torch.randn(2, 3, 17, 16) for _ in range(3))
+    ref = F.scaled_dot_product_attention(q, k, v)
+    torch.testing.assert_close(attention(q, k, v), ref)  # fp32: the library kernel itself
+    got = attention(q.bfloat16(), k.bfloat16(), v.bfloat16())  # bf16 on CPU: matmuls + softmax
+    assert got.dtype == torch.bfloat16
+    torch.testing.assert_close(got.float(), ref, atol=3e-2, rtol=3e-2)

@@ -101,6 +101,22 @@ class PatchEmbed(nn.Module):
         return self.proj(x).flatten(2).transpose(1, 2)
 
 
+def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """softmax(q k^T / sqrt(d)) v for (B, H, L, d) queries and (B, H, M, d) keys/values.
+
+    GPUs, and fp32 on CPUs, use F.scaled_dot_product_attention. For bf16 on a CPU two batched
+    matmuls and a softmax are faster: torch 2.13's CPU flash-attention backward in bf16 took
+    ~35% of a ViT-S training step; this form raised the step from 5.7 to 7.9 pairs/s
+    (benchmarks/pretrain_step.py, 2 cores). Both compute the same function.
+    """
+    if q.is_cuda or q.dtype == torch.float32:
+        return F.scaled_dot_product_attention(q, k, v)
+    scores = (q * q.shape[-1] ** -0.5) @ k.transpose(-2, -1)  # (B, H, L, M)
+    with torch.autocast("cpu", enabled=False):  # softmax in the scores' dtype; its kernel accumulates in fp32
+        probs = torch.softmax(scores, dim=-1)
+    return probs @ v
+
+
 class Attention(nn.Module):
     """Multi-head attention; `context` given = cross-attention (queries from x, keys/values from context)."""
 
@@ -128,7 +144,7 @@ class Attention(nn.Module):
         else:
             qkv = self.qkv(x).reshape(B, L, 3, H, D // H).permute(2, 0, 3, 1, 4)  # (3, B, H, L, D/H)
             q, k, v = qkv[0], qkv[1], qkv[2]
-        out = F.scaled_dot_product_attention(q, k, v)  # (B, H, L, D/H)
+        out = attention(q, k, v)  # (B, H, L, D/H)
         return self.proj(out.transpose(1, 2).reshape(B, L, D))
 
 
