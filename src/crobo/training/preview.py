@@ -63,7 +63,8 @@ def save_reconstruction_figure(
 
     masked, recon = reconstruct(target, pred, mask, patch_size, norm_pix)
     cols = [denormalize(source), denormalize(masked), denormalize(recon), denormalize(target)]
-    names = ["reference (source [CLS])", f"target, {int(mask[0].sum())}/{mask.shape[1]} patches masked", "reconstruction", "ground truth"]
+    names = ["reference (source [CLS])", f"target, {int(mask[0].sum())}/{mask.shape[1]} patches masked",
+             "reconstruction" + (" (patch mean/std of truth)" if norm_pix else ""), "ground truth"]
     B = source.shape[0]
     fig, axes = plt.subplots(B, 4, figsize=(8, 2.1 * B + 0.4), squeeze=False)
     for i in range(B):
