@@ -1,7 +1,9 @@
 # CPU demo on the embedded CLEVR-style videos (crobo data clevr): a ViT-Ti/16 at 96 px with a
 # small decoder, a few minutes on 2 cores. The recipe is CroBo's; only the sizes are small.
 extends: crobo_vits16
-model: {size: tiny, img_size: 96, decoder_dim: 192, decoder_depth: 3, decoder_heads: 6}
+# Plain-pixel loss (norm_pix_loss off) so the figure shows the decoder's own colours; with the
+# paper's per-patch normalised targets a reconstruction borrows each patch's true mean and std.
+model: {size: tiny, img_size: 96, decoder_dim: 192, decoder_depth: 3, decoder_heads: 6, norm_pix_loss: false}
 data: {source: video_folder, path: runs/demo/data/videos, repeats: 4, num_workers: 1}
 # lr set directly: the scaling rule gives 1.9e-5 at batch 32, too slow for a few-minute run.
 # 32 clips x 4 repeats / 32 per step = 4 steps a pass; 600 epochs = 150 passes = 600 steps

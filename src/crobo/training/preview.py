@@ -63,8 +63,9 @@ def save_reconstruction_figure(
 
     masked, recon = reconstruct(target, pred, mask, patch_size, norm_pix)
     cols = [denormalize(source), denormalize(masked), denormalize(recon), denormalize(target)]
-    names = ["reference (source [CLS])", f"target, {int(mask[0].sum())}/{mask.shape[1]} patches masked",
-             "reconstruction" + (" (patch mean/std of truth)" if norm_pix else ""), "ground truth"]
+    names = ["reference view", f"target, {int(mask[0].sum())}/{mask.shape[1]} masked", "reconstruction", "ground truth"]
+    if norm_pix:  # the model predicts normalised patches; their mean and std come from the truth
+        title = (title + "\n" if title else "") + "reconstruction shown with each patch's true mean/std (norm_pix_loss)"
     B = source.shape[0]
     fig, axes = plt.subplots(B, 4, figsize=(8, 2.1 * B + 0.4), squeeze=False)
     for i in range(B):
