@@ -65,6 +65,13 @@ class Budget:
     seeds: tuple[int, ...]
 
 
+def pick_budget(budgets: dict[str, Budget], name: str) -> Budget:
+    """A suite's budget by name; an unknown name fails with the valid ones."""
+    if name not in budgets:
+        raise ConfigError(f"unknown budget '{name}'. Valid: {', '.join(budgets)}")
+    return budgets[name]
+
+
 @dataclass
 class DemoSet:
     """The demos of one task and the environment settings they were recorded with."""

@@ -122,10 +122,10 @@ def read_index(folder: Path) -> dict:
         raise DataError(f"{folder} has no {INDEX}: not a crobo demo folder (record one with `crobo demos ...`)")
     try:
         index = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DataError(f"{path} is not valid JSON ({err}); record the demos again") from err
-    if index.get("format") != FORMAT:
-        raise DataError(f"{path} is not a crobo demo index (format {index.get('format')!r})")
+    if not isinstance(index, dict) or index.get("format") != FORMAT or "episodes" not in index:
+        raise DataError(f"{path} is not a crobo demo index (format {index.get('format') if isinstance(index, dict) else None!r})")
     return index
 
 
@@ -138,10 +138,15 @@ def write_index(folder: Path, index: dict) -> None:
 def open_folder(folder: Path, count: int | None = None) -> tuple[dict, list[NpzDemo]]:
     """The index and the first `count` episodes (all when None) of a demo folder."""
     index = read_index(folder)
+    return index, [NpzDemo.open(folder / e["file"]) for e in first_entries(index, folder, count)]
+
+
+def first_entries(index: dict, folder: Path, count: int | None) -> list[dict]:
+    """The index's first `count` episode entries (all when None); too few is a DataError."""
     entries = index["episodes"]
-    if count is not None:
-        if len(entries) < count:
-            raise DataError(f"{folder} holds {len(entries)} demonstrations, {count} are needed; "
-                            f"record more with `crobo demos ... --episodes {count}` (finished ones are kept)")
-        entries = entries[:count]
-    return index, [NpzDemo.open(folder / e["file"]) for e in entries]
+    if count is None:
+        return entries
+    if len(entries) < count:
+        raise DataError(f"{folder} holds {len(entries)} demonstrations, {count} are needed; "
+                        f"record more with `crobo demos ... --episodes {count}` (finished ones are kept)")
+    return entries[:count]

@@ -20,7 +20,7 @@ from torch import nn
 
 from crobo.envs.dmc import TASKS, get_task
 from crobo.errors import ConfigError, DataError
-from crobo.evaluation.bc.core import Budget, DemoSet, Schedule
+from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
 from crobo.evaluation.bc.demos import INDEX, read_index
 from crobo.evaluation.bc.dmc_demos import cortexbench_name, load_demos
 from crobo.evaluation.bc.features import flare_fuse
@@ -63,9 +63,7 @@ class DMCSuite:
     report_name: str = "normalized score"
 
     def budget(self, name: str) -> Budget:
-        if name not in BUDGETS:
-            raise ConfigError(f"unknown budget '{name}'. Valid: {', '.join(BUDGETS)}")
-        return BUDGETS[name]
+        return pick_budget(BUDGETS, name)
 
     def variants(self, task: str) -> tuple[str, ...]:
         return ("",)  # one camera, so one run per seed

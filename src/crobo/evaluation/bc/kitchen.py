@@ -25,7 +25,7 @@ from torch import nn
 
 from crobo.envs.kitchen import CAMERAS, TASKS, get_task
 from crobo.errors import ConfigError, DataError
-from crobo.evaluation.bc.core import Budget, DemoSet, Schedule
+from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
 from crobo.evaluation.bc.demos import INDEX, Episode, file_digest, open_folder, read_index
 from crobo.evaluation.bc.kitchen_demos import R3M_FOLDER, r3m_pickle_path, read_r3m_pickle
 from crobo.evaluation.bc.policy import PolicySpec
@@ -76,9 +76,7 @@ class KitchenSuite:
     report_name: str = "success %"
 
     def budget(self, name: str) -> Budget:
-        if name not in BUDGETS:
-            raise ConfigError(f"unknown budget '{name}'. Valid: {', '.join(BUDGETS)}")
-        return BUDGETS[name]
+        return pick_budget(BUDGETS, name)
 
     def variants(self, task: str) -> tuple[str, ...]:
         return tuple(CAMERAS)

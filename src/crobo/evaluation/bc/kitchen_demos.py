@@ -37,9 +37,8 @@ from tqdm import tqdm
 
 from crobo import __version__
 from crobo.errors import ConfigError, DataError
+from crobo.evaluation.bc.demos import FORMAT, INDEX, first_entries, read_index, write_index
 
-INDEX = "index.json"
-FORMAT = "crobo-demos"
 VERSION = 1
 R3M_FOLDER = "final_paths_multiview_rb_200"
 N_PROPRIO = 9
@@ -98,27 +97,6 @@ def save_episode(path: Path, episode: Episode) -> None:
     tmp.replace(path)
 
 
-def _write_index(folder: Path, index: dict) -> None:
-    tmp = folder / (INDEX + ".tmp")
-    tmp.write_text(json.dumps(index, indent=1) + "\n")
-    tmp.replace(folder / INDEX)
-
-
-def read_index(folder: Path) -> dict:
-    """A demo folder's index; a missing or corrupt one raises DataError naming the file."""
-    path = Path(folder) / INDEX
-    if not path.is_file():
-        raise DataError(f"{folder} has no {INDEX}: not a crobo demo folder "
-                        "(record one with `crobo demos kitchen TASK --out DIR`)")
-    try:
-        index = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise DataError(f"{path} is not valid JSON ({err}); record the demos again") from err
-    if not isinstance(index, dict) or index.get("format") != FORMAT or "episodes" not in index:
-        raise DataError(f"{path} is not a crobo demo index")
-    return index
-
-
 def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size: int = 256,
            max_attempts: int | None = None, progress: bool = True) -> dict:
     """Record `episodes` successful expert demonstrations into `out` (resumable); return the index.
@@ -156,7 +134,7 @@ def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size
     try:
         while len(index["episodes"]) < episodes:
             if budget <= 0:
-                _write_index(out, index)
+                write_index(out, index)
                 raise DataError(
                     f"the {task} expert failed too often: {len(index['episodes'])} of {episodes} demos "
                     f"after {len(index['rejected_seeds'])} rejected seeds; what was recorded is kept in {out}")
@@ -174,11 +152,11 @@ def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size
             else:
                 index["rejected_seeds"].append(s)
             bar.set_postfix(seed=s, rejected=len(index["rejected_seeds"]))
-            _write_index(out, index)
+            write_index(out, index)
     finally:
         bar.close()
         env.close()
-    _write_index(out, index)
+    write_index(out, index)
     return index
 
 
@@ -244,14 +222,7 @@ def load_demos(path: Path, count: int | None = None, task: str | None = None,
     if path.is_file():
         return read_r3m_pickle(path, count)
     if (path / INDEX).exists():
-        index = read_index(path)
-        entries = index["episodes"]
-        if count is not None:
-            if len(entries) < count:
-                raise DataError(f"{path} holds {len(entries)} demonstrations, {count} are needed; record more "
-                                f"with `crobo demos kitchen ... --episodes {count}` (finished ones are kept)")
-            entries = entries[:count]
-        return [_load_npz(path / e["file"], e) for e in entries]
+        return [_load_npz(path / e["file"], e) for e in first_entries(read_index(path), path, count)]
     if path.is_dir() and (path / R3M_FOLDER).is_dir():
         if task is None or camera is None:
             raise DataError(f"{path} is an R3M demo release: say which task and camera to read")
