@@ -63,3 +63,14 @@ class ArraySource:
 @pytest.fixture
 def array_source():
     return ArraySource
+
+
+@pytest.fixture(scope="module")
+def video_folder(tmp_path_factory):
+    """Eight short mp4 clips (64x48, 12 frames) in a folder, shared by a test module."""
+    from data.synthetic_videos import write_video
+
+    root = tmp_path_factory.mktemp("videos")
+    for i in range(8):
+        write_video(root / f"clip{i}.mp4", frames=12, size=(64, 48))
+    return root

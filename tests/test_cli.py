@@ -3,19 +3,9 @@
 import json
 
 import numpy as np
-import pytest
 import torch
 
 from conftest import run_cli
-from data.synthetic_videos import write_video
-
-
-@pytest.fixture(scope="module")
-def videos(tmp_path_factory):
-    root = tmp_path_factory.mktemp("videos")
-    for i in range(8):
-        write_video(root / f"clip{i}.mp4", frames=12, size=(64, 48))
-    return root
 
 
 def test_help_and_unknown_command():
@@ -25,20 +15,20 @@ def test_help_and_unknown_command():
     assert bad.returncode == 2 and "Valid: pretrain" in bad.stderr
 
 
-def test_config_errors_name_the_key(tmp_path, videos):
-    bad = run_cli("pretrain", "--config", "tiny_test", f"data.path={videos}", "optim.micro_bach=2", check=False)
+def test_config_errors_name_the_key(tmp_path, video_folder):
+    bad = run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", "optim.micro_bach=2", check=False)
     assert bad.returncode == 1 and "unknown config key 'optim.micro_bach'" in bad.stderr
     assert "Traceback" not in bad.stderr
 
 
-def test_pretrain_resume_export_and_load(tmp_path, videos):
+def test_pretrain_resume_export_and_load(tmp_path, video_folder):
     run = tmp_path / "run"
-    out = run_cli("pretrain", "--config", "tiny_test", f"data.path={videos}", f"run.out_dir={run}")
+    out = run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", f"run.out_dir={run}")
     assert "step 8/8" in out.stderr and "pairs/s" in out.stderr and "ETA" in out.stderr
     for name in ["config.yaml", "metrics.jsonl", "checkpoints/last.pt", "reconstruction.png"]:
         assert (run / name).exists(), name
 
-    again = run_cli("pretrain", "--config", "tiny_test", f"data.path={videos}", f"run.out_dir={run}", check=False)
+    again = run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", f"run.out_dir={run}", check=False)
     assert again.returncode == 1 and "--resume" in again.stderr
     assert "already finished" in run_cli("pretrain", "--resume", str(run)).stdout
 

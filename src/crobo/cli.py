@@ -15,6 +15,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from crobo.errors import CroboError  # a tiny module: importing it keeps --help fast
+
 # name -> (module:function taking argv, one-line help). Groups nest one level.
 COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "pretrain": ("crobo.training.command:main", "pre-train an encoder (any preset)"),
@@ -92,8 +94,6 @@ def main(argv: list[str] | None = None) -> int:
             sys.stderr.write(f"{prefix}: error: {err}\n")
             return 1
 
-
-from crobo.errors import CroboError  # noqa: E402  (tiny module, no heavy imports)
 
 if __name__ == "__main__":
     sys.exit(main())

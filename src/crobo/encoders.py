@@ -220,8 +220,10 @@ def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
             raise CheckpointError(f"encoder spec '{text}' is not random:<size>[:<seed>] with a size of "
                                   f"{', '.join(VIT_SIZES)} and an integer seed")
         seed = int(parts[2]) if len(parts) > 2 else 0
-        torch.manual_seed(seed)
-        return VisionTransformer(ViTConfig(size=size)), f"random-{size}", {"used": "random init", "seed": seed}
+        with torch.random.fork_rng():  # seed the init without moving the caller's global RNG
+            torch.manual_seed(seed)
+            vit = VisionTransformer(ViTConfig(size=size))
+        return vit, f"random-{size}", {"used": "random init", "seed": seed}
     path = _resolve(spec)
     if path.suffix == ".safetensors":
         from safetensors import SafetensorError

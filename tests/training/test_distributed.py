@@ -4,12 +4,10 @@ import os
 import subprocess
 import sys
 
-import pytest
 import torch
 
 from conftest import REPO
 from crobo.training.checkpoint import load_pretrain_checkpoint
-from data.synthetic_videos import write_video
 
 
 def run(args, nproc):
@@ -18,14 +16,6 @@ def run(args, nproc):
     proc = subprocess.run([*launcher, "-m", "crobo", "pretrain", *args], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc
-
-
-@pytest.fixture(scope="module")
-def videos(tmp_path_factory):
-    root = tmp_path_factory.mktemp("videos")
-    for i in range(8):
-        write_video(root / f"c{i}.mp4", frames=10, size=(48, 40))
-    return root
 
 
 def model_of(run_dir, name="last.pt"):
@@ -38,8 +28,8 @@ def assert_same_params(a, b):
         torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-5, msg=k)
 
 
-def test_two_processes_match_one_and_resume_across_world_sizes(tmp_path, videos):
-    common = ["--config", "tiny_test", f"data.path={videos}", "run.keep_every=4", "run.threads=1"]
+def test_two_processes_match_one_and_resume_across_world_sizes(tmp_path, video_folder):
+    common = ["--config", "tiny_test", f"data.path={video_folder}", "run.keep_every=4", "run.threads=1"]
     one, two = tmp_path / "one", tmp_path / "two"
     run([*common, f"run.out_dir={one}"], 1)  # 1 process x micro 4 x 2 accumulation steps
     p = run([*common, f"run.out_dir={two}"], 2)  # 2 processes x micro 4 x 1
