@@ -11,6 +11,7 @@ A demo folder holds one `episode_XXXX.npz` per episode and an `index.json`:
         states   (T, S) float32      the expert's state observation (optional)
         physics  (T, Q) float64      the simulator state, enough to replay the scene (optional)
         proprio  (T, P) float32      robot proprioception (optional; Franka Kitchen)
+        solved   (T,) bool           the task's solved test after action t (optional; Franka Kitchen)
 
 `DemoRef` is a lazy handle: the feature cache encodes one episode at a time, so a set of
 100 x 1,000 frames never has to sit in memory.
@@ -36,20 +37,40 @@ FORMAT = "crobo-demos"
 
 @dataclass
 class Episode:
-    """One demonstration loaded into memory (T steps)."""
+    """One demonstration loaded into memory (T steps), for every suite; unused fields stay None.
+
+    Metadata (`source`, `seed`, `success`) says where an episode came from, for messages and
+    for the recorder's index; it is not stored in the episode file.
+    """
 
     frames: np.ndarray  # (T, H, W, 3) uint8
     actions: np.ndarray  # (T, A) float32
-    rewards: np.ndarray | None = None  # (T,)
-    states: np.ndarray | None = None  # (T, S)
-    physics: np.ndarray | None = None  # (T, Q)
-    proprio: np.ndarray | None = None  # (T, P)
+    rewards: np.ndarray | None = None  # (T,) (DMC)
+    states: np.ndarray | None = None  # (T, S) privileged state (the "state" ceiling)
+    physics: np.ndarray | None = None  # (T, Q) simulator state (DMC)
+    proprio: np.ndarray | None = None  # (T, P) robot proprioception (Franka Kitchen)
+    solved: np.ndarray | None = None  # (T,) bool, the task's solved test after action t (Franka Kitchen)
+    source: str = ""  # file (and position) it came from
+    seed: int | None = None  # the recorder's episode seed, where known
+    success: bool | None = None  # the suite's success rule, where known
+
+    ARRAYS = ("frames", "actions", "rewards", "states", "physics", "proprio", "solved")
 
     def __post_init__(self) -> None:
+        where = f"{self.source}: " if self.source else ""
         if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
-            raise DataError(f"frames must be (T, H, W, 3) uint8, got {self.frames.shape} {self.frames.dtype}")
-        if self.actions.ndim != 2 or len(self.actions) != len(self.frames):
-            raise DataError(f"actions must be (T, A) with T = {len(self.frames)} frames, got {self.actions.shape}")
+            raise DataError(f"{where}frames must be (T, H, W, 3) uint8, got {self.frames.shape} {self.frames.dtype}")
+        t = len(self.frames)
+        if self.actions.ndim != 2 or len(self.actions) != t:
+            raise DataError(f"{where}actions must be (T, A) with T = {t} frames, got {self.actions.shape}")
+        for name in self.ARRAYS[2:]:
+            value = getattr(self, name)
+            if value is not None and len(value) != t:
+                raise DataError(f"{where}{name} has {len(value)} rows, the episode has {t} frames")
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The episode's arrays that are present, by name (what an episode file holds)."""
+        return {k: getattr(self, k) for k in self.ARRAYS if getattr(self, k) is not None}
 
 
 class DemoRef(Protocol):
@@ -99,19 +120,16 @@ class NpzDemo:
         for name in ("frames", "actions"):
             if name not in arrays:
                 raise DataError(f"demonstration {self.path} has no '{name}' array (has {sorted(arrays)})")
-        try:
-            return Episode(arrays["frames"], arrays["actions"].astype(np.float32), arrays.get("rewards"),
-                           arrays.get("states"), arrays.get("physics"), arrays.get("proprio"))
-        except DataError as err:
-            raise DataError(f"{self.path}: {err}") from None
+        return Episode(arrays["frames"], arrays["actions"].astype(np.float32), arrays.get("rewards"),
+                       arrays.get("states"), arrays.get("physics"), arrays.get("proprio"),
+                       arrays.get("solved"), str(self.path))
 
 
 def save_episode(path: Path, episode: Episode) -> None:
     """Write an episode as compressed npz via a temp file + rename (a kill leaves no half file)."""
-    arrays = {k: v for k, v in vars(episode).items() if v is not None}
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+        np.savez_compressed(f, **episode.arrays())
     tmp.replace(path)
 
 

@@ -117,7 +117,7 @@ class PickleDemo:
     def read(self, *names: str) -> dict[str, np.ndarray]:
         """Arrays under crobo's names: frames (images), actions, rewards, physics (internal_state)."""
         episode = self.load()
-        arrays = {k: v for k, v in vars(episode).items() if v is not None}
+        arrays = episode.arrays()
         missing = [n for n in names if n not in arrays]
         if missing:
             raise DataError(f"{self.source} has no {missing} (CortexBench paths hold images, actions, rewards)")
@@ -132,10 +132,8 @@ class PickleDemo:
             physics = item.get("env_infos", {}).get("internal_state")
         except (KeyError, TypeError, AttributeError) as err:
             raise DataError(f"{self.source}: a path needs 'images' and 'actions' ({err})") from err
-        try:
-            return Episode(frames, actions, rewards, None, None if physics is None else np.asarray(physics))
-        except DataError as err:
-            raise DataError(f"{self.source}: {err}") from None
+        return Episode(frames, actions, rewards, physics=None if physics is None else np.asarray(physics),
+                       source=self.source)
 
 
 def read_pickle(path: Path) -> list:

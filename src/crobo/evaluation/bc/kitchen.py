@@ -49,17 +49,16 @@ def task_folder(task: str, camera: str) -> str:
 class R3MDemo:
     """One path of an R3M demo pickle (the pickle is read once for all its paths)."""
 
-    episodes: list  # kitchen_demos.Episode of the whole pickle, shared
+    episodes: list[Episode]  # the whole pickle's paths, shared
     position: int
     key: str
     source: str
 
     def load(self) -> Episode:
-        ep = self.episodes[self.position]
-        return Episode(ep.frames, ep.actions, proprio=ep.proprio)
+        return self.episodes[self.position]
 
     def read(self, *names: str) -> dict[str, np.ndarray]:
-        arrays = {k: v for k, v in vars(self.load()).items() if v is not None}
+        arrays = self.load().arrays()
         missing = [n for n in names if n not in arrays]
         if missing:
             raise DataError(f"{self.source} has no {missing} (R3M paths hold images, actions, observations)")

@@ -27,9 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import pickle
-import zipfile
-import zlib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,35 +34,12 @@ from tqdm import tqdm
 
 from crobo import __version__
 from crobo.errors import ConfigError, DataError
-from crobo.evaluation.bc.demos import FORMAT, INDEX, first_entries, read_index, write_index
+from crobo.evaluation.bc.demos import FORMAT, INDEX, Episode, NpzDemo, first_entries, read_index, save_episode, \
+    write_index
 
 VERSION = 1
 R3M_FOLDER = "final_paths_multiview_rb_200"
 N_PROPRIO = 9
-
-
-@dataclass
-class Episode:
-    """One demonstration in memory (T steps)."""
-
-    frames: np.ndarray               # (T, H, W, 3) uint8
-    proprio: np.ndarray              # (T, 9) float32 robot joint positions
-    actions: np.ndarray              # (T, 9) float32
-    solved: np.ndarray | None        # (T,) bool, None where the source does not say
-    success: bool | None             # the R3M success rule; None for R3M's files
-    seed: int | None
-    source: str                      # file (and position) it came from, for messages
-    states: np.ndarray | None = None  # (T, 18) robot + object joint positions, crobo demos only
-
-    def __post_init__(self) -> None:
-        t = len(self.frames)
-        if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
-            raise DataError(f"{self.source}: frames must be (T, H, W, 3) uint8, "
-                            f"got {self.frames.shape} {self.frames.dtype}")
-        if self.proprio.shape != (t, N_PROPRIO):
-            raise DataError(f"{self.source}: proprio must be ({t}, {N_PROPRIO}), got {self.proprio.shape}")
-        if self.actions.ndim != 2 or len(self.actions) != t:
-            raise DataError(f"{self.source}: actions must be ({t}, A), got {self.actions.shape}")
 
 
 # ---- recording --------------------------------------------------------------------------
@@ -82,19 +56,9 @@ def record_episode(env, expert, seed: int) -> Episode:
         action = expert.act()
         actions.append(action)
         solved.append(env.step(action).solved)
-    return Episode(np.stack(frames), np.asarray(proprio, np.float32), np.asarray(actions, np.float32),
-                   np.asarray(solved, bool), env.success, seed, f"seed {seed}",
-                   np.asarray(states, np.float32))
-
-
-def save_episode(path: Path, episode: Episode) -> None:
-    """Write an episode as compressed npz via a temp file and a rename."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        arrays = {"frames": episode.frames, "proprio": episode.proprio, "actions": episode.actions,
-                  "solved": episode.solved, "states": episode.states}
-        np.savez_compressed(f, **{k: v for k, v in arrays.items() if v is not None})
-    tmp.replace(path)
+    return Episode(np.stack(frames), np.asarray(actions, np.float32), states=np.asarray(states, np.float32),
+                   proprio=np.asarray(proprio, np.float32), solved=np.asarray(solved, bool),
+                   source=f"seed {seed}", seed=seed, success=env.success)
 
 
 def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size: int = 256,
@@ -163,19 +127,14 @@ def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size
 # ---- loading ----------------------------------------------------------------------------
 
 def _load_npz(path: Path, entry: dict) -> Episode:
-    if not path.is_file():
-        raise DataError(f"demonstration file {path} is missing; record it again with `crobo demos kitchen`")
-    try:
-        with np.load(path) as z:
-            missing = [k for k in ("frames", "proprio", "actions") if k not in z.files]
-            if missing:
-                raise DataError(f"demonstration {path} has no {missing} array (has {sorted(z.files)})")
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as err:
-        raise DataError(f"cannot read demonstration {path} ({err}); delete it and record it again") from err
-    return Episode(arrays["frames"], arrays["proprio"].astype(np.float32),
-                   arrays["actions"].astype(np.float32), arrays.get("solved"),
-                   entry.get("success"), entry.get("seed"), str(path), arrays.get("states"))
+    """A crobo kitchen episode file with its index entry's seed and success flag."""
+    episode = NpzDemo.open(path).load()
+    if episode.proprio is None or episode.proprio.shape[1:] != (N_PROPRIO,):
+        got = None if episode.proprio is None else episode.proprio.shape
+        raise DataError(f"demonstration {path} needs proprio (T, {N_PROPRIO}), got {got}; record it with "
+                        "`crobo demos kitchen`")
+    episode.seed, episode.success = entry.get("seed"), entry.get("success")
+    return episode
 
 
 def r3m_pickle_path(root: Path, task: str, camera: str) -> Path:
@@ -206,8 +165,9 @@ def read_r3m_pickle(path: Path, count: int | None = None) -> list[Episode]:
         source = f"{path}[{i}]"
         try:
             obs = np.asarray(item["observations"], dtype=np.float32)
-            episodes.append(Episode(np.asarray(item["images"], dtype=np.uint8), obs[:, :N_PROPRIO],
-                                    np.asarray(item["actions"], dtype=np.float32), None, None, None, source))
+            episodes.append(Episode(np.asarray(item["images"], dtype=np.uint8),
+                                    np.asarray(item["actions"], dtype=np.float32), proprio=obs[:, :N_PROPRIO],
+                                    source=source))
         except (KeyError, TypeError, IndexError, ValueError) as err:
             raise DataError(f"{source}: an R3M path needs 'observations', 'actions' and 'images' ({err!r})") from err
     return episodes
