@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from crobo.envs.dmc import TASKS, get_task
-from crobo.errors import ConfigError, DataError
+from crobo.errors import DataError
 from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
 from crobo.evaluation.bc.demos import INDEX, read_index
 from crobo.evaluation.bc.dmc_demos import cortexbench_name, load_demos

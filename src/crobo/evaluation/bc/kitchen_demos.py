@@ -25,7 +25,6 @@ Folder layout (the open format shared with `crobo demos dmc`):
 from __future__ import annotations
 
 import argparse
-import json
 import pickle
 from pathlib import Path
 
