@@ -44,3 +44,5 @@ def test_bad_inputs_give_clear_errors(reacher_demos, tmp_path):
         main(base + ["--tasks", "reacher/hard"])
     with pytest.raises(ConfigError, match="Valid: dmc, kitchen"):
         main(base + ["--suite", "atari", "--tasks", "pong"])
+    with pytest.raises(ConfigError, match="applies to the dmc suite"):
+        main(base + ["--suite", "kitchen", "--tasks", "light_on", "--pickle-action-repeat", "2"])

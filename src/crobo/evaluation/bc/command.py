@@ -82,6 +82,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=2, help="rollout processes (0 = in this process)")
     p.add_argument("--cache", type=Path, default=None, help="feature cache folder (default <out>/features)")
     p.add_argument("--threads", type=int, default=None, help="torch threads in this process")
+    p.add_argument("--pickle-action-repeat", type=int, default=None,
+                   help="dmc only: the action repeat CortexBench demo pickles were recorded with (default 1); "
+                        "crobo demo folders record their own")
     return p.parse_args(argv)
 
 
@@ -120,7 +123,14 @@ def main(argv: list[str]) -> int:
     args = parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    suite = get_suite(args.suite)
+    options = {}
+    if args.pickle_action_repeat is not None:
+        if args.suite != "dmc":
+            raise ConfigError(f"--pickle-action-repeat applies to the dmc suite, not '{args.suite}'")
+        if args.pickle_action_repeat < 1:
+            raise ConfigError(f"--pickle-action-repeat must be >= 1, got {args.pickle_action_repeat}")
+        options["pickle_action_repeat"] = args.pickle_action_repeat
+    suite = get_suite(args.suite, **options)
     for task in args.tasks:
         if task not in suite.tasks:
             raise ConfigError(f"unknown {suite.name} task '{task}'. Valid: {', '.join(suite.tasks)}")
