@@ -28,7 +28,8 @@ import numpy as np
 import torch
 
 from crobo.envs.dmc import DMCEnv, get_task
-from crobo.envs.dmc_experts import EXPERT_DIR, MLPExpert, ReacherExpert, StateMLP, evaluate_expert, save_mlp_expert
+from crobo.envs.dmc_experts import (EXPERT_DIR, MLPExpert, ReacherExpert, StateMLP, evaluate_expert, load_expert,
+                                   save_mlp_expert)
 
 
 class StateEnv(gym.Env):
@@ -94,7 +95,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--export-root", type=Path, default=EXPERT_DIR)
     p.add_argument("--ckpt-minutes", type=float, default=5.0)
     p.add_argument("--eval-every", type=int, default=20_000)
-    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--buffer", type=int, default=300_000)
     p.add_argument("--threads", type=int, default=1)
     return p.parse_args(argv)
@@ -117,7 +118,17 @@ def main(argv: list[str]) -> int:
     state = json.loads(state_path.read_text()) if state_path.is_file() else {"best": -1.0, "history": []}
     exported = (args.export_root / f"{spec.domain}_{spec.task}.json")
     if exported.is_file():  # never replace a shipped expert with a worse one after a resume
-        state["best"] = max(state["best"], float(json.loads(exported.read_text())["mean_return"]))
+        shipped = json.loads(exported.read_text())
+        if shipped.get("eval_seeds") != eval_seeds:  # scored on other seeds: score it again on these
+            returns = evaluate_expert(load_expert(args.task, args.export_root), args.task, eval_seeds,
+                                      args.action_repeat)
+            print(f"shipped expert: {shipped['mean_return']:.1f} on its {len(shipped.get('eval_seeds', []))} "
+                  f"seeds, {np.mean(returns):.1f} on these {len(eval_seeds)}", flush=True)
+            shipped["mean_return"], shipped["returns"], shipped["eval_seeds"] = float(np.mean(returns)), returns, eval_seeds
+            tmp = exported.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(shipped, indent=2) + "\n")
+            tmp.replace(exported)
+        state["best"] = float(shipped["mean_return"])
     env = StateEnv(args.task, args.action_repeat, args.seed)
 
     if model_path.is_file():
