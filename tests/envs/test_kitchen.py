@@ -161,3 +161,17 @@ def test_first_plan_without_rehearsal_is_the_first_candidate(envs):
     env = envs["light_on"]
     env.reset(seed=0)
     assert ScriptedExpert(env, rehearse=False).plan is PLANS["light_on"][0]
+
+
+def test_privileged_state_holds_joints_and_the_desk_shift(envs):
+    env = envs["sdoor_open"]
+    shifts = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        state = env.state()
+        assert state.shape == (21,)
+        np.testing.assert_array_equal(state[:9], env.proprio)
+        np.testing.assert_array_equal(state[9:18], env.object_qpos())
+        assert np.all(np.abs(state[18:]) <= 0.1)
+        shifts.append(state[18:])
+    assert not np.allclose(shifts[0], shifts[1])  # the desk moves between episodes

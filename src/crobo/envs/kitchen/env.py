@@ -153,8 +153,11 @@ class KitchenEnv:
         return self.data.qpos[:N_ROBOT].copy()
 
     def state(self) -> np.ndarray:
-        """(18,) the 9 robot and the 9 object joint positions (a privileged state, for BC ceilings)."""
-        return np.concatenate([self.proprio, self.object_qpos()])
+        """(21,) a privileged state for BC ceilings: the 9 robot and the 9 object joint positions
+        and the desk's shift (3,) from its nominal place; without the shift a policy on joints
+        alone cannot know where the handles are."""
+        shift = self.model.body_pos[self._desk] - DESK_POS
+        return np.concatenate([self.proprio, self.object_qpos(), shift])
 
     def object_qpos(self) -> np.ndarray:
         """(9,) object joint positions, in `OBJECT_JOINTS` order."""

@@ -19,7 +19,7 @@ Folder layout (the open format shared with `crobo demos dmc`):
                          proprio (T, 9) float32, the 9 robot joint positions before action t
                          actions (T, 9) float32, in [-1, 1]
                          solved (T,) bool, the task's solved test after action t
-                         states (T, 18) float32, robot + object joint positions (privileged)
+                         states (T, 21) float32, robot + object joint positions + desk shift (privileged)
 """
 
 from __future__ import annotations
