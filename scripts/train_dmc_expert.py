@@ -77,7 +77,7 @@ def score_scripted(args: argparse.Namespace, eval_seeds: list[int], command: str
     expert = ReacherExpert()
     returns = evaluate_expert(expert, args.task, eval_seeds, args.action_repeat)
     info = {"task": args.task, "mean_return": float(np.mean(returns)), "returns": returns, "eval_seeds": eval_seeds,
-            "action_repeat": args.action_repeat, "algorithm": "scripted operational-space PD",
+            "action_repeat": args.action_repeat, "algorithm": "scripted: analytic two-link IK + joint-space PD",
             "gains": {"kp": expert.kp, "kd": expert.kd}, "command": command}
     path = args.export_root / "reacher_easy.json"
     path.write_text(json.dumps(info, indent=2) + "\n")

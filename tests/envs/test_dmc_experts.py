@@ -47,3 +47,23 @@ def test_shipped_expert_matches_its_task_and_record(task):
         expert = load_expert(task)
         assert expert.act(env, env.reset().state).shape == (env.action_dim,)
     assert path.stat().st_size < 2_000_000 and path.parent == EXPERT_DIR
+
+
+def test_reacher_ik_hits_reachable_goals_and_clamps_the_elbow():
+    l1 = l2 = 0.12
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        goal = rng.uniform(-0.2, 0.2, 2)
+        if not 0.06 < np.linalg.norm(goal) < 0.23:
+            continue
+        q1, q2 = ReacherExpert.target_angles(l1, l2, 2.7, goal, np.zeros(2))
+        tip = l1 * np.array([np.cos(q1), np.sin(q1)]) + l2 * np.array([np.cos(q1 + q2), np.sin(q1 + q2)])
+        np.testing.assert_allclose(tip, goal, atol=1e-6)
+    q1, q2 = ReacherExpert.target_angles(l1, l2, 2.7, np.array([0.01, 0.0]), np.zeros(2))
+    assert abs(q2) == pytest.approx(2.7)  # too near the base: fold as far as the elbow goes
+
+
+def test_scripted_reacher_reaches_targets_near_the_base():
+    # seeds whose target lies within ~6 cm of the base; Jacobian-transpose control stalled on them
+    returns = evaluate_expert(ReacherExpert(), "reacher/easy", seeds=[20002, 20004])
+    assert min(returns) > 900

@@ -72,31 +72,58 @@ class MLPExpert:
 
 
 class ReacherExpert:
-    """Scripted reacher/easy: operational-space PD control of the fingertip toward the target.
+    """Scripted reacher/easy: analytic two-link inverse kinematics, then joint-space PD.
 
-    The fingertip Jacobian J (2 x 2, xy) maps a desired Cartesian force kp * to_target to joint
-    torques J^T f; joint damping -kd * qvel stops overshoot. The state's `to_target` entry is
-    the target minus the finger in xy, so the control uses the observation plus J.
+    The target's joint angles come from the law of cosines on the two links (lengths read from
+    the model), taking the elbow solution nearer the current pose; the action is
+    kp * angle error (the free shoulder's wrapped) - kd * joint velocity, clipped. A target out of
+    reach (or too near the base for the elbow's range) is aimed at along its direction.
+    (Jacobian-transpose force control, tried first,
+    stalls with saturated actions when the target lies near the base and the arm is straight.)
     """
 
     name = "reacher/easy:scripted"
 
-    def __init__(self, kp: float = 800.0, kd: float = 1.0) -> None:
+    def __init__(self, kp: float = 8.0, kd: float = 0.6) -> None:
         self.kp = kp
         self.kd = kd
 
-    def act(self, env: DMCEnv, state: np.ndarray) -> np.ndarray:
-        import mujoco
+    @staticmethod
+    def target_angles(l1: float, l2: float, elbow_limit: float, goal: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(2,) shoulder and elbow angles that put the fingertip at `goal` (xy, base frame), or
+        as near as the elbow's range allows (targets close to the base need more fold)."""
+        r = float(np.clip(np.linalg.norm(goal), 1e-6, l1 + l2 - 1e-6))
+        cos_elbow = float(np.clip((r * r - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0))
+        fold = min(float(np.arccos(cos_elbow)), elbow_limit)
+        best, best_dist = None, np.inf
+        for elbow in (fold, -fold):
+            shoulder = np.arctan2(goal[1], goal[0]) - np.arctan2(l2 * np.sin(elbow), l1 + l2 * np.cos(elbow))
+            angles = np.array([shoulder, elbow])
+            dist = float(np.abs(joint_error(angles, q)).sum())
+            if dist < best_dist:
+                best, best_dist = angles, dist
+        return best
 
-        physics = env.physics
-        model, data = physics.model.ptr, physics.data.ptr
-        finger = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "finger")
-        jacp = np.zeros((3, model.nv))  # (3, nv) d(finger position)/d(qpos)
-        mujoco.mj_jacGeom(model, data, jacp, None, finger)
-        to_target, qvel = state[2:4], state[4:6]  # state = position (2), to_target (2), velocity (2)
-        # Gains are in action units (the actuators' gear turns an action of 1 into 0.05 N m).
-        action = jacp[:2, :2].T @ (self.kp * to_target) - self.kd * qvel  # (2,)
+    def act(self, env: DMCEnv, state: np.ndarray) -> np.ndarray:
+        named = env.physics.named
+        l1 = float(np.linalg.norm(named.model.body_pos["hand"][:2]))  # shoulder -> elbow
+        l2 = float(np.linalg.norm(named.model.body_pos["finger"][:2]))  # elbow -> fingertip
+        base = named.data.xpos["arm"][:2]
+        elbow_limit = float(env.physics.model.jnt_range[1, 1]) - 0.05  # radians, symmetric range
+        q, qvel = env.physics.data.qpos[:2], state[4:6]  # state = position (2), to_target (2), velocity (2)
+        finger = named.data.geom_xpos["finger"][:2]
+        goal = finger + state[2:4] - base  # to_target = target - finger, in xy
+        error = joint_error(self.target_angles(l1, l2, elbow_limit, goal, q), q)
+        action = self.kp * error - self.kd * qvel  # (2,)
         return np.clip(action, env.action_low, env.action_high).astype(np.float32)
+
+
+def joint_error(target: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(2,) target - q; the shoulder turns freely, so its error is wrapped to [-pi, pi); the
+    elbow is limited and cannot go round, so its error is not."""
+    error = np.asarray(target, dtype=float) - q
+    error[0] = (error[0] + np.pi) % (2 * np.pi) - np.pi
+    return error
 
 
 def expert_path(task: str, root: Path | None = None) -> Path:

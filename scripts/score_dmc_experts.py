@@ -1,0 +1,62 @@
+"""Score the shipped DMC experts on held-out seeds and record the result in their JSON.
+
+    MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --episodes 20
+
+The training script keeps the best checkpoint by its mean return on 10 fixed evaluation seeds,
+so that figure is chosen on those seeds and flatters the expert. This scores each expert on
+seeds no training run looks at (20000 upward by default) and writes them under "held_out" in
+`src/crobo/assets/experts/<domain>_<task>.json` (temp file + rename), beside the reference
+experts' mean demo returns (EVAL-PROTOCOLS.md). A task without a shipped expert is reported
+and skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from crobo.envs.dmc import TASKS
+from crobo.envs.dmc_experts import EXPERT_DIR, evaluate_expert, load_expert
+from crobo.errors import CheckpointError
+
+REFERENCE = {"walker/stand": 971, "walker/walk": 918, "reacher/easy": 963, "finger/spin": 743}
+TARGET = {"walker/stand": 900, "walker/walk": 850, "reacher/easy": 900, "finger/spin": 700}
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--tasks", nargs="+", default=list(TASKS))
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--first-seed", type=int, default=20_000)
+    p.add_argument("--no-write", action="store_true", help="print only")
+    args = p.parse_args(argv)
+    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    print(f"{'task':<14}{'held-out mean':>14}{'std':>7}{'min':>7}{'target':>8}{'reference':>10}  seconds")
+    for task in args.tasks:
+        try:
+            expert = load_expert(task)
+        except CheckpointError as err:
+            print(f"{task:<14} no expert: {err}")
+            continue
+        start = time.time()
+        returns = [float(r) for r in evaluate_expert(expert, task, seeds)]
+        mean = float(np.mean(returns))
+        print(f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}{TARGET[task]:8d}"
+              f"{REFERENCE[task]:10d}  {time.time() - start:.0f}")
+        path = EXPERT_DIR / f"{task.replace('/', '_')}.json"
+        if args.no_write or not path.is_file():
+            continue
+        info = json.loads(path.read_text())
+        info["held_out"] = {"mean_return": mean, "returns": returns, "seeds": seeds}
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(info, indent=2) + "\n")
+        tmp.replace(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
