@@ -42,3 +42,24 @@ def test_analyses_are_checked():
     assert parse_analyses("probe, recon") == ["probe", "recon"]
     with pytest.raises(CroboError, match="valid: straightness, probe, recon"):
         parse_analyses("straightness,pca")
+
+
+def test_compare_includes_bc_results(tmp_path):
+    from crobo.evaluation.bc.summary import plot_curves, summarize, write_summary
+    from crobo.evaluation.report import main
+
+    bc = tmp_path / "bc_dmc"
+    bc.mkdir()
+    runs = [{"encoder_spec": enc, "task": "reacher/easy", "normalized_peak": peak, "curve": [[10, peak * 9], [20, peak * 10]]}
+            for enc, peak in (("random:tiny", 12.0), ("random:tiny", 14.0), ("state", 80.0))]
+    table = summarize(runs, ["reacher/easy"], ["random:tiny", "state"])
+    write_summary(bc, table, ["reacher/easy"], ["suite dmc, budget quick"], "normalized score")
+    plot_curves("reacher/easy", {e: [r for r in runs if r["encoder_spec"] == e] for e in ("random:tiny", "state")},
+                bc / "curves_reacher_easy.png", "epoch", lambda s: s / 10, "normalized score")
+    out = tmp_path / "report"
+    assert main(["--encoders", "random:tiny", "--analyses", "none", "--bc", str(bc), "--out", str(out)]) == 0
+    doc = (out / "report.html").read_text()
+    assert "Behavior cloning: bc_dmc" in doc and "13.0 ± " in doc and "80.0" in doc
+    assert "suite dmc, budget quick" in doc and "learning curve: reacher_easy" in doc and "base64," in doc
+    with pytest.raises(CroboError, match="--out of `crobo eval bc`"):
+        main(["--encoders", "random:tiny", "--analyses", "none", "--bc", str(tmp_path), "--out", str(tmp_path / "r2")])

@@ -1,12 +1,13 @@
 """`crobo compare`: run the representation analyses for several encoders, write one HTML report.
 
     crobo compare --encoders runs/crobo runs/tobo dinov2_vits14_pretrain.pth random:small \\
-        --videos DAVIS/ --data data/clevr --out out/compare
+        --videos DAVIS/ --data data/clevr --out out/compare --bc results/bc_dmc results/bc_kitchen
 
 Each analysis writes its own folder under --out (straightness/, probe/, recon/<encoder>/, the
 same files as the single commands); report.html holds the tables and every figure embedded as
 base64 PNG, so the one file opens anywhere. Reconstructions need a crobo pre-training run (its
-decoder); other encoders are listed as not applicable.
+decoder); other encoders are listed as not applicable. `--bc` adds the tables and learning
+curves of finished `crobo eval bc` runs (one section per output folder).
 """
 
 from __future__ import annotations
@@ -109,6 +110,37 @@ def section_recon(results: dict[str, dict | str], out: Path) -> str:
                       _table(["encoder", "masked-patch MSE", "notes"], rows), *figs])
 
 
+def section_bc(folder: Path) -> str:
+    """A `crobo eval bc` output folder: its summary table, notes and learning curves."""
+    path = folder / "summary.json"
+    try:
+        res = json.loads(path.read_text())
+        tasks, table = res["tasks"], res["table"]
+    except FileNotFoundError:
+        raise CroboError(f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise CroboError(f"--bc {folder}: {path} is not a `crobo eval bc` summary ({err})") from err
+    cols = tasks + (["mean"] if len(tasks) > 1 else [])
+    rows = []
+    for enc, row in table.items():
+        cells = []
+        for c in cols:
+            cell = row.get(c)
+            if cell is None:
+                cells.append("-")
+            elif c == "mean" or cell.get("n", 1) < 2:
+                cells.append(_f(cell["mean"], ".1f"))
+            else:
+                cells.append(f'{cell["mean"]:.1f} ± {cell["ci95"]:.1f} (n={cell["n"]})')
+        rows.append([enc, *cells])
+    metric = res.get("metric", "score")
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in res.get("notes", []))
+    figs = [_img(f, f"learning curve: {f.stem[len('curves_'):]}") for f in sorted(folder.glob("curves_*.png"))]
+    return "\n".join([f"<h2>Behavior cloning: {html.escape(folder.name)}</h2>",
+                      f'<p class="note">{html.escape(metric)}: peak over evaluations, mean ± 95% CI over runs.</p>',
+                      _table(["model", *cols], rows), f'<ul class="note">{notes}</ul>', *figs])
+
+
 def write_report(out: Path, title: str, sections: list[str], meta: dict) -> Path:
     doc = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style>"
            f"</head><body><h1>{html.escape(title)}</h1><p class='note'>{html.escape(json.dumps(meta))}</p>"
@@ -132,7 +164,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="crobo compare", description=__doc__.split("\n\n")[0])
     parser.add_argument("--encoders", nargs="+", required=True, metavar="SPEC", help="encoder specs (as crobo eval takes)")
     parser.add_argument("--out", required=True, help="output folder (report.html and one folder per analysis)")
-    parser.add_argument("--analyses", default="straightness,probe,recon", help=f"comma-separated, of {', '.join(ANALYSES)}")
+    parser.add_argument("--analyses", default="straightness,probe,recon",
+                        help=f"comma-separated, of {', '.join(ANALYSES)}; or none (e.g. only --bc results)")
     parser.add_argument("--videos", nargs="+", metavar="PATH", help="videos for straightness (and recon without --images)")
     parser.add_argument("--data", help="CLEVR-style set for the probe (`crobo data clevr` output)")
     parser.add_argument("--images", nargs="+", metavar="PATH", help="images for recon")
@@ -149,8 +182,13 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
     parser.add_argument("--force", action="store_true", help="replace an earlier report in --out")
+    parser.add_argument("--bc", nargs="+", default=[], metavar="DIR",
+                        help="`crobo eval bc` output folders to include (their tables and curves)")
     args = parser.parse_args(argv)
-    analyses = parse_analyses(args.analyses)
+    analyses = [] if args.analyses == "none" else parse_analyses(args.analyses)
+    for folder in args.bc:
+        if not (Path(folder) / "summary.json").is_file():
+            raise CroboError(f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`")
     needs = {"straightness": args.videos, "probe": args.data, "recon": args.videos or args.images}
     missing = [a for a in analyses if not needs[a]]
     if missing:
@@ -193,6 +231,9 @@ def main(argv: list[str]) -> int:
             except CroboError as err:  # e.g. an MAE-style run without a source view
                 recs[lb] = str(err)
         sections.append(section_recon(recs, out))
+    for folder in args.bc:
+        sections.append(section_bc(Path(folder)))
+        summary.setdefault("bc", {})[str(folder)] = json.loads((Path(folder) / "summary.json").read_text())["table"]
     meta = {"analyses": analyses, "seconds": round(time.time() - start, 1), "crobo": "compare"}
     path = write_report(out, "crobo: encoders compared", sections, meta)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

@@ -55,7 +55,8 @@ def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
 
 def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], metric: str) -> None:
     """summary.json and summary.md: rows = encoders, columns = tasks (+ mean), cells = mean ± CI."""
-    (out / "summary.json").write_text(json.dumps({"tasks": tasks, "table": table, "notes": notes}, indent=1) + "\n")
+    (out / "summary.json").write_text(json.dumps({"tasks": tasks, "table": table, "notes": notes, "metric": metric},
+                                                      indent=1) + "\n")
     cols = tasks + (["mean"] if len(tasks) > 1 else [])
     lines = ["| model | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
     for enc, row in table.items():
