@@ -141,7 +141,7 @@ def test_expert_opens_the_sliding_door(envs):
 # regression test of the expert, not a rate (the rates over seeds 0-19 are in the docs).
 # About 15 s in all on 2 cores.
 @pytest.mark.parametrize("task, seeds", [
-    ("knob1_on", (6,)),
+    ("knob1_on", (0, 6, 14)),
     ("light_on", (1, 2, 3)),
     ("sdoor_open", (0, 1, 2)),
     ("micro_open", (3, 6, 7)),

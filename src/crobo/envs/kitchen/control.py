@@ -143,13 +143,17 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
 def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarray,
                       rng: np.random.Generator, *, align: str | None = None, restarts: int = 24,
                       tol: float = 0.005, iters: int = 150,
-                      then: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
+                      then: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float, float]:
     """`solve_ik` from `q_start` and from `restarts` perturbed starts (near `q_start` first,
     then anywhere in the joint ranges); returns the reachable solution with the best
     `motion_cost` (quick to reach along a joint-space line that keeps the hand near the
     straight path), else the closest miss. With `then` (a later pose, e.g. the hand at the
     end of a knob's turn) the cost also counts the steps from the solution to that pose, so a
-    solution with a wrist joint already near its limit is not picked."""
+    solution with a wrist joint already near its limit is not picked.
+
+    Returns:
+        (7,) joint positions, the remaining position error (m) and the solution's cost (steps;
+        inf for a miss)."""
     lo, hi = model.jnt_range[:N_ARM, 0], model.jnt_range[:N_ARM, 1]
     best_q, best_err = solve_ik(model, scratch, q_start, pos, rot, align=align, iters=iters)
     found = [best_q] if best_err <= tol else []
@@ -164,7 +168,7 @@ def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot:
         elif not found and err < best_err:
             best_q, best_err = q, err
     if not found:
-        return best_q, best_err
+        return best_q, best_err, np.inf
 
     def cost(c: np.ndarray) -> float:
         total = motion_cost(model, scratch, q_start, c)
@@ -173,7 +177,9 @@ def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot:
             total += travel_steps(c, q_then) + (100.0 if err > tol else 0.0)
         return total
 
-    return min(found, key=cost), 0.0
+    costs = [cost(c) for c in found]
+    k = int(np.argmin(costs))
+    return found[k], 0.0, costs[k]
 
 
 DETOUR_COST = 30.0  # control steps per metre the hand strays from the straight path

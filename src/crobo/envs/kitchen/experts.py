@@ -48,6 +48,7 @@ GRIP_STEPS = 3  # control steps the fingers get to close on a handle
 FACING_WALL = np.array([[0.0, 1.0, 0.0],
                         [0.0, 0.0, 1.0],
                         [1.0, 0.0, 0.0]])
+HALF_TURN = np.diag([-1.0, -1.0, 1.0])  # hand frame rolled half a turn about its pointing axis
 
 
 def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -57,13 +58,15 @@ def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
 
 
-def hand(yaw: float = 0.0, pitch: float = 0.0) -> np.ndarray:
+def hand(yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:
     """(3, 3) hand orientation: FACING_WALL turned by `yaw` about the vertical, then tipped
-    about the finger axis by `pitch` (negative: pointing down). The Franka reaches the
-    kitchen's handles far more easily pointing down ~35 deg than level."""
+    about the finger axis by `pitch` (negative: pointing down), then rolled by `roll` about
+    its own pointing axis (positive: clockwise as seen from behind the hand). The Franka
+    reaches the kitchen's handles far more easily pointing down ~35 deg than level."""
     c, s = np.cos(yaw), np.sin(yaw)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ FACING_WALL
-    return _axis_rotation(rot[:, 1], pitch) @ rot
+    rot = _axis_rotation(rot[:, 1], pitch) @ rot
+    return _axis_rotation(rot[:, 2], roll) @ rot
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,8 @@ class Plan:
             sideways, so the end of the approach already sweeps the lever along.
         strong: while following, move the arm with its strong shoulder and elbow joints
             rather than its fast wrist (pushing against a heavily damped knob).
+        flip: also try the hand rolled half a turn about its pointing axis (the same hold,
+            the fingers swapped) and use whichever the arm reaches sooner.
     """
 
     rot: np.ndarray | None
@@ -109,18 +114,20 @@ class Plan:
     push: float = 0.0
     come_from: tuple[float, float, float] | None = None
     strong: bool = False
+    flip: bool = False
 
 
 # Candidate plans per task, tried in order in a private rehearsal (see ScriptedExpert).
 PLANS: dict[str, tuple[Plan, ...]] = {
-    # Closed fingers push one end of the knob's vertical bar along its quarter turn.
+    # The fingers, a little open, straddle the knob's bar with the hand pointing along the
+    # knob's axis (tipped down a little); then the fast wrist joint turns the hand, and the bar
+    # with it, a quarter turn (~0.15 rad per step, where a finger pushing one end of the bar
+    # managed ~0.06). `roll` pre-turns the fingers toward the bar's sides; `flip` lets the arm
+    # use whichever of the two equivalent rolls it reaches sooner.
     "knob1_on": (
-        Plan(hand(-0.3, -0.3), (-0.026, -0.01, 0.005), 0.05, CLOSED, False, -1.0, -1.57,
-             turn_hand=False, push=0.035, strong=True),
-        Plan(hand(0.0, -0.6), (-0.026, -0.01, 0.015), 0.05, CLOSED, False, -1.0, -1.57,
-             turn_hand=False, push=0.035, strong=True),
-        Plan(hand(0.0, -0.3), (0.026, -0.01, -0.015), 0.05, CLOSED, False, -1.0, -1.57,
-             turn_hand=False, push=0.035, strong=True),
+        Plan(hand(0.0, -0.3), (0.0, 0.0, 0.0), 0.06, 0.03, False, -0.4, -1.57, flip=True),
+        Plan(hand(0.0, -0.5, 0.4), (0.0, 0.0, 0.0), 0.06, 0.03, False, -0.4, -1.57, flip=True),
+        Plan(hand(-0.3, -0.3, 0.4), (0.0, 0.0, 0.0), 0.06, 0.03, False, -0.4, -1.57, flip=True),
     ),
     # Closed fingers beside the switch lever near its pivot, on the side it swings away from.
     "light_on": (
@@ -208,14 +215,13 @@ class ScriptedExpert:
         self._body = self._joint.bodyid[0]
         self._slide = int(self._joint.type[0]) == 2  # mjJNT_SLIDE
         _, start_rot = site_pose(m, d)
-        self._rot = start_rot if plan.rot is None else plan.rot
+        rot = start_rot if plan.rot is None else plan.rot
         site_pos, _ = site_pose(m, d, env.task.site)
-        self._contact = site_pos + np.asarray(plan.contact) + plan.depth * self._rot[:, 2]
+        self._contact = site_pos + np.asarray(plan.contact) + plan.depth * rot[:, 2]
         body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
         self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
-        back = -self._rot[:, 2] if plan.come_from is None else np.asarray(plan.come_from, dtype=float)
+        back = -rot[:, 2] if plan.come_from is None else np.asarray(plan.come_from, dtype=float)
         self._pre = self._contact + plan.approach * back / np.linalg.norm(back)
-        self._rel_rot = body_rot.T @ self._rot
         if plan.squeeze and not self._slide:
             anchor, axis = d.xanchor[self._joint.id], d.xaxis[self._joint.id]
             radial = anchor - self._contact
@@ -225,10 +231,19 @@ class ScriptedExpert:
         self._scratch = env._mj.MjData(m)
         self._scratch.qpos[:] = d.qpos
         # The restarts are seeded by the episode, so an expert episode is a function of its seed.
-        rng = np.random.default_rng(env.episode_seed)
-        then = self._end_pose() if plan.turn_hand and not self._slide else None
-        self._q_contact, self.reach_error = solve_ik_restarts(
-            m, self._scratch, self._posture, self._contact, self._rot, rng, then=then)
+        # The fingers are symmetric, so the hand rolled half a turn about its pointing axis
+        # holds the same way; whichever roll the arm reaches sooner is used.
+        best_cost = np.inf
+        for roll in (rot, rot @ HALF_TURN) if plan.flip else (rot,):
+            self._rot, self._rel_rot = roll, body_rot.T @ roll
+            rng = np.random.default_rng(env.episode_seed)
+            then = self._end_pose() if plan.turn_hand and not self._slide else None
+            q, err, cost = solve_ik_restarts(m, self._scratch, self._posture, self._contact, roll,
+                                             rng, then=then)
+            if cost < best_cost or roll is rot:
+                best_cost, chosen = cost, (roll, q, err)
+        self._rot, self._q_contact, self.reach_error = chosen
+        self._rel_rot = body_rot.T @ self._rot
         self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
                                   iters=150, posture=self._q_contact)
         self.phase = "approach"
