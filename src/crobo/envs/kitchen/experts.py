@@ -44,7 +44,6 @@ CLOSED = 0.0
 GRIP_STEPS = 3  # control steps the fingers get to close on a handle
 APPROACH_TOL = 0.12  # rad: the approach hands over to the insert this close to the pre-contact pose
 INSERT_TOL = 0.012   # m: the insert is done this close to the contact point
-STALL = 0.01         # rad or m in two steps: less, and a grasped object has stopped following
 
 # Hand frame columns (x, y, z) of the end-effector site: z points out of the fingers, the
 # fingers open along y. FACING_WALL points the hand at the kitchen (+y), fingers along world x.
@@ -102,13 +101,6 @@ class Plan:
             rather than its fast wrist (pushing against a heavily damped knob).
         flip: also try the hand rolled half a turn about its pointing axis (the same hold,
             the fingers swapped) and use whichever the arm reaches sooner.
-        end: a hinge angle whose contact pose the arm must also reach from its start pose
-            when the IK chooses among its solutions; the follow then leans toward the arm's
-            pose there (default: only a hand that turns with the object plans for the
-            task's goal, and the follow leans toward the contact pose).
-        regrasp: how many times the hand may let go of a handle that stopped following
-            (slipped) and grasp it again where it is, the plan's orientation and contact
-            offset turned with the object.
         gain: while following, the joints are asked for `gain` x the remaining distance per
             step (the servos cover only part of it); lower for a handle held by friction.
     """
@@ -127,8 +119,6 @@ class Plan:
     come_from: tuple[float, float, float] | None = None
     strong: bool = False
     flip: bool = False
-    end: float | None = None
-    regrasp: int = 0
     gain: float = 3.0
 
 
@@ -180,6 +170,8 @@ PLANS: dict[str, tuple[Plan, ...]] = {
              turn_hand=False, squeeze=0.03, depth=0.03, gain=2.0),
         Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.03, gain=3.0),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.03, OPEN, True, -0.6, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.5),
     ),
 }
 
@@ -229,25 +221,18 @@ class ScriptedExpert:
                 best, best_score = plan, score
         return best
 
-    def _prepare(self, plan: Plan, turn: np.ndarray | None = None) -> None:
-        """Read the state: contact pose, its pose in the object body's frame, posture. `turn`
-        (3, 3): how far the object has turned since the episode started (a regrasp: the
-        plan's hand orientation and contact offset turn with it)."""
+    def _prepare(self, plan: Plan) -> None:
+        """Read the start state: contact pose, its pose in the object body's frame, posture."""
         env = self.env
         m, d = env.model, env.data
         self._joint = m.joint(env.task.joint)
         self._body = self._joint.bodyid[0]
         self._slide = int(self._joint.type[0]) == 2  # mjJNT_SLIDE
         body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
-        if turn is None:
-            turn = np.eye(3)
-            self._body_rot0 = body_rot
-            self._regrasps = plan.regrasp
-        self._progress: list[float] = []  # object joint per follow step
         _, start_rot = site_pose(m, d)
-        rot = start_rot if plan.rot is None else turn @ plan.rot
+        rot = start_rot if plan.rot is None else plan.rot
         site_pos, _ = site_pose(m, d, env.task.site)
-        self._contact = site_pos + turn @ np.asarray(plan.contact) + plan.depth * rot[:, 2]
+        self._contact = site_pos + np.asarray(plan.contact) + plan.depth * rot[:, 2]
         self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
         back = -rot[:, 2] if plan.come_from is None else np.asarray(plan.come_from, dtype=float)
         self._pre = self._contact + plan.approach * back / np.linalg.norm(back)
@@ -266,37 +251,27 @@ class ScriptedExpert:
         for roll in (rot, rot @ HALF_TURN) if plan.flip else (rot,):
             self._rot, self._rel_rot = roll, body_rot.T @ roll
             rng = np.random.default_rng(env.episode_seed)
-            planned = plan.turn_hand or plan.end is not None
-            then = self._end_pose() if planned and not self._slide else None
+            then = self._end_pose() if plan.turn_hand and not self._slide else None
             q, err, cost = solve_ik_restarts(m, self._scratch, self._posture, self._contact, roll,
                                              rng, then=then)
             if cost < best_cost or roll is rot:
                 best_cost, chosen = cost, (roll, q, err)
         self._rot, self._q_contact, self.reach_error = chosen
         self._rel_rot = body_rot.T @ self._rot
-        # The follow's IK leans toward the arm's pose at the end of the motion, so it stays on
-        # the branch of solutions that the start pose was chosen to reach it by.
-        self._q_end = self._q_contact
-        if plan.end is not None and not self._slide:
-            end_pos, end_rot = self._end_pose()
-            self._q_end, _ = solve_ik(m, self._scratch, self._q_contact, end_pos, end_rot, iters=150)
         self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
                                   iters=150, posture=self._q_contact)
         self.phase = "approach"
         self._phase_steps = 0
 
     def _end_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Contact pose with the hinge at `plan.end` (default: the task's goal), the hand
-        turned with the object or (`turn_hand` off) keeping its orientation."""
-        d, plan = self.env.data, self.plan
+        """Contact pose with the object joint at its goal (hand turned with the object)."""
+        d = self.env.data
         axis, anchor = d.xaxis[self._joint.id], d.xanchor[self._joint.id]
         q = float(d.qpos[self._joint.qposadr[0]])
-        end = self.env.task.goal if plan.end is None else plan.end
-        turn = _axis_rotation(axis, end - q)
+        turn = _axis_rotation(axis, self.env.task.goal - q)
         body_pos, body_rot = d.xpos[self._body], d.xmat[self._body].reshape(3, 3)
         body_rot = turn @ body_rot
-        rot = body_rot @ self._rel_rot if plan.turn_hand else self._rot
-        return anchor + turn @ (body_pos - anchor) + body_rot @ self._rel_pos, rot
+        return anchor + turn @ (body_pos - anchor) + body_rot @ self._rel_pos, body_rot @ self._rel_rot
 
     def _follow_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Contact pose if the object joint were `lead` further on (capped at `stop`)."""
@@ -345,28 +320,15 @@ class ScriptedExpert:
             if self._phase_steps >= GRIP_STEPS:
                 self._next("follow")
         if self.phase == "follow":
-            self._progress.append(env.task_progress())
-            if self._stalled():
-                # The handle slipped out: let go and take it again where it is now.
-                self._regrasps -= 1
-                self._prepare(plan, d.xmat[self._body].reshape(3, 3) @ self._body_rot0.T)
-                return self.act()
             target, rot = self._follow_pose()
             self._scratch.qpos[:] = d.qpos
             goal, _ = solve_ik(m, self._scratch, q, target, rot, iters=20,
-                               posture=self._q_end,
+                               posture=self._q_contact,
                                weights=STRENGTH if plan.strong else None)
             fingers = CLOSED if plan.grasp else plan.fingers_in
         gain = 2.0 if self.phase in ("approach", "insert") else plan.gain
         return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain,
                             synchronized=self.phase == "approach")
-
-    def _stalled(self) -> bool:
-        """A grasped object has stopped following for two steps short of its goal band."""
-        if not (self.plan.grasp and self._regrasps > 0 and len(self._progress) >= 4):
-            return False
-        moved = abs(self._progress[-1] - self._progress[-3])
-        return moved < STALL and not self.env.is_solved()
 
     def _next(self, phase: str) -> None:
         self.phase = phase
