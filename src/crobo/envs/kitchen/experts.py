@@ -103,6 +103,9 @@ class Plan:
             the fingers swapped) and use whichever the arm reaches sooner.
         gain: while following, the joints are asked for `gain` x the remaining distance per
             step (the servos cover only part of it); lower for a handle held by friction.
+        full_speed: while following, move all joints together along the line to the IK
+            target, scaled to the servos' full speed: with a near target (short lead) the
+            IK's solution stays on one branch where a far target makes it jump.
     """
 
     rot: np.ndarray | None
@@ -120,6 +123,7 @@ class Plan:
     strong: bool = False
     flip: bool = False
     gain: float = 3.0
+    full_speed: bool = False
 
 
 # Candidate plans per task, tried in order in a private rehearsal (see ScriptedExpert).
@@ -166,6 +170,10 @@ PLANS: dict[str, tuple[Plan, ...]] = {
              turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
         Plan(hand(0.1, -0.3), (0.0, 0.0, 0.0), 0.05, OPEN, True, -0.8, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.015, gain=1.0),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=10.0, full_speed=True),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.15, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=10.0, full_speed=True),
         Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.4, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.03, gain=2.0),
         Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
@@ -327,8 +335,9 @@ class ScriptedExpert:
                                weights=STRENGTH if plan.strong else None)
             fingers = CLOSED if plan.grasp else plan.fingers_in
         gain = 2.0 if self.phase in ("approach", "insert") else plan.gain
+        together = self.phase == "approach" or (self.phase == "follow" and plan.full_speed)
         return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain,
-                            synchronized=self.phase == "approach")
+                            synchronized=together)
 
     def _next(self, phase: str) -> None:
         self.phase = phase
