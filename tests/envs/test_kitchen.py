@@ -5,7 +5,7 @@ import pytest
 
 from crobo.envs.kitchen import CAMERAS, OBJECT_JOINTS, TASKS, make
 from crobo.envs.kitchen.env import HORIZON
-from crobo.envs.kitchen.experts import PLANS, ScriptedExpert, run_episode
+from crobo.envs.kitchen.experts import HALF_TURN, PLANS, ScriptedExpert, hand, run_episode
 from crobo.errors import ConfigError, CroboError
 
 pytest.importorskip("gymnasium_robotics")
@@ -139,14 +139,15 @@ def test_expert_opens_the_sliding_door(envs):
 
 # Seeds on which the (rehearsed) expert succeeded when docs/kitchen.md was measured: a
 # regression test of the expert, not a rate (the rates over seeds 0-19 are in the docs).
-# About 15 s in all on 2 cores.
+# About 22 s in all on the loaded 2-core machine.
 @pytest.mark.parametrize("task, seeds", [
     ("knob1_on", (0, 6, 14)),
     ("light_on", (1, 2, 3)),
     ("sdoor_open", (0, 1, 2)),
-    ("micro_open", (3, 6, 7)),
+    ("micro_open", (3, 6, 12)),  # 12: a full-speed plan, found in rehearsal
     pytest.param("ldoor_open", (0,), marks=pytest.mark.xfail(
-        strict=True, reason="the handle leaves the arm's reach before the door is open enough")),
+        strict=True, reason="not solvable in 50 steps with this arm: the handle leaves the arm's reach "
+                            "at -0.7..-0.86 rad, the band needs -1.01 (docs/kitchen.md)")),
 ])
 def test_expert_solves_each_task(task, seeds):
     with make(task, seed=0, size=16) as env:
@@ -161,3 +162,13 @@ def test_first_plan_without_rehearsal_is_the_first_candidate(envs):
     env = envs["light_on"]
     env.reset(seed=0)
     assert ScriptedExpert(env, rehearse=False).plan is PLANS["light_on"][0]
+
+
+def test_hand_roll_turns_about_the_pointing_axis():
+    base, rolled = hand(0.2, -0.3), hand(0.2, -0.3, 0.5)
+    np.testing.assert_allclose(rolled[:, 2], base[:, 2], atol=1e-12)  # same pointing axis
+    assert float(rolled[:, 1] @ base[:, 1]) == pytest.approx(np.cos(0.5))
+    flipped = base @ HALF_TURN  # the same hold with the fingers swapped
+    np.testing.assert_allclose(flipped[:, 2], base[:, 2], atol=1e-12)
+    np.testing.assert_allclose(flipped[:, 1], -base[:, 1], atol=1e-12)
+    np.testing.assert_allclose(flipped @ flipped.T, np.eye(3), atol=1e-12)

@@ -7,26 +7,29 @@ expert runs the same phases for every plan:
 
 1. approach: a synchronised joint-space move to an IK solution in front of the contact point
    (`control.solve_ik_restarts`: damped least squares on MuJoCo Jacobians, many starts, the
-   solution reached soonest without the hand swinging wide);
+   solution reached soonest without the hand swinging wide; with `flip`, also for the hand
+   rolled half a turn, which holds the same way);
 2. insert: to the contact point (beside the knob bar, the switch lever or the sliding door's
    handle; around a door handle);
 3. grip: close the fingers (door handles only);
 4. follow: every step, IK to the pose the contact point would have a little further along
    the object's own motion (rotated about the hinge axis through its anchor, or shifted along
-   the slide), so the hand pushes or drags the object and then holds it at the goal.
+   the slide), so the hand pushes, drags or (the knob: the wrist turning the hand about the
+   knob's axis) turns the object and then holds it at the goal.
 
 Joint targets become the environment's normalised joint-velocity actions in
 `control.joint_action` (with the servos' gravity sag fed forward). By default the expert
 rehearses the task's plans in a private copy of the episode and acts with the first one that
 succeeds there (see `ScriptedExpert`).
 
-Success under the reset randomisation (robot joint noise + desk shift), seeds 0-19,
-`MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 20`
-(first plan / rehearsed):
+Success under the reset randomisation (robot joint noise + desk shift), rehearsed expert,
+`MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50`, measured
+2026-12-13 23:22-23:34 UTC on the shared 2-core machine (load average 2.7-3.0):
 
-    sdoor_open  20/20 / 20/20      light_on  18/20 / 19/20      micro_open  6/20 / 6/20
-    knob1_on     0/20 /  2/20      ldoor_open 0/20 / 0/20
-(the knob, microwave and left door experts miss the >= 90% target; docs/kitchen.md says why).
+    seeds 0-19:  knob1_on 20/20  light_on 19/20  sdoor_open 20/20  micro_open 16/20  ldoor_open 0/20
+    seeds 0-49:  knob1_on 50/50  light_on 45/50  sdoor_open 46/50  micro_open 33/50  ldoor_open 0/50
+
+The microwave and the left door miss the >= 90% target; docs/kitchen.md says what limits them.
 """
 
 from __future__ import annotations
