@@ -3,8 +3,10 @@ expert's success rate per task (single plan and rehearsed) with episodes/s.
 
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 5 --tasks light_on,micro_open
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50 --first-seed 50 --tasks micro_open
 
-Episode seeds are 0 .. episodes-1 (the reset randomisation: robot joint noise + desk shift).
+Episode seeds are first-seed .. first-seed + episodes - 1 (the reset randomisation: robot joint
+noise + desk shift); seeds the experts' plans were not chosen on give an unbiased rate.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ def step_rate(steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def expert_rate(task: str, episodes: int, rehearse: bool) -> tuple[int, float]:
+def expert_rate(task: str, episodes: int, rehearse: bool, first_seed: int = 0) -> tuple[int, float]:
     from crobo.envs.kitchen import make
     from crobo.envs.kitchen.experts import ScriptedExpert, run_episode
 
@@ -48,7 +50,7 @@ def expert_rate(task: str, episodes: int, rehearse: bool) -> tuple[int, float]:
     expert = None
     wins = 0
     start = time.perf_counter()
-    for seed in range(episodes):
+    for seed in range(first_seed, first_seed + episodes):
         env.reset(seed=seed)
         expert = expert or ScriptedExpert(env, rehearse=rehearse)
         wins += run_episode(env, seed, expert)
@@ -60,6 +62,7 @@ def main() -> None:
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--tasks", default=",".join(TASKS))
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--frames", type=int, default=200)
@@ -67,14 +70,15 @@ def main() -> None:
     import os
 
     # Shared machines: the load says how much of the CPU this run had.
-    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs", flush=True)
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; expert seeds "
+          f"{args.first_seed}-{args.first_seed + args.episodes - 1}", flush=True)
     for camera in CAMERAS:
         print(f"render {camera} {args.size}x{args.size}: {render_rate(camera, args.size, args.frames):.1f} frames/s",
               flush=True)
     print(f"simulation (frame skip 40, no render): {step_rate(500):.0f} control steps/s", flush=True)
     for task in args.tasks.split(","):
         for rehearse in (False, True):
-            wins, rate = expert_rate(task, args.episodes, rehearse)
+            wins, rate = expert_rate(task, args.episodes, rehearse, args.first_seed)
             label = "rehearsed" if rehearse else "first plan"
             print(f"expert {task:<11} {label:<10}: {wins}/{args.episodes} = {100 * wins / args.episodes:.0f}% "
                   f"success, {rate:.2f} episodes/s", flush=True)

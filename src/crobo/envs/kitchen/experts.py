@@ -29,7 +29,8 @@ Success under the reset randomisation (robot joint noise + desk shift), rehearse
     seeds 0-19:  knob1_on 20/20  light_on 19/20  sdoor_open 20/20  micro_open 16/20  ldoor_open 0/20
     seeds 0-49:  knob1_on 50/50  light_on 45/50  sdoor_open 46/50  micro_open 33/50  ldoor_open 0/50
 
-The microwave and the left door miss the >= 90% target; docs/kitchen.md says what limits them.
+(the microwave's plans were chosen on seeds 0-19; on seeds 50-99 it solved 26/50). The
+microwave and the left door miss the >= 90% target; docs/kitchen.md says what limits them.
 """
 
 from __future__ import annotations
