@@ -166,7 +166,9 @@ PLANS: dict[str, tuple[Plan, ...]] = {
     # than to its middle); the hand keeps its orientation while it follows the door's arc, so
     # as the door turns the handle presses on a finger instead of sliding out. A far lead
     # pulls fast but on some desk shifts makes the arm's IK jump and lose the handle at
-    # -0.2..-0.4 rad; the plans with a short lead are slower but keep it there.
+    # -0.2..-0.4 rad; the plans with a near target (moving all joints at full speed toward
+    # it, or with a short lead) keep it there. The handle is held by friction only (its
+    # collision shape is ~1 cm proud of the door), so the rest is plan variety.
     "micro_open": (
         Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.8, -1.5,
              turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
