@@ -7,26 +7,30 @@ expert runs the same phases for every plan:
 
 1. approach: a synchronised joint-space move to an IK solution in front of the contact point
    (`control.solve_ik_restarts`: damped least squares on MuJoCo Jacobians, many starts, the
-   solution reached soonest without the hand swinging wide);
+   solution reached soonest without the hand swinging wide; with `flip`, also for the hand
+   rolled half a turn, which holds the same way);
 2. insert: to the contact point (beside the knob bar, the switch lever or the sliding door's
    handle; around a door handle);
 3. grip: close the fingers (door handles only);
 4. follow: every step, IK to the pose the contact point would have a little further along
    the object's own motion (rotated about the hinge axis through its anchor, or shifted along
-   the slide), so the hand pushes or drags the object and then holds it at the goal.
+   the slide), so the hand pushes, drags or (the knob: the wrist turning the hand about the
+   knob's axis) turns the object and then holds it at the goal.
 
 Joint targets become the environment's normalised joint-velocity actions in
 `control.joint_action` (with the servos' gravity sag fed forward). By default the expert
 rehearses the task's plans in a private copy of the episode and acts with the first one that
 succeeds there (see `ScriptedExpert`).
 
-Success under the reset randomisation (robot joint noise + desk shift), seeds 0-19,
-`MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 20`
-(first plan / rehearsed):
+Success under the reset randomisation (robot joint noise + desk shift), rehearsed expert,
+`MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50`, measured
+2026-12-13 23:22-23:34 UTC on the shared 2-core machine (load average 2.7-3.0):
 
-    sdoor_open  20/20 / 20/20      light_on  18/20 / 19/20      micro_open  6/20 / 6/20
-    knob1_on     0/20 /  2/20      ldoor_open 0/20 / 0/20
-(the knob, microwave and left door experts miss the >= 90% target; docs/kitchen.md says why).
+    seeds 0-19:  knob1_on 20/20  light_on 19/20  sdoor_open 20/20  micro_open 16/20  ldoor_open 0/20
+    seeds 0-49:  knob1_on 50/50  light_on 45/50  sdoor_open 46/50  micro_open 33/50  ldoor_open 0/50
+
+(the microwave's plans were chosen on seeds 0-19; on seeds 50-99 it solved 26/50). The
+microwave and the left door miss the >= 90% target; docs/kitchen.md says what limits them.
 """
 
 from __future__ import annotations
@@ -42,12 +46,15 @@ from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 OPEN = 0.04    # finger opening (m each) with the fingers apart
 CLOSED = 0.0
 GRIP_STEPS = 3  # control steps the fingers get to close on a handle
+APPROACH_TOL = 0.12  # rad: the approach hands over to the insert this close to the pre-contact pose
+INSERT_TOL = 0.012   # m: the insert is done this close to the contact point
 
 # Hand frame columns (x, y, z) of the end-effector site: z points out of the fingers, the
 # fingers open along y. FACING_WALL points the hand at the kitchen (+y), fingers along world x.
 FACING_WALL = np.array([[0.0, 1.0, 0.0],
                         [0.0, 0.0, 1.0],
                         [1.0, 0.0, 0.0]])
+HALF_TURN = np.diag([-1.0, -1.0, 1.0])  # hand frame rolled half a turn about its pointing axis
 
 
 def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -57,13 +64,15 @@ def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
 
 
-def hand(yaw: float = 0.0, pitch: float = 0.0) -> np.ndarray:
+def hand(yaw: float = 0.0, pitch: float = 0.0, roll: float = 0.0) -> np.ndarray:
     """(3, 3) hand orientation: FACING_WALL turned by `yaw` about the vertical, then tipped
-    about the finger axis by `pitch` (negative: pointing down). The Franka reaches the
-    kitchen's handles far more easily pointing down ~35 deg than level."""
+    about the finger axis by `pitch` (negative: pointing down), then rolled by `roll` about
+    its own pointing axis (positive: clockwise as seen from behind the hand). The Franka
+    reaches the kitchen's handles far more easily pointing down ~35 deg than level."""
     c, s = np.cos(yaw), np.sin(yaw)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ FACING_WALL
-    return _axis_rotation(rot[:, 1], pitch) @ rot
+    rot = _axis_rotation(rot[:, 1], pitch) @ rot
+    return _axis_rotation(rot[:, 2], roll) @ rot
 
 
 @dataclass(frozen=True)
@@ -94,6 +103,13 @@ class Plan:
             sideways, so the end of the approach already sweeps the lever along.
         strong: while following, move the arm with its strong shoulder and elbow joints
             rather than its fast wrist (pushing against a heavily damped knob).
+        flip: also try the hand rolled half a turn about its pointing axis (the same hold,
+            the fingers swapped) and use whichever the arm reaches sooner.
+        gain: while following, the joints are asked for `gain` x the remaining distance per
+            step (the servos cover only part of it); lower for a handle held by friction.
+        full_speed: while following, move all joints together along the line to the IK
+            target, scaled to the servos' full speed: with a near target (short lead) the
+            IK's solution stays on one branch where a far target makes it jump.
     """
 
     rot: np.ndarray | None
@@ -109,18 +125,22 @@ class Plan:
     push: float = 0.0
     come_from: tuple[float, float, float] | None = None
     strong: bool = False
+    flip: bool = False
+    gain: float = 3.0
+    full_speed: bool = False
 
 
 # Candidate plans per task, tried in order in a private rehearsal (see ScriptedExpert).
 PLANS: dict[str, tuple[Plan, ...]] = {
-    # Closed fingers push one end of the knob's vertical bar along its quarter turn.
+    # The fingers, a little open, straddle the knob's bar with the hand pointing along the
+    # knob's axis (tipped down a little); then the fast wrist joint turns the hand, and the bar
+    # with it, a quarter turn (~0.15 rad per step, where a finger pushing one end of the bar
+    # managed ~0.06). `roll` pre-turns the fingers toward the bar's sides; `flip` lets the arm
+    # use whichever of the two equivalent rolls it reaches sooner.
     "knob1_on": (
-        Plan(hand(-0.3, -0.3), (-0.026, -0.01, 0.005), 0.05, CLOSED, False, -1.0, -1.57,
-             turn_hand=False, push=0.035, strong=True),
-        Plan(hand(0.0, -0.6), (-0.026, -0.01, 0.015), 0.05, CLOSED, False, -1.0, -1.57,
-             turn_hand=False, push=0.035, strong=True),
-        Plan(hand(0.0, -0.3), (0.026, -0.01, -0.015), 0.05, CLOSED, False, -1.0, -1.57,
-             turn_hand=False, push=0.035, strong=True),
+        Plan(hand(0.0, -0.3), (0.0, 0.0, 0.0), 0.06, 0.03, False, -0.4, -1.57, flip=True),
+        Plan(hand(0.0, -0.5, 0.4), (0.0, 0.0, 0.0), 0.06, 0.03, False, -0.4, -1.57, flip=True),
+        Plan(hand(-0.3, -0.3, 0.4), (0.0, 0.0, 0.0), 0.06, 0.03, False, -0.4, -1.57, flip=True),
     ),
     # Closed fingers beside the switch lever near its pivot, on the side it swings away from.
     "light_on": (
@@ -138,19 +158,34 @@ PLANS: dict[str, tuple[Plan, ...]] = {
     # reach at about -0.85 rad, short of the -1.01 rad the solved band needs (docs/kitchen.md).
     "ldoor_open": (
         Plan(hand(0.0, 0.0), (0.0, 0.0, -0.1), 0.06, OPEN, True, -1.0, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03),
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
         Plan(hand(0.0, 0.4), (0.0, 0.0, -0.09), 0.08, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.025),
+             turn_hand=False, squeeze=0.03, depth=0.025, gain=1.0),
     ),
-    # Fingers close around the handle; the hand keeps its orientation while it follows the
-    # door's arc, so as the door turns the handle presses on a finger instead of sliding out.
+    # Fingers close around the upper part of the handle (the arm gets there ~3 steps sooner
+    # than to its middle); the hand keeps its orientation while it follows the door's arc, so
+    # as the door turns the handle presses on a finger instead of sliding out. A far lead
+    # pulls fast but on some desk shifts makes the arm's IK jump and lose the handle at
+    # -0.2..-0.4 rad; the plans with a near target (moving all joints at full speed toward
+    # it, or with a short lead) keep it there. The handle is held by friction only (its
+    # collision shape is ~1 cm proud of the door), so the rest is plan variety.
     "micro_open": (
-        Plan(hand(0.3, -0.6), (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.025),
-        Plan(hand(0.3, -0.6), (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.035),
-        Plan(hand(0.3, -0.8), (0.0, 0.0, 0.0), 0.08, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.025),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
+        Plan(hand(0.2, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.0), 0.05, OPEN, True, -0.8, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.015, gain=1.0),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=10.0, full_speed=True),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.15, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=10.0, full_speed=True),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.4, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=2.0),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=3.0),
+        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.03, OPEN, True, -0.6, -1.5,
+             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.5),
     ),
 }
 
@@ -207,15 +242,14 @@ class ScriptedExpert:
         self._joint = m.joint(env.task.joint)
         self._body = self._joint.bodyid[0]
         self._slide = int(self._joint.type[0]) == 2  # mjJNT_SLIDE
-        _, start_rot = site_pose(m, d)
-        self._rot = start_rot if plan.rot is None else plan.rot
-        site_pos, _ = site_pose(m, d, env.task.site)
-        self._contact = site_pos + np.asarray(plan.contact) + plan.depth * self._rot[:, 2]
         body_pos, body_rot = d.xpos[self._body].copy(), d.xmat[self._body].reshape(3, 3).copy()
+        _, start_rot = site_pose(m, d)
+        rot = start_rot if plan.rot is None else plan.rot
+        site_pos, _ = site_pose(m, d, env.task.site)
+        self._contact = site_pos + np.asarray(plan.contact) + plan.depth * rot[:, 2]
         self._rel_pos = body_rot.T @ (self._contact - body_pos)  # contact in the body frame
-        back = -self._rot[:, 2] if plan.come_from is None else np.asarray(plan.come_from, dtype=float)
+        back = -rot[:, 2] if plan.come_from is None else np.asarray(plan.come_from, dtype=float)
         self._pre = self._contact + plan.approach * back / np.linalg.norm(back)
-        self._rel_rot = body_rot.T @ self._rot
         if plan.squeeze and not self._slide:
             anchor, axis = d.xanchor[self._joint.id], d.xaxis[self._joint.id]
             radial = anchor - self._contact
@@ -225,10 +259,19 @@ class ScriptedExpert:
         self._scratch = env._mj.MjData(m)
         self._scratch.qpos[:] = d.qpos
         # The restarts are seeded by the episode, so an expert episode is a function of its seed.
-        rng = np.random.default_rng(env.episode_seed)
-        then = self._end_pose() if plan.turn_hand and not self._slide else None
-        self._q_contact, self.reach_error = solve_ik_restarts(
-            m, self._scratch, self._posture, self._contact, self._rot, rng, then=then)
+        # The fingers are symmetric, so the hand rolled half a turn about its pointing axis
+        # holds the same way; whichever roll the arm reaches sooner is used.
+        best_cost = np.inf
+        for roll in (rot, rot @ HALF_TURN) if plan.flip else (rot,):
+            self._rot, self._rel_rot = roll, body_rot.T @ roll
+            rng = np.random.default_rng(env.episode_seed)
+            then = self._end_pose() if plan.turn_hand and not self._slide else None
+            q, err, cost = solve_ik_restarts(m, self._scratch, self._posture, self._contact, roll,
+                                             rng, then=then)
+            if cost < best_cost or roll is rot:
+                best_cost, chosen = cost, (roll, q, err)
+        self._rot, self._q_contact, self.reach_error = chosen
+        self._rel_rot = body_rot.T @ self._rot
         self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
                                   iters=150, posture=self._q_contact)
         self.phase = "approach"
@@ -278,12 +321,12 @@ class ScriptedExpert:
         fingers = plan.fingers_in
         if self.phase == "approach":
             goal = self._q_pre
-            if np.max(np.abs(q - goal)) < 0.12 or self._phase_steps > 25:
+            if np.max(np.abs(q - goal)) < APPROACH_TOL or self._phase_steps > 25:
                 self._next("insert")
         elif self.phase == "insert":
             goal = self._q_contact
             pos, _ = tool_pose(m, d)
-            if np.linalg.norm(pos - self._contact) < 0.012 or self._phase_steps > 8:
+            if np.linalg.norm(pos - self._contact) < INSERT_TOL or self._phase_steps > 8:
                 self._next("grip" if plan.grasp else "follow")
         elif self.phase == "grip":
             goal = self._q_contact
@@ -297,9 +340,10 @@ class ScriptedExpert:
                                posture=self._q_contact,
                                weights=STRENGTH if plan.strong else None)
             fingers = CLOSED if plan.grasp else plan.fingers_in
-        gain = 2.0 if self.phase in ("approach", "insert") else (1.0 if plan.grasp else 3.0)
+        gain = 2.0 if self.phase in ("approach", "insert") else plan.gain
+        together = self.phase == "approach" or (self.phase == "follow" and plan.full_speed)
         return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain,
-                            synchronized=self.phase == "approach")
+                            synchronized=together)
 
     def _next(self, phase: str) -> None:
         self.phase = phase
