@@ -1,6 +1,6 @@
 """Score the shipped DMC experts on held-out seeds and record the result in their JSON.
 
-    MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --episodes 20
+    MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --episodes 100
 
 The training script keeps the best checkpoint by its mean return on 10 fixed evaluation seeds,
 so that figure is chosen on those seeds and flatters the expert. This scores each expert on
@@ -30,7 +30,7 @@ TARGET = {"walker/stand": 900, "walker/walk": 850, "reacher/easy": 900, "finger/
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--tasks", nargs="+", default=list(TASKS))
-    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--first-seed", type=int, default=20_000)
     p.add_argument("--no-write", action="store_true", help="print only")
     args = p.parse_args(argv)
