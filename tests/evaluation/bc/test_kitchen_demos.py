@@ -127,3 +127,13 @@ def test_cli_gives_up_when_the_expert_keeps_failing(tmp_path):
     assert proc.returncode == 1 and "failed too often" in proc.stderr
     index = read_index(tmp_path)
     assert index["episodes"] == [] and index["rejected_seeds"] == [0] and index["next_seed"] == 1
+
+
+def test_recording_stops_early_when_no_seed_succeeds(tmp_path, monkeypatch):
+    from crobo.evaluation.bc import kitchen_demos
+
+    monkeypatch.setattr(kitchen_demos, "NO_SUCCESS_LIMIT", 2)
+    with pytest.raises(DataError, match="failed on all of the first 2 seeds"):
+        kitchen_demos.record("ldoor_open", "left_cap2", 25, tmp_path, size=16, progress=False)
+    index = read_index(tmp_path)
+    assert index["episodes"] == [] and index["rejected_seeds"] == [0, 1]  # 2 tries, not the 260 budget

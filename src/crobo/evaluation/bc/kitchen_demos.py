@@ -39,6 +39,7 @@ from crobo.evaluation.bc.demos import FORMAT, INDEX, Episode, NpzDemo, first_ent
 VERSION = 1
 R3M_FOLDER = "final_paths_multiview_rb_200"
 N_PROPRIO = 9
+NO_SUCCESS_LIMIT = 20  # give up at once when this many seeds in a row fail before any success
 
 
 # ---- recording --------------------------------------------------------------------------
@@ -101,6 +102,12 @@ def record(task: str, camera: str, episodes: int, out: Path, seed: int = 0, size
                 raise DataError(
                     f"the {task} expert failed too often: {len(index['episodes'])} of {episodes} demos "
                     f"after {len(index['rejected_seeds'])} rejected seeds; what was recorded is kept in {out}")
+            if not index["episodes"] and len(index["rejected_seeds"]) >= NO_SUCCESS_LIMIT:
+                write_index(out, index)
+                raise DataError(
+                    f"the {task} expert failed on all of the first {len(index['rejected_seeds'])} seeds, so no "
+                    f"demonstrations can be recorded (docs/kitchen.md lists each expert's measured success); "
+                    f"the index in {out} keeps the rejected seeds")
             budget -= 1
             s = int(index["next_seed"])
             episode = record_episode(env, expert, s)
