@@ -24,21 +24,15 @@ from pathlib import Path
 
 import torch
 
-from crobo.evaluation.bc.core import Evaluator, run_bc
+from crobo.evaluation.bc.core import run_once
 from crobo.evaluation.bc.dmc import DMCSuite
 from crobo.evaluation.bc.dmc_demos import record
-from crobo.evaluation.bc.features import load_featurizer
 
 TASK = "reacher/easy"
 
 
-def one_run(suite: DMCSuite, spec: str, demos, budget, cache: Path, workers: int):
-    """One BC run (seed budget.seeds[0]) with its own evaluator; returns (result, seconds)."""
-    featurizer = load_featurizer(spec)
-    t0 = time.time()
-    with Evaluator(suite, featurizer, workers) as evaluator:
-        result = run_bc(suite, TASK, featurizer, demos, budget, budget.seeds[0], cache, evaluator, log=lambda s: None)
-    return result, time.time() - t0
+def quiet(line: str) -> None:
+    """Drop the per-evaluation log lines."""
 
 
 def main(argv: list[str]) -> int:
@@ -67,7 +61,8 @@ def main(argv: list[str]) -> int:
           f"{budget.rollouts} rollouts per evaluation, seed {budget.seeds[0]}, action repeat 1, "
           f"{args.workers} rollout workers")
 
-    result, seconds = one_run(suite, args.encoder, demos, budget, cache, args.workers)
+    result = run_once(suite, TASK, args.encoder, demos, budget, budget.seeds[0], cache, args.workers, log=quiet)
+    seconds = result.seconds
     samples = result.extra["samples"]
     ours = result.feature_frames_encoded + result.rollout_frames_encoded
     reference = sched.total * samples * suite.history + result.rollout_frames_encoded
@@ -75,11 +70,11 @@ def main(argv: list[str]) -> int:
           f"(demo {result.feature_frames_encoded:,} once + rollouts {result.rollout_frames_encoded:,})")
     print(f"reference harness (re-encodes {suite.history} frames per sample per minibatch): {reference:,} frames "
           f"-> {reference / ours:.1f}x ours")
-    again, seconds_again = one_run(suite, args.encoder, demos, dataclasses.replace(budget, seeds=(1,)), cache,
-                                   args.workers)
+    again = run_once(suite, TASK, args.encoder, demos, budget, 1, cache, args.workers, log=quiet)
+    seconds_again = again.seconds
     print(f"second seed with a warm cache: {seconds_again:.0f} s wall, {again.feature_frames_encoded} demo frames encoded")
 
-    ceiling, seconds_ceiling = one_run(suite, "state", demos, budget, cache, args.workers)
+    ceiling = run_once(suite, TASK, "state", demos, budget, budget.seeds[0], cache, args.workers, log=quiet)
     print(f"\n{'policy':<28}{'mean return (peak)':>20}{'normalized':>12}")
     print(f"{'expert (demos)':<28}{index['mean_return']:>20.1f}{index['mean_return'] / 10:>12.1f}")
     print(f"{'BC from expert state':<28}{ceiling.peak:>20.1f}{ceiling.normalized_peak:>12.1f}")

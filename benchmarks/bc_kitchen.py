@@ -27,10 +27,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crobo.evaluation.bc.core import Evaluator, run_bc
-from crobo.evaluation.bc.features import load_featurizer
+from crobo.evaluation.bc.core import run_once
 from crobo.evaluation.bc.kitchen import KitchenSuite
 from crobo.evaluation.bc.kitchen_demos import record
+
+
+def quiet(line: str) -> None:
+    """Drop the per-evaluation log lines."""
 
 
 def render_rate(task: str, camera: str, size: int, frames: int) -> float:
@@ -56,15 +59,6 @@ def expert_success(task: str, seeds: list[int]) -> float:
 
     with make(task, seed=seeds[0], size=16) as env:
         return 100.0 * float(np.mean([run_episode(env, s) for s in seeds]))
-
-
-def one_run(suite: KitchenSuite, task: str, spec: str, demos, budget, cache: Path, workers: int):
-    """One BC run (seed budget.seeds[0]) with its own evaluator; returns (result, seconds)."""
-    featurizer = load_featurizer(spec)
-    t0 = time.time()
-    with Evaluator(suite, featurizer, workers) as evaluator:
-        result = run_bc(suite, task, featurizer, demos, budget, budget.seeds[0], cache, evaluator, log=lambda s: None)
-    return result, time.time() - t0
 
 
 def main(argv: list[str]) -> int:
@@ -106,11 +100,12 @@ def main(argv: list[str]) -> int:
           f"(eval every {sched.eval_every}), {budget.rollouts} rollouts per evaluation, seed {budget.seeds[0]}, "
           f"{args.workers} rollout workers")
 
-    result, seconds = one_run(suite, args.task, args.encoder, demos, budget, cache, args.workers)
+    result = run_once(suite, args.task, args.encoder, demos, budget, budget.seeds[0], cache, args.workers, log=quiet)
+    seconds = result.seconds
     print(f"{args.encoder}: {seconds:.0f} s wall, encoder frames {result.feature_frames_encoded:,} demo (once) + "
           f"{result.rollout_frames_encoded:,} rollout")
-    ceiling, seconds_ceiling = one_run(suite, args.task, "state", demos, budget, cache, args.workers)
-    print(f"state: {seconds_ceiling:.0f} s wall")
+    ceiling = run_once(suite, args.task, "state", demos, budget, budget.seeds[0], cache, args.workers, log=quiet)
+    print(f"state: {ceiling.seconds:.0f} s wall")
 
     seeds = sorted({s for i in range(len(sched.eval_points())) for s in suite.eval_seeds(budget.seeds[0], i, budget.rollouts)})
     expert = expert_success(args.task, seeds)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from crobo.errors import CheckpointError, CroboError
 from crobo.evaluation import probe, recon, straightness
+from crobo.evaluation.bc.summary import table_cells
 from crobo.evaluation.clips import find_clips, image_clips
 
 ANALYSES = ("straightness", "probe", "recon")
@@ -120,19 +121,7 @@ def section_bc(folder: Path) -> str:
         raise CroboError(f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`") from None
     except (json.JSONDecodeError, KeyError, TypeError) as err:
         raise CroboError(f"--bc {folder}: {path} is not a `crobo eval bc` summary ({err})") from err
-    cols = tasks + (["mean"] if len(tasks) > 1 else [])
-    rows = []
-    for enc, row in table.items():
-        cells = []
-        for c in cols:
-            cell = row.get(c)
-            if cell is None:
-                cells.append("-")
-            elif c == "mean" or cell.get("n", 1) < 2:
-                cells.append(_f(cell["mean"], ".1f"))
-            else:
-                cells.append(f'{cell["mean"]:.1f} ± {cell["ci95"]:.1f} (n={cell["n"]})')
-        rows.append([enc, *cells])
+    cols, rows = table_cells(table, tasks)
     metric = res.get("metric", "score")
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in res.get("notes", []))
     figs = [_img(f, f"learning curve: {f.stem[len('curves_'):]}") for f in sorted(folder.glob("curves_*.png"))]

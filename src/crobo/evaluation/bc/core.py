@@ -261,3 +261,12 @@ def run_bc(suite: Suite, task: str, featurizer, demos: DemoSet, budget: Budget, 
                      {"samples": int(len(x)), "input_dim": int(x.shape[1]), "demos": len(demos.refs),
                       "demo_source": demos.source, "expert_return": demos.expert_return, "env": demos.env,
                       "schedule": asdict(budget.schedule), "rollouts": budget.rollouts})
+
+
+def run_once(suite: Suite, task: str, spec: str, demos: DemoSet, budget: Budget, seed: int, cache: Path | None,
+             workers: int, log=print) -> RunResult:
+    """One BC run with its own featurizer and rollout pool (benchmarks, scripts); `crobo eval bc`
+    keeps one pool per encoder across runs instead."""
+    featurizer = load_featurizer(spec)
+    with Evaluator(suite, featurizer, workers) as evaluator:
+        return run_bc(suite, task, featurizer, demos, budget, seed, cache, evaluator, log)

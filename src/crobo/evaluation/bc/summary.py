@@ -53,12 +53,10 @@ def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
     return table
 
 
-def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], metric: str) -> None:
-    """summary.json and summary.md: rows = encoders, columns = tasks (+ mean), cells = mean ± CI."""
-    (out / "summary.json").write_text(json.dumps({"tasks": tasks, "table": table, "notes": notes, "metric": metric},
-                                                      indent=1) + "\n")
+def table_cells(table: dict, tasks: list[str]) -> tuple[list[str], list[list[str]]]:
+    """Columns (tasks, + mean when several) and one row of cell texts per encoder: mean ± 95% CI (n)."""
     cols = tasks + (["mean"] if len(tasks) > 1 else [])
-    lines = ["| model | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
+    rows = []
     for enc, row in table.items():
         cells = []
         for c in cols:
@@ -70,7 +68,17 @@ def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], me
             else:
                 cells.append(f"{cell['mean']:.1f} ± {cell['ci95']:.1f} (n={cell['n']})" if cell["n"] > 1
                              else f"{cell['mean']:.1f} (n=1)")
-        lines.append(f"| {enc} | " + " | ".join(cells) + " |")
+        rows.append([enc, *cells])
+    return cols, rows
+
+
+def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], metric: str) -> None:
+    """summary.json and summary.md: rows = encoders, columns = tasks (+ mean), cells = mean ± CI."""
+    (out / "summary.json").write_text(json.dumps({"tasks": tasks, "table": table, "notes": notes, "metric": metric},
+                                                      indent=1) + "\n")
+    cols, rows = table_cells(table, tasks)
+    lines = ["| model | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
     text = f"{metric[:1].upper()}{metric[1:]} (peak over evaluations, mean ± 95% CI over seeds)\n\n" + "\n".join(lines)
     text += "\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
     (out / "summary.md").write_text(text)
