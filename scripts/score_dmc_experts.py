@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from crobo.envs.dmc import TASKS
-from crobo.envs.dmc_experts import EXPERT_DIR, evaluate_expert, load_expert
+from crobo.envs.dmc_experts import evaluate_expert, expert_path, load_expert, write_expert_info
 from crobo.errors import CheckpointError
 
 REFERENCE = {"walker/stand": 971, "walker/walk": 918, "reacher/easy": 963, "finger/spin": 743}
@@ -47,14 +47,12 @@ def main(argv: list[str]) -> int:
         mean = float(np.mean(returns))
         print(f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}{TARGET[task]:8d}"
               f"{REFERENCE[task]:10d}  {time.time() - start:.0f}")
-        path = EXPERT_DIR / f"{task.replace('/', '_')}.json"
+        path = expert_path(task).with_suffix(".json")
         if args.no_write or not path.is_file():
             continue
         info = json.loads(path.read_text())
         info["held_out"] = {"mean_return": mean, "returns": returns, "seeds": seeds}
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(info, indent=2) + "\n")
-        tmp.replace(path)
+        write_expert_info(task, info)
     return 0
 
 

@@ -29,7 +29,7 @@ import torch
 
 from crobo.envs.dmc import DMCEnv, get_task
 from crobo.envs.dmc_experts import (EXPERT_DIR, MLPExpert, ReacherExpert, StateMLP, evaluate_expert, load_expert,
-                                   save_mlp_expert)
+                                   save_mlp_expert, write_expert_info)
 
 
 class StateEnv(gym.Env):
@@ -79,8 +79,7 @@ def score_scripted(args: argparse.Namespace, eval_seeds: list[int], command: str
     info = {"task": args.task, "mean_return": float(np.mean(returns)), "returns": returns, "eval_seeds": eval_seeds,
             "action_repeat": args.action_repeat, "algorithm": "scripted: analytic two-link IK + joint-space PD",
             "gains": {"kp": expert.kp, "kd": expert.kd}, "command": command}
-    path = args.export_root / "reacher_easy.json"
-    path.write_text(json.dumps(info, indent=2) + "\n")
+    path = write_expert_info(args.task, info, args.export_root)
     print(f"scripted reacher/easy expert: mean return {info['mean_return']:.1f} over {len(returns)} episodes -> {path}")
     return 0
 
@@ -125,9 +124,7 @@ def main(argv: list[str]) -> int:
             print(f"shipped expert: {shipped['mean_return']:.1f} on its {len(shipped.get('eval_seeds', []))} "
                   f"seeds, {np.mean(returns):.1f} on these {len(eval_seeds)}", flush=True)
             shipped["mean_return"], shipped["returns"], shipped["eval_seeds"] = float(np.mean(returns)), returns, eval_seeds
-            tmp = exported.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps(shipped, indent=2) + "\n")
-            tmp.replace(exported)
+            write_expert_info(args.task, shipped, args.export_root)
         state["best"] = float(shipped["mean_return"])
     env = StateEnv(args.task, args.action_repeat, args.seed)
 

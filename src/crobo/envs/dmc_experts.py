@@ -142,11 +142,19 @@ def save_mlp_expert(model: StateMLP, task: str, info: dict, root: Path | None = 
     tmp = path.with_suffix(".tmp")
     save_file(tensors, str(tmp), metadata={"task": task, "format": "crobo-dmc-expert", "version": "1"})
     tmp.replace(path)
-    meta = path.with_suffix(".json")
-    tmp_meta = meta.with_suffix(".json.tmp")
-    tmp_meta.write_text(json.dumps(info, indent=2) + "\n")
-    tmp_meta.replace(meta)
+    write_expert_info(task, info, root)
     return path
+
+
+def write_expert_info(task: str, info: dict, root: Path | None = None) -> Path:
+    """Write an expert's JSON (measured returns, how it was made) beside its weights, via a temp
+    file renamed into place; the scripted reacher has the JSON only."""
+    meta = expert_path(task, root).with_suffix(".json")
+    meta.parent.mkdir(parents=True, exist_ok=True)
+    tmp = meta.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(info, indent=2) + "\n")
+    tmp.replace(meta)
+    return meta
 
 
 def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
