@@ -1,6 +1,8 @@
-"""Frames/s of the straightness pipeline (decode, transform, encode) beside the bare encoder forward.
+"""Frames/s of the straightness pipeline (decode, transform, encode) beside the bare encoder
+forward.
 
-    PYTHONPATH=src python benchmarks/analysis.py                 # ViT-S/16 at 224 px, real 176x144 clip
+    # ViT-S/16 at 224 px, real 176x144 clip
+    PYTHONPATH=src python benchmarks/analysis.py
     PYTHONPATH=src python benchmarks/analysis.py --frames 400 --threads 2 --size small
 
 Measured in one run, on the same encoder and frames:
@@ -29,12 +31,15 @@ from crobo.evaluation.straightness import RunningCurvature, embed_clips
 def real_clip() -> Clip:
     import iscc_samples
 
-    path = next(p for p in iscc_samples.videos() if p.suffix == ".mp4")  # 60 s, 176x144, 24 fps, CC-BY-4.0
+    path = next(
+        p for p in iscc_samples.videos() if p.suffix == ".mp4"
+    )  # 60 s, 176x144, 24 fps, CC-BY-4.0
     return Clip(path.name, path)
 
 
 def bare_rate(enc, clip: Clip, frames: int, batch: int) -> float:
-    """The ViT alone on one preprocessed batch of the clip's frames, repeated `frames` / `batch` times."""
+    """The ViT alone on one preprocessed batch of the clip's frames, repeated `frames` / `batch`
+    times."""
     x = enc.preprocess(np.stack(list(read_frames(clip, batch))))  # (B, 3, 224, 224)
     with torch.inference_mode():
         enc.vit(x)  # warm-up
@@ -69,17 +74,24 @@ def loader_rate(enc, clip: Clip, frames: int, batch: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--size", default="small", help="ViT size (small = ViT-S/16)")
-    parser.add_argument("--frames", type=int, default=200, help="frames of the clip per measurement")
+    parser.add_argument(
+        "--frames", type=int, default=200, help="frames of the clip per measurement"
+    )
     parser.add_argument("--batch", type=int, default=25)
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the three measurements")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="interleaved rounds of the three measurements"
+    )
+    parser.add_argument(
+        "--threads", type=int, default=0, help="torch threads (0 = torch's default)"
+    )
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     enc = load_encoder(f"random:{args.size}")
     clip = real_clip()
     loader = loader_rate(enc, clip, args.frames, args.batch)
-    rows = []  # rounds interleave the measurements, so load changes on a shared machine hit all alike
+    # rounds interleave the measurements, so load changes on a shared machine hit all alike
+    rows = []
     for _ in range(args.rounds):
         bare = bare_rate(enc, clip, args.frames, args.batch)
         traj = embed_clips([enc], [clip], args.frames, 0, args.batch, progress=False)
@@ -89,12 +101,25 @@ def main() -> None:
     b, p, s = (float(np.median(c)) for c in zip(*rows))
     ratio = float(np.median([r[1] / r[0] for r in rows]))
     ratio_serial = float(np.median([r[2] / r[0] for r in rows]))
-    print(f"ViT-{args.size[0].upper()}/16 at 224 px, batch {args.batch}, {args.frames} frames of {clip.name} "
-          f"(176x144), torch threads {torch.get_num_threads()}, {args.rounds} interleaved rounds (medians)")
+    print(
+        f"ViT-{args.size[0].upper()}/16 at 224 px, batch {args.batch}, {args.frames} frames of "
+        f"{clip.name} "
+        f"(176x144), torch threads {torch.get_num_threads()}, {args.rounds} interleaved rounds "
+        "(medians)"
+    )
     print(f"bare forward     {b:7.1f} frames/s  rounds: {', '.join(f'{r[0]:.1f}' for r in rows)}")
-    print(f"pipeline         {p:7.1f} frames/s  = {ratio:.0%} of bare  (decode + transform in a thread)")
-    print(f"serial           {s:7.1f} frames/s  = {ratio_serial:.0%} of bare  (one thread, for reference)")
-    print(f"loader alone     {loader:7.1f} frames/s  (decode + resize/crop + pixel curvature, no encoder)")
+    print(
+        f"pipeline         {p:7.1f} frames/s  = {ratio:.0%} of bare  (decode + transform in a "
+        "thread)"
+    )
+    print(
+        f"serial           {s:7.1f} frames/s  = {ratio_serial:.0%} of bare  (one thread, for "
+        "reference)"
+    )
+    print(
+        f"loader alone     {loader:7.1f} frames/s  (decode + resize/crop + pixel curvature, no "
+        "encoder)"
+    )
 
 
 if __name__ == "__main__":

@@ -2,7 +2,8 @@
 
     MUJOCO_GL=egl PYTHONPATH=src nice -n 19 python benchmarks/bc_kitchen.py --task sdoor_open \
         --encoder random:tiny --rollouts 10
-    ... --demos 25 --steps 5000 --eval-every 1000      # closer to the paper budget (25 demos, 20,000 steps)
+    # closer to the paper budget (25 demos, 20,000 steps)
+    ... --demos 25 --steps 5000 --eval-every 1000
 
 Prints:
   - rendered frames/s from the run's camera at the run's size (the simulation included);
@@ -65,10 +66,21 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", default="sdoor_open")
     p.add_argument("--camera", default="left_cap2")
-    p.add_argument("--encoder", default="random:tiny", help="encoder spec for the measured run (floor: random:<size>)")
+    p.add_argument(
+        "--encoder",
+        default="random:tiny",
+        help="encoder spec for the measured run (floor: random:<size>)",
+    )
     p.add_argument("--demos", type=int, default=None, help="demos (default: the quick budget's)")
-    p.add_argument("--rollouts", type=int, default=None, help="rollouts per evaluation (default: the quick budget's)")
-    p.add_argument("--steps", type=int, default=None, help="training steps (default: the quick budget's)")
+    p.add_argument(
+        "--rollouts",
+        type=int,
+        default=None,
+        help="rollouts per evaluation (default: the quick budget's)",
+    )
+    p.add_argument(
+        "--steps", type=int, default=None, help="training steps (default: the quick budget's)"
+    )
     p.add_argument("--eval-every", type=int, default=None, help="steps between evaluations")
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--workers", type=int, default=2)
@@ -79,10 +91,17 @@ def main(argv: list[str]) -> int:
 
     suite = KitchenSuite()
     budget = suite.budget("quick")
-    schedule = dataclasses.replace(budget.schedule, total=args.steps or budget.schedule.total,
-                                   eval_every=args.eval_every or budget.schedule.eval_every)
-    budget = dataclasses.replace(budget, demos=args.demos or budget.demos, rollouts=args.rollouts or budget.rollouts,
-                                 schedule=schedule)
+    schedule = dataclasses.replace(
+        budget.schedule,
+        total=args.steps or budget.schedule.total,
+        eval_every=args.eval_every or budget.schedule.eval_every,
+    )
+    budget = dataclasses.replace(
+        budget,
+        demos=args.demos or budget.demos,
+        rollouts=args.rollouts or budget.rollouts,
+        schedule=schedule,
+    )
     sched = budget.schedule
     fps = render_rate(args.task, args.camera, args.size, args.render_frames)
     print(f"rendering: {fps:.1f} frames/s ({args.camera}, {args.size}x{args.size}, step + render)")
@@ -91,26 +110,57 @@ def main(argv: list[str]) -> int:
     t0 = time.time()
     index = record(args.task, args.camera, budget.demos, demo_dir, size=args.size, progress=False)
     kept, rejected = len(index["episodes"]), len(index["rejected_seeds"])
-    print(f"demos: {kept} kept, {rejected} expert seeds rejected while recording "
-          f"({100 * kept / (kept + rejected):.0f}% expert success), {time.time() - t0:.0f} s incl. any recording")
+    print(
+        f"demos: {kept} kept, {rejected} expert seeds rejected while recording "
+        f"({100 * kept / (kept + rejected):.0f}% expert success), {time.time() - t0:.0f} s incl. "
+        "any recording"
+    )
 
     demos = suite.open_demos(args.task, demo_dir, budget.demos, args.camera)
     cache = args.work / "features"
-    print(f"budget (quick, with the overrides given): {budget.demos} demos, {sched.total} steps of batch {sched.batch_size} "
-          f"(eval every {sched.eval_every}), {budget.rollouts} rollouts per evaluation, seed {budget.seeds[0]}, "
-          f"{args.workers} rollout workers")
+    print(
+        f"budget (quick, with the overrides given): {budget.demos} demos, {sched.total} steps of "
+        f"batch {sched.batch_size} "
+        f"(eval every {sched.eval_every}), {budget.rollouts} rollouts per evaluation, seed "
+        f"{budget.seeds[0]}, "
+        f"{args.workers} rollout workers"
+    )
 
-    result = run_once(suite, args.task, args.encoder, demos, budget, budget.seeds[0], cache, args.workers, log=quiet)
+    result = run_once(
+        suite,
+        args.task,
+        args.encoder,
+        demos,
+        budget,
+        budget.seeds[0],
+        cache,
+        args.workers,
+        log=quiet,
+    )
     seconds = result.seconds
-    print(f"{args.encoder}: {seconds:.0f} s wall, encoder frames {result.feature_frames_encoded:,} demo (once) + "
-          f"{result.rollout_frames_encoded:,} rollout")
-    ceiling = run_once(suite, args.task, "state", demos, budget, budget.seeds[0], cache, args.workers, log=quiet)
+    print(
+        f"{args.encoder}: {seconds:.0f} s wall, encoder frames {result.feature_frames_encoded:,} "
+        "demo (once) + "
+        f"{result.rollout_frames_encoded:,} rollout"
+    )
+    ceiling = run_once(
+        suite, args.task, "state", demos, budget, budget.seeds[0], cache, args.workers, log=quiet
+    )
     print(f"state: {ceiling.seconds:.0f} s wall")
 
-    seeds = sorted({s for i in range(len(sched.eval_points())) for s in suite.eval_seeds(budget.seeds[0], i, budget.rollouts)})
+    seeds = sorted(
+        {
+            s
+            for i in range(len(sched.eval_points()))
+            for s in suite.eval_seeds(budget.seeds[0], i, budget.rollouts)
+        }
+    )
     expert = expert_success(args.task, seeds)
-    print(f"\n{args.task} from {args.camera}, success % (BC: peak over {len(sched.eval_points())} evaluations "
-          f"of {budget.rollouts} rollouts)")
+    print(
+        f"\n{args.task} from {args.camera}, success % (BC: peak over {len(sched.eval_points())} "
+        "evaluations "
+        f"of {budget.rollouts} rollouts)"
+    )
     print(f"{'policy':<30}{'success %':>10}   curve")
     print(f"{'scripted expert (same seeds)':<30}{expert:>10.1f}   {len(seeds)} episodes")
     for name, r in (("BC from ground-truth state", ceiling), (f"BC from {args.encoder}", result)):

@@ -1,6 +1,7 @@
 """How fast `crobo data clevr` renders and generates, with and without shadows.
 
-    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/clevr_generate.py --videos 24 --frames 48 --size 128
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/clevr_generate.py \
+        --videos 24 --frames 48 --size 128
 
 Prints render-only frames/s for the RGB pass (shadows on / off, shadow map 1024 and 4096) and
 the segmentation pass, then the wall and CPU time of whole runs of the generator (1 and 2 workers).
@@ -24,7 +25,9 @@ from crobo.data import clevr_scene as scene
 from crobo.data.clevr import generate, shadow_map_size
 
 
-def render_fps(size: int, shadows: bool, shadow_size: int, segmentation: bool, frames: int = 60) -> float:
+def render_fps(
+    size: int, shadows: bool, shadow_size: int, segmentation: bool, frames: int = 60
+) -> float:
     """Frames/s of one render pass over a moving 6-object scene."""
     objects = scene.sample_objects(np.random.default_rng(0), 6, 6)
     model = scene.build_model(objects, 12.0, shadow_size)
@@ -50,7 +53,10 @@ def render_fps(size: int, shadows: bool, shadow_size: int, segmentation: bool, f
 def _cpu_seconds() -> float:
     """User + system CPU time of this process and its finished children (the workers). On a
     shared machine this is the steadier figure: wall time there depends on the other jobs."""
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    own, children = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
@@ -63,10 +69,18 @@ def main() -> None:
     a = parser.parse_args()
 
     print(f"render only, {a.size}x{a.size}, frames/s:")
-    for shadows, shadow_size in ((True, 4096), (True, 1024), (True, shadow_map_size(a.size)), (False, 512)):
+    for shadows, shadow_size in (
+        (True, 4096),
+        (True, 1024),
+        (True, shadow_map_size(a.size)),
+        (False, 512),
+    ):
         fps = render_fps(a.size, shadows, shadow_size, segmentation=False)
         print(f"  rgb, shadows {'on ' if shadows else 'off'} (map {shadow_size:4d}): {fps:7.1f}")
-    print(f"  segmentation pass:               {render_fps(a.size, False, 512, segmentation=True):7.1f}")
+    print(
+        "  segmentation pass:               "
+        f"{render_fps(a.size, False, 512, segmentation=True):7.1f}"
+    )
 
     total = a.videos * a.frames
     print(f"generator, {a.videos} videos x {a.frames} frames at {a.size}px ({total} frames):")
@@ -75,12 +89,22 @@ def main() -> None:
             with tempfile.TemporaryDirectory() as tmp:
                 cpu_before = _cpu_seconds()
                 start = time.perf_counter()
-                generate(Path(tmp) / "set", videos=a.videos, frames=a.frames, size=a.size, seed=0,
-                         shadows=shadows, workers=workers, progress=False)
+                generate(
+                    Path(tmp) / "set",
+                    videos=a.videos,
+                    frames=a.frames,
+                    size=a.size,
+                    seed=0,
+                    shadows=shadows,
+                    workers=workers,
+                    progress=False,
+                )
                 wall = time.perf_counter() - start
                 cpu = _cpu_seconds() - cpu_before
-            print(f"  shadows {'on ' if shadows else 'off'}, {workers} worker(s): {wall:6.1f} s wall "
-                  f"({total / wall:6.1f} frames/s, including start-up), {cpu:6.1f} s CPU")
+            print(
+                f"  shadows {'on ' if shadows else 'off'}, {workers} worker(s): {wall:6.1f} s wall "
+                f"({total / wall:6.1f} frames/s, including start-up), {cpu:6.1f} s CPU"
+            )
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """Per-GPU micro-batch that fits a GPU's memory, estimated on a CPU from what autograd keeps.
 
     PYTHONPATH=src python benchmarks/gpu_memory_estimate.py                      # ViT-S/B/L, 80 GB
-    PYTHONPATH=src python benchmarks/gpu_memory_estimate.py --sizes small --gpu-gb 40 --config crobo_vits16
+    PYTHONPATH=src python benchmarks/gpu_memory_estimate.py \
+        --sizes small --gpu-gb 40 --config crobo_vits16
 
 Without a GPU, the memory of one CroBo training step at 224 px is counted rather than timed:
   - fixed: fp32 parameters, their gradients and AdamW's two moments (16 bytes per parameter);
@@ -30,7 +31,8 @@ from crobo.training.config import load_config
 
 
 def saved_bytes(model: PretrainModel, batch: int, img: int) -> int:
-    """Bytes of the distinct non-parameter storages autograd saves in one bf16 forward at `batch`."""
+    """Bytes of the distinct non-parameter storages autograd saves in one bf16 forward at
+    `batch`."""
     params = {p.untyped_storage().data_ptr() for p in model.parameters()}
     seen: dict[int, int] = {}
 
@@ -43,13 +45,18 @@ def saved_bytes(model: PretrainModel, batch: int, img: int) -> int:
     n = model.cfg.vit.num_patches
     src, tgt = torch.randn(batch, 3, img, img), torch.randn(batch, 3, img, img)
     noise = torch.rand(batch, n)
-    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t), torch.autocast("cpu", dtype=torch.bfloat16):
+    with (
+        torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t),
+        torch.autocast("cpu", dtype=torch.bfloat16),
+    ):
         loss, _, _ = model(src, tgt, noise)
     del loss
     return sum(seen.values())
 
 
-def estimate(config: str, size: str, gpu_gb: float, headroom: float, batches: tuple[int, int]) -> dict:
+def estimate(
+    config: str, size: str, gpu_gb: float, headroom: float, batches: tuple[int, int]
+) -> dict:
     cfg = load_config(config, [f"model.size={size}"]).model
     torch.manual_seed(0)
     model = PretrainModel(cfg)
@@ -61,27 +68,46 @@ def estimate(config: str, size: str, gpu_gb: float, headroom: float, batches: tu
     usable = gpu_gb * 1e9 * (1.0 - headroom)
     fit = int((usable - fixed - constant) // per_sample)
     power = 2 ** (fit.bit_length() - 1) if fit > 0 else 0
-    return {"params_m": n_params / 1e6, "fixed_gb": fixed / 1e9, "constant_gb": constant / 1e9,
-            "per_sample_mb": per_sample / 1e6, "fit": fit, "power_of_two": power}
+    return {
+        "params_m": n_params / 1e6,
+        "fixed_gb": fixed / 1e9,
+        "constant_gb": constant / 1e9,
+        "per_sample_mb": per_sample / 1e6,
+        "fit": fit,
+        "power_of_two": power,
+    }
 
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", default="crobo_vits16", help="preset whose method and decoder are counted")
+    p.add_argument(
+        "--config", default="crobo_vits16", help="preset whose method and decoder are counted"
+    )
     p.add_argument("--sizes", nargs="+", default=["small", "base", "large"])
     p.add_argument("--gpu-gb", type=float, default=80.0)
     p.add_argument("--headroom", type=float, default=0.2, help="share of the card kept free")
-    p.add_argument("--batches", nargs=2, type=int, default=[2, 4], help="the two batch sizes counted")
+    p.add_argument(
+        "--batches", nargs=2, type=int, default=[2, 4], help="the two batch sizes counted"
+    )
     args = p.parse_args(argv)
     torch.set_num_threads(max(1, torch.get_num_threads()))
     vit.attention = F.scaled_dot_product_attention  # what a GPU runs (see the docstring)
     img = load_config(args.config).model.img_size
-    print(f"{args.config}, {img} px, bf16 autocast, AdamW; {args.gpu_gb:.0f} GB card, {args.headroom:.0%} kept free")
-    print(f"{'model':<10}{'params':>9}{'fixed GB':>10}{'const GB':>10}{'MB/sample':>11}{'fits':>7}{'use':>6}")
+    print(
+        f"{args.config}, {img} px, bf16 autocast, AdamW; {args.gpu_gb:.0f} GB card, "
+        f"{args.headroom:.0%} kept free"
+    )
+    print(
+        f"{'model':<10}{'params':>9}{'fixed GB':>10}{'const GB':>10}"
+        f"{'MB/sample':>11}{'fits':>7}{'use':>6}"
+    )
     for size in args.sizes:
         r = estimate(args.config, size, args.gpu_gb, args.headroom, tuple(args.batches))
-        print(f"ViT-{size[0].upper()}/16 {r['params_m']:8.1f}M{r['fixed_gb']:10.2f}{r['constant_gb']:10.2f}"
-              f"{r['per_sample_mb']:11.1f}{r['fit']:7d}{r['power_of_two']:6d}")
+        print(
+            f"ViT-{size[0].upper()}/16 "
+            f"{r['params_m']:8.1f}M{r['fixed_gb']:10.2f}{r['constant_gb']:10.2f}"
+            f"{r['per_sample_mb']:11.1f}{r['fit']:7d}{r['power_of_two']:6d}"
+        )
     return 0
 
 

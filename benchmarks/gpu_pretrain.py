@@ -1,7 +1,9 @@
 """CroBo training-step throughput, model FLOP/s over the measured bf16 matmul rate, and peak memory.
 
-    python benchmarks/gpu_pretrain.py                         # GPU: ViT-S/16 and ViT-B/16, batch 128 and 256
-    python benchmarks/gpu_pretrain.py --device cpu --sizes tiny --batches 2 4 --steps 2   # small, on a CPU
+    # GPU: ViT-S/16 and ViT-B/16, batch 128 and 256
+    python benchmarks/gpu_pretrain.py
+    # small, on a CPU
+    python benchmarks/gpu_pretrain.py --device cpu --sizes tiny --batches 2 4 --steps 2
 
 Uses the training loop's settings: bf16 autocast, fused AdamW on CUDA, TF32 matmuls, optional
 torch.compile. Peak memory is torch.cuda.max_memory_allocated on a GPU, the process's peak RSS
@@ -72,10 +74,11 @@ def measure(size: str, batch: int, steps: int, device: torch.device, compile_mod
         one()
     sync(device)
     rate = batch * steps / (time.perf_counter() - t)
-    peak = torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else rss_gb() - rss0
-    del model, opt, fwd
-    if device.type == "cuda":
-        torch.cuda.empty_cache()
+    peak = (
+        torch.cuda.max_memory_allocated(device) / 2**30
+        if device.type == "cuda"
+        else rss_gb() - rss0
+    )
     return {"pairs_s": rate, "flops_s": rate * pretrain_step_flops(cfg), "peak_gb": peak}
 
 
@@ -101,12 +104,16 @@ def main() -> None:
         for batch in args.batches:
             try:
                 r = measure(size, batch, args.steps, device, args.compile)
+                if device.type == "cuda":
+                    torch.cuda.empty_cache()  # the step's tensors died with measure()
             except torch.OutOfMemoryError:
                 print(f"ViT-{size[0].upper()}/16 {batch:>6}  out of memory")
                 torch.cuda.empty_cache()
                 continue
-            print(f"ViT-{size[0].upper()}/16 {batch:>6}{r['pairs_s']:10.1f}{r['flops_s'] / 1e12:9.3f}"
-                  f"{r['flops_s'] / peak_rate:9.1%}{r['peak_gb']:9.2f}")
+            print(
+                f"ViT-{size[0].upper()}/16 {batch:>6}{r['pairs_s']:10.1f}{r['flops_s'] / 1e12:9.3f}"
+                f"{r['flops_s'] / peak_rate:9.1%}{r['peak_gb']:9.2f}"
+            )
 
 
 if __name__ == "__main__":

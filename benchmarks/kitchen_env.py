@@ -2,8 +2,10 @@
 expert's success rate per task (single plan and rehearsed) with episodes/s.
 
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50
-    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 5 --tasks light_on,micro_open
-    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50 --first-seed 50 --tasks micro_open
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py \
+        --episodes 5 --tasks light_on,micro_open
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py \
+        --episodes 50 --first-seed 50 --tasks micro_open
 
 Episode seeds are first-seed .. first-seed + episodes - 1 (the reset randomisation: robot joint
 noise + desk shift); seeds the experts' plans were not chosen on give an unbiased rate.
@@ -35,7 +37,7 @@ def step_rate(steps: int) -> float:
 
     env = make("light_on", seed=0)
     start = time.perf_counter()
-    for i in range(steps):
+    for _ in range(steps):
         if env.t >= env.horizon:
             env.reset()
         env.step(np.zeros(9))
@@ -60,7 +62,9 @@ def expert_rate(task: str, episodes: int, rehearse: bool, first_seed: int = 0) -
 def main() -> None:
     from crobo.envs.kitchen import CAMERAS, TASKS
 
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--tasks", default=",".join(TASKS))
@@ -70,18 +74,30 @@ def main() -> None:
     import os
 
     # Shared machines: the load says how much of the CPU this run had.
-    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; expert seeds "
-          f"{args.first_seed}-{args.first_seed + args.episodes - 1}", flush=True)
+    print(
+        f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; expert seeds "
+        f"{args.first_seed}-{args.first_seed + args.episodes - 1}",
+        flush=True,
+    )
     for camera in CAMERAS:
-        print(f"render {camera} {args.size}x{args.size}: {render_rate(camera, args.size, args.frames):.1f} frames/s",
-              flush=True)
-    print(f"simulation (frame skip 40, no render): {step_rate(500):.0f} control steps/s", flush=True)
+        print(
+            f"render {camera} {args.size}x{args.size}: "
+            f"{render_rate(camera, args.size, args.frames):.1f} frames/s",
+            flush=True,
+        )
+    print(
+        f"simulation (frame skip 40, no render): {step_rate(500):.0f} control steps/s", flush=True
+    )
     for task in args.tasks.split(","):
         for rehearse in (False, True):
             wins, rate = expert_rate(task, args.episodes, rehearse, args.first_seed)
             label = "rehearsed" if rehearse else "first plan"
-            print(f"expert {task:<11} {label:<10}: {wins}/{args.episodes} = {100 * wins / args.episodes:.0f}% "
-                  f"success, {rate:.2f} episodes/s", flush=True)
+            print(
+                f"expert {task:<11} {label:<10}: {wins}/{args.episodes} = "
+                f"{100 * wins / args.episodes:.0f}% "
+                f"success, {rate:.2f} episodes/s",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

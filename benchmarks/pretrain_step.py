@@ -39,7 +39,11 @@ def step_rate(size: str, batch: int, steps: int, precision: str) -> tuple[float,
     noise = torch.rand(batch, cfg.vit.num_patches)
 
     def one() -> None:
-        ctx = torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else torch.autocast("cpu", enabled=False)
+        ctx = (
+            torch.autocast("cpu", dtype=torch.bfloat16)
+            if precision == "bf16"
+            else torch.autocast("cpu", enabled=False)
+        )
         with ctx:
             loss, _, _ = model(src, tgt, noise)
         loss.backward()
@@ -64,13 +68,18 @@ def main() -> None:
     rates = {"fp32": matmul_rate(torch.float32), "bf16": matmul_rate(torch.bfloat16)}
     for k, v in rates.items():
         print(f"matmul 2048^3 {k}: {v / 1e9:8.1f} GFLOP/s")
-    print(f"{'model':<10}{'prec':<6}{'pairs/s':>9}{'GFLOP/pair':>12}{'GFLOP/s':>10}{'of matmul':>11}")
+    print(
+        f"{'model':<10}{'prec':<6}{'pairs/s':>9}{'GFLOP/pair':>12}{'GFLOP/s':>10}{'of matmul':>11}"
+    )
     for size in args.sizes:
         flops = pretrain_step_flops(ModelConfig(size=size))
         for prec in ("fp32", "bf16"):
             pairs, achieved = step_rate(size, args.batch, args.steps, prec)
-            print(f"ViT-{size[0].upper()}/16  {prec:<6}{pairs:9.2f}{flops / 1e9:12.1f}{achieved / 1e9:10.1f}"
-                  f"{achieved / rates[prec]:10.1%}")
+            print(
+                f"ViT-{size[0].upper()}/16  "
+                f"{prec:<6}{pairs:9.2f}{flops / 1e9:12.1f}{achieved / 1e9:10.1f}"
+                f"{achieved / rates[prec]:10.1%}"
+            )
 
 
 if __name__ == "__main__":

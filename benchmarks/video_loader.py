@@ -3,13 +3,15 @@
 Makes its own clips from the real iscc-samples video (60 s, 176x144, 24 fps; upscaled to
 340x256 and cut into 10 s clips at 25 fps):
   (a) prepared: short side 256, a keyframe every 16 frames (what `crobo data prepare` writes)
-  (b) download-like: 340x256, x264 defaults with keyint 250 (like a Kinetics file; scene cuts add keyframes)
+  (b) download-like: 340x256, x264 defaults with keyint 250 (like a Kinetics file;
+                 scene cuts add keyframes)
 and measures, in this one process (one worker, one torch/codec thread):
   crop        one random frame -> two 224x224 views (crobo.data.views, CroBo's crop target)
   later_frame a frame and a later one 4-48 frames on -> a 224x224 view of each (ToBo/SiamMAE)
 through crobo's PyAV reader and, when installed, through decord on the same files and draws.
 
-    PYTHONPATH=src python benchmarks/video_loader.py [--seconds 3] [--rounds 6] [--clips 6] [--src FOLDER]
+    PYTHONPATH=src python benchmarks/video_loader.py \
+        [--seconds 3] [--rounds 6] [--clips 6] [--src FOLDER]
 """
 
 from __future__ import annotations
@@ -20,14 +22,15 @@ import os
 import tempfile
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Callable
 from pathlib import Path
 
 import av
 import numpy as np
 import torch
+
 from crobo.data import video as video_module
 from crobo.data import views as views_module
 from crobo.data.prepare import EncodeSettings, encode
@@ -73,7 +76,9 @@ def make_clips(folder: Path, clips: int) -> tuple[Path, Path]:
                 frame.pict_type = av.video.frame.PictureType.NONE
                 out.mux(stream.encode(frame))
             out.mux(stream.encode())
-        encode(raw / f"clip{c}.mp4", prepared / f"clip{c}.mp4", EncodeSettings(256, 16, 23, "veryfast"))
+        encode(
+            raw / f"clip{c}.mp4", prepared / f"clip{c}.mp4", EncodeSettings(256, 16, 23, "veryfast")
+        )
     return prepared, raw
 
 
@@ -83,12 +88,14 @@ LATER = ViewSampler(ViewConfig(target="later_frame"), SIZE)
 
 def instrument() -> None:
     """Wrap VideoReader's steps with timers (open incl. probing, seek, decode, rgb conversion)."""
+
     def wrap(owner, name, label):
         original = getattr(owner, name)
 
         def timed_call(*args, **kwargs):
             with timed(label):
                 return original(*args, **kwargs)
+
         setattr(owner, name, timed_call)
 
     wrap(video_module.VideoReader, "__init__", "open")
@@ -103,12 +110,12 @@ class Variant:
     """One way of reading clips; measured in interleaved rounds, totals kept here."""
 
     label: str
-    read: Callable[[np.random.Generator], list]   # rng -> [(frame, later or None)]
+    read: Callable[[np.random.Generator], list]  # rng -> [(frame, later or None)]
     pairs: int = 0
     cpu: float = 0.0
     wall: float = 0.0
     times: dict = field(default_factory=lambda: defaultdict(float))
-    rates: list = field(default_factory=list)     # pairs per CPU-second, one per round
+    rates: list = field(default_factory=list)  # pairs per CPU-second, one per round
 
     def run(self, seconds: float, rng: np.random.Generator) -> None:
         """Read and make views until ``seconds`` of this process's CPU time are spent."""
@@ -132,8 +139,10 @@ class Variant:
 
     def line(self) -> str:
         parts = ", ".join(f"{k} {v / self.pairs * 1e3:.2f}" for k, v in self.times.items())
-        return (f"{self.rate:7.1f} pairs/s per CPU-s ({self.pairs / self.wall:6.1f} wall)"
-                f"  ms/pair: {parts}")
+        return (
+            f"{self.rate:7.1f} pairs/s per CPU-s ({self.pairs / self.wall:6.1f} wall)"
+            f"  ms/pair: {parts}"
+        )
 
 
 def crobo_reader(folder: Path, gap, count: int, threads: int, skip_nonref: bool):
@@ -142,6 +151,7 @@ def crobo_reader(folder: Path, gap, count: int, threads: int, skip_nonref: bool)
     def read(rng):
         VideoReader.skip_nonref = skip_nonref
         return source.read(int(rng.integers(len(source))), rng, count, gap)
+
     return read
 
 
@@ -157,21 +167,29 @@ def decord_reader(paths: list[str], gap, count: int):
             batch = dict(zip(wanted, reader.get_batch(wanted).asnumpy()))
             del reader
         return [(batch[a], batch[b] if b is not None else None) for a, b in draws]
+
     return read
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="CPU seconds per figure")
-    parser.add_argument("--rounds", type=int, default=6, help="interleaved rounds (spreads machine noise)")
+    parser.add_argument(
+        "--rounds", type=int, default=6, help="interleaved rounds (spreads machine noise)"
+    )
     parser.add_argument("--clips", type=int, default=6)
     parser.add_argument("--src", type=Path, help="measure these videos instead (one folder)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; rates: pairs per second of this "
-          "process's CPU time (a worker with a core to itself), median of rounds; wall rates in brackets")
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; rates: pairs per "
+        "second of this "
+        "process's CPU time (a worker with a core to itself), median of rounds; wall rates in "
+        "brackets"
+    )
     try:
         import decord  # noqa: F401
+
         have_decord = True
     except ImportError:
         have_decord = False
@@ -182,8 +200,14 @@ def main() -> None:
         else:
             t = time.perf_counter()
             prepared, raw = make_clips(Path(tmp), args.clips)
-            print(f"made {args.clips} clips of 10 s at 25 fps, 340x256, in {time.perf_counter() - t:.1f} s")
-            sets = {"(a) prepared 256/keyint 16": prepared, "(b) download-like 340x256/keyint 250": raw}
+            print(
+                f"made {args.clips} clips of 10 s at 25 fps, 340x256, in "
+                f"{time.perf_counter() - t:.1f} s"
+            )
+            sets = {
+                "(a) prepared 256/keyint 16": prepared,
+                "(b) download-like 340x256/keyint 250": raw,
+            }
         instrument()
         for label, folder in sets.items():
             paths = [str(p) for p in _files(folder, VIDEO_EXTENSIONS)]
@@ -193,11 +217,17 @@ def main() -> None:
                 variants = [
                     Variant(f"crobo  {target} count=1", crobo_reader(folder, gap, 1, 0, True)),
                     Variant(f"crobo  {target} count=2", crobo_reader(folder, gap, 2, 0, True)),
-                    Variant(f"crobo  {target} 2 codec threads", crobo_reader(folder, gap, 1, 2, True)),
-                    Variant(f"crobo  {target} no B-frame skip", crobo_reader(folder, gap, 1, 0, False)),
+                    Variant(
+                        f"crobo  {target} 2 codec threads", crobo_reader(folder, gap, 1, 2, True)
+                    ),
+                    Variant(
+                        f"crobo  {target} no B-frame skip", crobo_reader(folder, gap, 1, 0, False)
+                    ),
                 ]
                 if have_decord:
-                    variants.append(Variant(f"decord {target} count=1", decord_reader(paths, gap, 1)))
+                    variants.append(
+                        Variant(f"decord {target} count=1", decord_reader(paths, gap, 1))
+                    )
                 rng = np.random.default_rng(0)
                 for _ in range(args.rounds):
                     for k in rng.permutation(len(variants)):  # a fresh order each round

@@ -35,7 +35,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--no-write", action="store_true", help="print only")
     args = p.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    print(f"{'task':<14}{'held-out mean':>14}{'std':>7}{'min':>7}{'target':>8}{'reference':>10}  seconds")
+    print(
+        f"{'task':<14}{'held-out mean':>14}{'std':>7}{'min':>7}{'target':>8}{'reference':>10}  "
+        "seconds"
+    )
     for task in args.tasks:
         try:
             expert = load_expert(task)
@@ -45,8 +48,10 @@ def main(argv: list[str]) -> int:
         start = time.time()
         returns = [float(r) for r in evaluate_expert(expert, task, seeds)]
         mean = float(np.mean(returns))
-        print(f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}{TARGET[task]:8d}"
-              f"{REFERENCE[task]:10d}  {time.time() - start:.0f}")
+        print(
+            f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}{TARGET[task]:8d}"
+            f"{REFERENCE[task]:10d}  {time.time() - start:.0f}"
+        )
         path = expert_path(task).with_suffix(".json")
         if args.no_write or not path.is_file():
             continue

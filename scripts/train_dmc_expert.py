@@ -1,6 +1,7 @@
 """Train a DMC expert with stable-baselines3 SAC on the flattened state; export the actor.
 
-    PYTHONPATH=src nice -n 19 python scripts/train_dmc_expert.py --task walker/stand --steps 500000 \
+    PYTHONPATH=src nice -n 19 python scripts/train_dmc_expert.py \
+        --task walker/stand --steps 500000 \
         > runs/dmc_experts/walker_stand.log 2>&1 &
 
 Needs the `rl` extra (pip install 'crobo[rl]'). Run it again with the same arguments to resume:
@@ -28,17 +29,28 @@ import numpy as np
 import torch
 
 from crobo.envs.dmc import DMCEnv, get_task
-from crobo.envs.dmc_experts import (EXPERT_DIR, MLPExpert, ReacherExpert, StateMLP, evaluate_expert, load_expert,
-                                   save_mlp_expert, write_expert_info)
+from crobo.envs.dmc_experts import (
+    EXPERT_DIR,
+    MLPExpert,
+    ReacherExpert,
+    StateMLP,
+    evaluate_expert,
+    load_expert,
+    save_mlp_expert,
+    write_expert_info,
+)
 
 
 class StateEnv(gym.Env):
-    """gymnasium view of a DMCEnv on state; dm_control's time limit is a truncation, not a termination."""
+    """gymnasium view of a DMCEnv on state; dm_control's time limit is a truncation, not a
+    termination."""
 
     def __init__(self, task: str, action_repeat: int, seed: int) -> None:
         self.env = DMCEnv(task, action_repeat=action_repeat, seed=seed, render=False)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.env.state_dim,), np.float32)
-        self.action_space = gym.spaces.Box(self.env.action_low, self.env.action_high, dtype=np.float32)
+        self.action_space = gym.spaces.Box(
+            self.env.action_low, self.env.action_high, dtype=np.float32
+        )
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -56,7 +68,11 @@ def actor_to_mlp(model) -> StateMLP:
     """Copy SAC's deterministic actor (latent_pi -> mu, then tanh) into a crobo StateMLP."""
     actor = model.actor
     linears = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
-    mlp = StateMLP(linears[0].in_features, linears[-1].out_features, tuple(m.out_features for m in linears[:-1]))
+    mlp = StateMLP(
+        linears[0].in_features,
+        linears[-1].out_features,
+        tuple(m.out_features for m in linears[:-1]),
+    )
     targets = [m for m in mlp.net if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
         for dst, src in zip(targets, linears):
@@ -76,21 +92,38 @@ def score_scripted(args: argparse.Namespace, eval_seeds: list[int], command: str
     """Score the scripted reacher expert and record the result beside the learned ones."""
     expert = ReacherExpert()
     returns = evaluate_expert(expert, args.task, eval_seeds, args.action_repeat)
-    info = {"task": args.task, "mean_return": float(np.mean(returns)), "returns": returns, "eval_seeds": eval_seeds,
-            "action_repeat": args.action_repeat, "algorithm": "scripted: analytic two-link IK + joint-space PD",
-            "gains": {"kp": expert.kp, "kd": expert.kd}, "command": command}
+    info = {
+        "task": args.task,
+        "mean_return": float(np.mean(returns)),
+        "returns": returns,
+        "eval_seeds": eval_seeds,
+        "action_repeat": args.action_repeat,
+        "algorithm": "scripted: analytic two-link IK + joint-space PD",
+        "gains": {"kp": expert.kp, "kd": expert.kd},
+        "command": command,
+    }
     path = write_expert_info(args.task, info, args.export_root)
-    print(f"scripted reacher/easy expert: mean return {info['mean_return']:.1f} over {len(returns)} episodes -> {path}")
+    print(
+        f"scripted reacher/easy expert: mean return {info['mean_return']:.1f} over {len(returns)} "
+        f"episodes -> {path}"
+    )
     return 0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", required=True)
-    p.add_argument("--steps", type=int, default=500_000, help="total environment steps (agent decisions)")
+    p.add_argument(
+        "--steps", type=int, default=500_000, help="total environment steps (agent decisions)"
+    )
     p.add_argument("--action-repeat", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--work-dir", type=Path, default=None, help="checkpoints; default runs/dmc_experts/<domain>_<task>")
+    p.add_argument(
+        "--work-dir",
+        type=Path,
+        default=None,
+        help="checkpoints; default runs/dmc_experts/<domain>_<task>",
+    )
     p.add_argument("--export-root", type=Path, default=EXPERT_DIR)
     p.add_argument("--ckpt-minutes", type=float, default=5.0)
     p.add_argument("--eval-every", type=int, default=20_000)
@@ -107,23 +140,44 @@ def main(argv: list[str]) -> int:
 
     torch.set_num_threads(args.threads)
     spec = get_task(args.task)
-    command = "PYTHONPATH=src python scripts/train_dmc_expert.py " + " ".join(shlex.quote(a) for a in argv)
+    command = "PYTHONPATH=src python scripts/train_dmc_expert.py " + " ".join(
+        shlex.quote(a) for a in argv
+    )
     eval_seeds = list(range(10_000, 10_000 + args.eval_episodes))  # disjoint from demo seeds
     if args.task == "reacher/easy":
         return score_scripted(args, eval_seeds, command)
     work = args.work_dir or Path("runs/dmc_experts") / f"{spec.domain}_{spec.task}"
     work.mkdir(parents=True, exist_ok=True)
-    state_path, model_path, buffer_path = work / "state.json", work / "model.zip", work / "buffer.pkl"
-    state = json.loads(state_path.read_text()) if state_path.is_file() else {"best": -1.0, "history": []}
-    exported = (args.export_root / f"{spec.domain}_{spec.task}.json")
+    state_path, model_path, buffer_path = (
+        work / "state.json",
+        work / "model.zip",
+        work / "buffer.pkl",
+    )
+    state = (
+        json.loads(state_path.read_text())
+        if state_path.is_file()
+        else {"best": -1.0, "history": []}
+    )
+    exported = args.export_root / f"{spec.domain}_{spec.task}.json"
     if exported.is_file():  # never replace a shipped expert with a worse one after a resume
         shipped = json.loads(exported.read_text())
-        if shipped.get("eval_seeds") != eval_seeds:  # scored on other seeds: score it again on these
-            returns = evaluate_expert(load_expert(args.task, args.export_root), args.task, eval_seeds,
-                                      args.action_repeat)
-            print(f"shipped expert: {shipped['mean_return']:.1f} on its {len(shipped.get('eval_seeds', []))} "
-                  f"seeds, {np.mean(returns):.1f} on these {len(eval_seeds)}", flush=True)
-            shipped["mean_return"], shipped["returns"], shipped["eval_seeds"] = float(np.mean(returns)), returns, eval_seeds
+        if (
+            shipped.get("eval_seeds") != eval_seeds
+        ):  # scored on other seeds: score it again on these
+            returns = evaluate_expert(
+                load_expert(args.task, args.export_root), args.task, eval_seeds, args.action_repeat
+            )
+            print(
+                f"shipped expert: {shipped['mean_return']:.1f} on its "
+                f"{len(shipped.get('eval_seeds', []))} "
+                f"seeds, {np.mean(returns):.1f} on these {len(eval_seeds)}",
+                flush=True,
+            )
+            shipped["mean_return"], shipped["returns"], shipped["eval_seeds"] = (
+                float(np.mean(returns)),
+                returns,
+                eval_seeds,
+            )
             write_expert_info(args.task, shipped, args.export_root)
         state["best"] = float(shipped["mean_return"])
     env = StateEnv(args.task, args.action_repeat, args.seed)
@@ -132,11 +186,24 @@ def main(argv: list[str]) -> int:
         model = SAC.load(str(model_path), env=env, device="cpu")
         if buffer_path.is_file():
             model.load_replay_buffer(str(buffer_path))
-        print(f"resumed at step {model.num_timesteps} (best so far {state['best']:.1f})", flush=True)
+        print(
+            f"resumed at step {model.num_timesteps} (best so far {state['best']:.1f})", flush=True
+        )
     else:
-        model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=args.buffer, batch_size=256,
-                    learning_starts=5_000, tau=0.005, gamma=0.99, policy_kwargs={"net_arch": [256, 256]},
-                    seed=args.seed, device="cpu", verbose=0)
+        model = SAC(
+            "MlpPolicy",
+            env,
+            learning_rate=3e-4,
+            buffer_size=args.buffer,
+            batch_size=256,
+            learning_starts=5_000,
+            tau=0.005,
+            gamma=0.99,
+            policy_kwargs={"net_arch": [256, 256]},
+            seed=args.seed,
+            device="cpu",
+            verbose=0,
+        )
 
     def checkpoint() -> None:
         atomic_save(model.save, model_path)
@@ -155,16 +222,32 @@ def main(argv: list[str]) -> int:
                 print(f"step {n}/{args.steps}  {rate:.0f} steps/s  ETA {eta:.0f} min", flush=True)
             if n % args.eval_every == 0:
                 mlp = actor_to_mlp(model)
-                returns = evaluate_expert(MLPExpert(args.task, mlp), args.task, eval_seeds, args.action_repeat)
+                returns = evaluate_expert(
+                    MLPExpert(args.task, mlp), args.task, eval_seeds, args.action_repeat
+                )
                 mean = float(np.mean(returns))
                 state["history"].append({"step": n, "mean_return": mean})
-                print(f"eval step {n}: mean return {mean:.1f} over {len(returns)} episodes", flush=True)
+                print(
+                    f"eval step {n}: mean return {mean:.1f} over {len(returns)} episodes",
+                    flush=True,
+                )
                 if mean > state["best"]:
                     state["best"] = mean
-                    save_mlp_expert(mlp, args.task, {
-                        "task": args.task, "mean_return": mean, "returns": returns, "eval_seeds": eval_seeds,
-                        "action_repeat": args.action_repeat, "train_steps": n, "algorithm": "SAC (stable-baselines3)",
-                        "command": command}, args.export_root)
+                    save_mlp_expert(
+                        mlp,
+                        args.task,
+                        {
+                            "task": args.task,
+                            "mean_return": mean,
+                            "returns": returns,
+                            "eval_seeds": eval_seeds,
+                            "action_repeat": args.action_repeat,
+                            "train_steps": n,
+                            "algorithm": "SAC (stable-baselines3)",
+                            "command": command,
+                        },
+                        args.export_root,
+                    )
                     print(f"exported expert (mean return {mean:.1f})", flush=True)
             if time.time() - self.last_ckpt > args.ckpt_minutes * 60:
                 checkpoint()

@@ -9,18 +9,26 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_cli(*args: str, cwd: Path | None = None, timeout: float = 600, check: bool = True) -> subprocess.CompletedProcess:
+def run_cli(
+    *args: str, cwd: Path | None = None, timeout: float = 600, check: bool = True
+) -> subprocess.CompletedProcess:
     """Run `python -m crobo ARGS` with this checkout's src first on the path."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO / "src") + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("MUJOCO_GL", "egl")
     proc = subprocess.run(
         [sys.executable, "-m", "crobo", *map(str, args)],
-        cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout,
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
     if check and proc.returncode != 0:
-        raise AssertionError(f"crobo {' '.join(map(str, args))} exited {proc.returncode}\n"
-                             f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}")
+        raise AssertionError(
+            f"crobo {' '.join(map(str, args))} exited {proc.returncode}\n"
+            f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+        )
     return proc
 
 
@@ -32,7 +40,9 @@ def cli():
 class ArraySource:
     """An in-memory ClipSource for tests: clips of random-but-smooth frames (T, H, W, 3) uint8."""
 
-    def __init__(self, clips: int = 8, frames: int = 12, height: int = 48, width: int = 64, seed: int = 0):
+    def __init__(
+        self, clips: int = 8, frames: int = 12, height: int = 48, width: int = 64, seed: int = 0
+    ):
         import numpy as np
 
         rng = np.random.default_rng(seed)
@@ -74,3 +84,19 @@ def video_folder(tmp_path_factory):
     for i in range(8):
         write_video(root / f"clip{i}.mp4", frames=12, size=(64, 48))
     return root
+
+
+# The BC tests' scripted reacher demos, recorded once per session when a test asks for them.
+_RECORDED: dict[str, Path] = {}
+
+
+@pytest.fixture
+def reacher_demos(tmp_path_factory) -> Path:
+    """3 short scripted reacher/easy demos at 32 px (30 steps each), recorded once per session."""
+    if "reacher" not in _RECORDED:
+        from crobo.evaluation.bc.dmc_demos import record
+
+        out = tmp_path_factory.mktemp("demos") / "reacher_easy"
+        record("reacher/easy", 3, out, size=32, max_steps=30)
+        _RECORDED["reacher"] = out
+    return _RECORDED["reacher"]

@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import torch
-
 from conftest import run_cli
 
 
@@ -16,19 +15,35 @@ def test_help_and_unknown_command():
 
 
 def test_config_errors_name_the_key(tmp_path, video_folder):
-    bad = run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", "optim.micro_bach=2", check=False)
+    bad = run_cli(
+        "pretrain",
+        "--config",
+        "tiny_test",
+        f"data.path={video_folder}",
+        "optim.micro_bach=2",
+        check=False,
+    )
     assert bad.returncode == 1 and "unknown config key 'optim.micro_bach'" in bad.stderr
     assert "Traceback" not in bad.stderr
 
 
 def test_pretrain_resume_export_and_load(tmp_path, video_folder):
     run = tmp_path / "run"
-    out = run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", f"run.out_dir={run}")
+    out = run_cli(
+        "pretrain", "--config", "tiny_test", f"data.path={video_folder}", f"run.out_dir={run}"
+    )
     assert "step 8/8" in out.stderr and "pairs/s" in out.stderr and "ETA" in out.stderr
     for name in ["config.yaml", "metrics.jsonl", "checkpoints/last.pt", "reconstruction.png"]:
         assert (run / name).exists(), name
 
-    again = run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", f"run.out_dir={run}", check=False)
+    again = run_cli(
+        "pretrain",
+        "--config",
+        "tiny_test",
+        f"data.path={video_folder}",
+        f"run.out_dir={run}",
+        check=False,
+    )
     assert again.returncode == 1 and "--resume" in again.stderr
     assert "already finished" in run_cli("pretrain", "--resume", str(run)).stdout
 
@@ -41,7 +56,10 @@ def test_pretrain_resume_export_and_load(tmp_path, video_folder):
     import crobo
 
     images = np.random.default_rng(0).integers(0, 256, (2, 240, 320, 3), dtype=np.uint8)
-    feats = [crobo.load_encoder(spec)(images) for spec in (run, run / "checkpoints" / "last.pt", exported)]
+    feats = [
+        crobo.load_encoder(spec)(images)
+        for spec in (run, run / "checkpoints" / "last.pt", exported)
+    ]
     assert feats[0].shape == (2, 192)
     for f in feats[1:]:
         torch.testing.assert_close(f, feats[0])

@@ -1,12 +1,16 @@
+import math
+
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 import crobo
 from crobo.encoders import FrozenEncoder, load_encoder
 from crobo.errors import CheckpointError
+from crobo.models import vit as vit_module
 from crobo.models.pretrain import ModelConfig, PretrainModel
-from crobo.models.vit import ViTConfig, VisionTransformer
+from crobo.models.vit import VisionTransformer, ViTConfig
 
 
 def test_random_encoder_contract():
@@ -15,11 +19,17 @@ def test_random_encoder_contract():
     imgs = np.random.default_rng(0).integers(0, 256, (3, 100, 150, 3), dtype=np.uint8)
     f = enc(imgs)
     assert f.shape == (3, 192) and f.dtype == torch.float32
-    torch.testing.assert_close(enc(torch.from_numpy(imgs).permute(0, 3, 1, 2)), f)  # channels-first too
+    torch.testing.assert_close(
+        enc(torch.from_numpy(imgs).permute(0, 3, 1, 2)), f
+    )  # channels-first too
     assert not any(p.requires_grad for p in enc.parameters())
     enc.train()
     assert not enc.training
-    assert enc.cache_key == load_encoder("random:tiny:3").cache_key != load_encoder("random:tiny:4").cache_key
+    assert (
+        enc.cache_key
+        == load_encoder("random:tiny:3").cache_key
+        != load_encoder("random:tiny:4").cache_key
+    )
 
 
 def test_preprocessing_is_resize_256_center_crop_224():
@@ -30,12 +40,18 @@ def test_preprocessing_is_resize_256_center_crop_224():
 
 
 def test_relatives_checkpoint_dicts_load(tmp_path):
-    """MAE / CropMAE / RSP / ToBo save {'model': ...} with decoder keys, sometimes module. prefixes."""
+    """MAE / CropMAE / RSP / ToBo save {'model': ...} with decoder keys, sometimes module.
+    prefixes."""
     torch.manual_seed(0)
-    pm = PretrainModel(ModelConfig(size="tiny", img_size=32, decoder_dim=32, decoder_depth=1, decoder_heads=2))
+    pm = PretrainModel(
+        ModelConfig(size="tiny", img_size=32, decoder_dim=32, decoder_depth=1, decoder_heads=2)
+    )
     enc_sd = pm.encoder.state_dict()
     foreign = {f"module.{k}": v for k, v in enc_sd.items()}
-    foreign |= {"module.decoder_embed.weight": torch.zeros(32, 192), "module.mask_token": torch.zeros(1, 1, 32)}
+    foreign |= {
+        "module.decoder_embed.weight": torch.zeros(32, 192),
+        "module.mask_token": torch.zeros(1, 1, 32),
+    }
     torch.save({"model": foreign, "epoch": 199}, tmp_path / "mae.pth")
     enc = load_encoder(tmp_path / "mae.pth")
     x = torch.rand(1, 3, 224, 224)
@@ -62,12 +78,6 @@ def test_shape_mismatch_and_foreign_files_are_refused(tmp_path):
 # --- DINOv2 layouts --------------------------------------------------------------------------
 # Real ViT-S/14 widths with 2 blocks (VIT_SIZES patched), so files are small and forwards quick.
 
-import math  # noqa: E402
-
-import torch.nn.functional as F  # noqa: E402
-
-from crobo.models import vit as vit_module  # noqa: E402
-
 
 @pytest.fixture
 def two_block_small(monkeypatch):
@@ -82,27 +92,50 @@ def dinov2_state(registers: int = 0, seed: int = 0) -> dict[str, torch.Tensor]:
     def r(*shape, s=0.02):
         return torch.randn(*shape, generator=g) * s
 
-    sd = {"cls_token": r(1, 1, D), "pos_embed": r(1, 1 + 37 * 37, D, s=0.5), "mask_token": torch.zeros(1, D),
-          "patch_embed.proj.weight": r(D, 3, 14, 14, s=0.05), "patch_embed.proj.bias": r(D),
-          "norm.weight": 1 + r(D), "norm.bias": r(D)}
+    sd = {
+        "cls_token": r(1, 1, D),
+        "pos_embed": r(1, 1 + 37 * 37, D, s=0.5),
+        "mask_token": torch.zeros(1, D),
+        "patch_embed.proj.weight": r(D, 3, 14, 14, s=0.05),
+        "patch_embed.proj.bias": r(D),
+        "norm.weight": 1 + r(D),
+        "norm.bias": r(D),
+    }
     if registers:
         sd["register_tokens"] = r(1, registers, D, s=0.5)
     for i in range(2):
         b = f"blocks.{i}."
-        sd |= {b + "norm1.weight": 1 + r(D), b + "norm1.bias": r(D), b + "attn.qkv.weight": r(3 * D, D, s=0.05),
-               b + "attn.qkv.bias": r(3 * D), b + "attn.proj.weight": r(D, D, s=0.05), b + "attn.proj.bias": r(D),
-               b + "ls1.gamma": 0.5 + r(D, s=0.1), b + "norm2.weight": 1 + r(D), b + "norm2.bias": r(D),
-               b + "mlp.fc1.weight": r(H, D, s=0.05), b + "mlp.fc1.bias": r(H), b + "mlp.fc2.weight": r(D, H, s=0.05),
-               b + "mlp.fc2.bias": r(D), b + "ls2.gamma": 0.5 + r(D, s=0.1)}
+        sd |= {
+            b + "norm1.weight": 1 + r(D),
+            b + "norm1.bias": r(D),
+            b + "attn.qkv.weight": r(3 * D, D, s=0.05),
+            b + "attn.qkv.bias": r(3 * D),
+            b + "attn.proj.weight": r(D, D, s=0.05),
+            b + "attn.proj.bias": r(D),
+            b + "ls1.gamma": 0.5 + r(D, s=0.1),
+            b + "norm2.weight": 1 + r(D),
+            b + "norm2.bias": r(D),
+            b + "mlp.fc1.weight": r(H, D, s=0.05),
+            b + "mlp.fc1.bias": r(H),
+            b + "mlp.fc2.weight": r(D, H, s=0.05),
+            b + "mlp.fc2.bias": r(D),
+            b + "ls2.gamma": 0.5 + r(D, s=0.1),
+        }
     return sd
 
 
-def dinov2_reference_cls(sd: dict[str, torch.Tensor], x: torch.Tensor, registers: int) -> torch.Tensor:
+def dinov2_reference_cls(
+    sd: dict[str, torch.Tensor], x: torch.Tensor, registers: int
+) -> torch.Tensor:
     """DINOv2's forward written out from its published definition: patch tokens + resized table,
     [CLS], registers after [CLS] without positions, layer-scaled pre-norm blocks, final norm."""
     B, _, Hh, Ww = x.shape
     D, heads = 384, 6
-    tok = F.conv2d(x, sd["patch_embed.proj.weight"], sd["patch_embed.proj.bias"], stride=14).flatten(2).transpose(1, 2)
+    tok = (
+        F.conv2d(x, sd["patch_embed.proj.weight"], sd["patch_embed.proj.bias"], stride=14)
+        .flatten(2)
+        .transpose(1, 2)
+    )
     h, w = Hh // 14, Ww // 14
     grid = sd["pos_embed"][:, 1:].reshape(1, 37, 37, D).permute(0, 3, 1, 2)
     if registers:  # reg models: exact size, antialiased
@@ -116,13 +149,23 @@ def dinov2_reference_cls(sd: dict[str, torch.Tensor], x: torch.Tensor, registers
     for i in range(2):
         b = f"blocks.{i}."
         y = F.layer_norm(t, (D,), sd[b + "norm1.weight"], sd[b + "norm1.bias"], eps=1e-6)
-        qkv = F.linear(y, sd[b + "attn.qkv.weight"], sd[b + "attn.qkv.bias"]).reshape(B, -1, 3, heads, D // heads)
+        qkv = F.linear(y, sd[b + "attn.qkv.weight"], sd[b + "attn.qkv.bias"]).reshape(
+            B, -1, 3, heads, D // heads
+        )
         q, k, v = qkv.permute(2, 0, 3, 1, 4)
         a = torch.softmax(q @ k.transpose(-1, -2) / math.sqrt(D // heads), -1) @ v
-        a = F.linear(a.transpose(1, 2).reshape(B, -1, D), sd[b + "attn.proj.weight"], sd[b + "attn.proj.bias"])
+        a = F.linear(
+            a.transpose(1, 2).reshape(B, -1, D),
+            sd[b + "attn.proj.weight"],
+            sd[b + "attn.proj.bias"],
+        )
         t = t + a * sd[b + "ls1.gamma"]
         y = F.layer_norm(t, (D,), sd[b + "norm2.weight"], sd[b + "norm2.bias"], eps=1e-6)
-        m = F.linear(F.gelu(F.linear(y, sd[b + "mlp.fc1.weight"], sd[b + "mlp.fc1.bias"])), sd[b + "mlp.fc2.weight"], sd[b + "mlp.fc2.bias"])
+        m = F.linear(
+            F.gelu(F.linear(y, sd[b + "mlp.fc1.weight"], sd[b + "mlp.fc1.bias"])),
+            sd[b + "mlp.fc2.weight"],
+            sd[b + "mlp.fc2.bias"],
+        )
         t = t + m * sd[b + "ls2.gamma"]
     return F.layer_norm(t, (D,), sd["norm.weight"], sd["norm.bias"], eps=1e-6)[:, 0]
 
@@ -134,21 +177,38 @@ def test_dinov2_official_layout_matches_its_definition(tmp_path, two_block_small
     torch.save(sd, tmp_path / name)
     enc = load_encoder(tmp_path / name)
     cfg = enc.vit.cfg
-    assert (cfg.patch_size, cfg.img_size, cfg.layer_scale, cfg.num_registers, cfg.pos_embed) == (14, 518, True, registers, "learned")
-    assert enc.load_info["used"] == len(sd) - 1 and enc.load_info["ignored"] == []  # mask_token dropped
+    assert (cfg.patch_size, cfg.img_size, cfg.layer_scale, cfg.num_registers, cfg.pos_embed) == (
+        14,
+        518,
+        True,
+        registers,
+        "learned",
+    )
+    assert (
+        enc.load_info["used"] == len(sd) - 1 and enc.load_info["ignored"] == []
+    )  # mask_token dropped
     x = torch.rand(2, 3, 224, 224)
-    torch.testing.assert_close(enc(x), dinov2_reference_cls(sd, enc.preprocess(x), registers), atol=2e-4, rtol=1e-4)
+    torch.testing.assert_close(
+        enc(x), dinov2_reference_cls(sd, enc.preprocess(x), registers), atol=2e-4, rtol=1e-4
+    )
     # the position table is really resized (16x16 grid at 224 px), not the 37x37 one
     assert enc.vit.position_table(16, 16).shape == (1, 257, 384)
 
 
 def test_dinov2_chunked_keys_and_wrapped_dicts_load(tmp_path, two_block_small):
     sd = dinov2_state(0, seed=1)
-    chunked = {(f"blocks.0.{k[len('blocks.'):]}" if k.startswith("blocks.") else k): v for k, v in sd.items()}
-    torch.save({"model": {f"backbone.{k}": v for k, v in chunked.items()}}, tmp_path / "teacher.pth")
+    chunked = {
+        (f"blocks.0.{k[len('blocks.') :]}" if k.startswith("blocks.") else k): v
+        for k, v in sd.items()
+    }
+    torch.save(
+        {"model": {f"backbone.{k}": v for k, v in chunked.items()}}, tmp_path / "teacher.pth"
+    )
     torch.save(sd, tmp_path / "plain.pth")
     x = torch.rand(1, 3, 224, 224)
-    torch.testing.assert_close(load_encoder(tmp_path / "teacher.pth")(x), load_encoder(tmp_path / "plain.pth")(x))
+    torch.testing.assert_close(
+        load_encoder(tmp_path / "teacher.pth")(x), load_encoder(tmp_path / "plain.pth")(x)
+    )
 
 
 def test_dinov2_file_that_does_not_fit_is_refused_with_the_reason(tmp_path, two_block_small):
@@ -175,6 +235,8 @@ def test_exported_dinov2_round_trips_and_crobo_layout_is_unchanged(tmp_path, two
     torch.save(dinov2_state(4), tmp_path / "d.pth")
     assert export_main([str(tmp_path / "d.pth"), "--out", str(tmp_path / "d.safetensors")]) == 0
     x = torch.rand(1, 3, 224, 224)
-    torch.testing.assert_close(load_encoder(tmp_path / "d.safetensors")(x), load_encoder(tmp_path / "d.pth")(x))
+    torch.testing.assert_close(
+        load_encoder(tmp_path / "d.safetensors")(x), load_encoder(tmp_path / "d.pth")(x)
+    )
     own = set(VisionTransformer(ViTConfig(size="tiny", img_size=32)).state_dict())
     assert not any("ls1" in k or "register" in k for k in own) and "pos_embed" in own

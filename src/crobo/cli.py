@@ -20,23 +20,41 @@ from crobo.errors import CroboError  # a tiny module: importing it keeps --help 
 # name -> (module:function taking argv, one-line help). Groups nest one level.
 COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "pretrain": ("crobo.training.command:main", "pre-train an encoder (any preset)"),
-    "export": ("crobo.encoders:export_main", "write a run's encoder alone as safetensors (timm keys)"),
+    "export": (
+        "crobo.encoders:export_main",
+        "write a run's encoder alone as safetensors (timm keys)",
+    ),
     "data": {
-        "clevr": ("crobo.data.clevr:main", "generate CLEVR-style videos with labels (MuJoCo, no download)"),
+        "clevr": (
+            "crobo.data.clevr:main",
+            "generate CLEVR-style videos with labels (MuJoCo, no download)",
+        ),
         "prepare": ("crobo.data.prepare:main", "re-encode videos for fast sampling"),
         "index": ("crobo.data.manifest:main", "build or refresh a video manifest"),
     },
     "demos": {
         "dmc": ("crobo.evaluation.bc.dmc_demos:main", "record expert demonstrations on a DMC task"),
-        "kitchen": ("crobo.evaluation.bc.kitchen_demos:main", "record expert demonstrations in Franka Kitchen"),
+        "kitchen": (
+            "crobo.evaluation.bc.kitchen_demos:main",
+            "record expert demonstrations in Franka Kitchen",
+        ),
     },
     "eval": {
-        "bc": ("crobo.evaluation.bc.command:main", "behavior cloning with a frozen encoder (dmc / kitchen)"),
-        "straightness": ("crobo.evaluation.straightness:main", "perceptual straightness of [CLS] trajectories"),
+        "bc": (
+            "crobo.evaluation.bc.command:main",
+            "behavior cloning with a frozen encoder (dmc / kitchen)",
+        ),
+        "straightness": (
+            "crobo.evaluation.straightness:main",
+            "perceptual straightness of [CLS] trajectories",
+        ),
         "recon": ("crobo.evaluation.recon:main", "reconstructions from the reference [CLS]"),
         "probe": ("crobo.evaluation.probe:main", "linear what-is-where probes on CLEVR-style data"),
     },
-    "compare": ("crobo.evaluation.report:main", "run analyses for several encoders, write one HTML report"),
+    "compare": (
+        "crobo.evaluation.report:main",
+        "run analyses for several encoders, write one HTML report",
+    ),
 }
 
 

@@ -1,7 +1,9 @@
 """Frozen encoders for downstream use, and `crobo export`.
 
-    enc = crobo.load_encoder("runs/demo/pretrain")        # run folder, .pt, .safetensors, random:small
-    feats = enc(images_uint8)                              # (B, H, W, 3) -> (B, D) [CLS] after the norm
+    # run folder, .pt, .safetensors, random:small
+    enc = crobo.load_encoder("runs/demo/pretrain")
+    # (B, H, W, 3) -> (B, D) [CLS] after the norm
+    feats = enc(images_uint8)
 
 Preprocessing is the protocol's: Resize(256, bicubic) -> CenterCrop(224) -> ImageNet mean/std.
 
@@ -34,7 +36,7 @@ import torch.nn.functional as F
 from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import CheckpointError, CroboError
 from crobo.models.pos_embed import sincos_2d
-from crobo.models.vit import VIT_SIZES, ViTConfig, VisionTransformer
+from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
 from crobo.training.checkpoint import FORMAT as PRETRAIN_FORMAT
 from crobo.training.checkpoint import read_checkpoint
 
@@ -77,16 +79,19 @@ class FrozenEncoder(nn.Module):
             self._key = h.hexdigest()[:16]
         return self._key
 
-    def train(self, mode: bool = True) -> "FrozenEncoder":
+    def train(self, mode: bool = True) -> FrozenEncoder:
         return super().train(False)  # stays frozen
 
     def preprocess(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """(B, H, W, 3) or (B, 3, H, W) uint8 (or float in [0, 1]) -> (B, 3, crop, crop) normalised."""
+        """(B, H, W, 3) or (B, 3, H, W) uint8 (or float in [0, 1]) -> (B, 3, crop, crop)
+        normalised."""
         x = torch.as_tensor(np.asarray(images) if not isinstance(images, torch.Tensor) else images)
         if x.ndim == 3:
             x = x.unsqueeze(0)
         if x.ndim != 4 or 3 not in (x.shape[1], x.shape[-1]):
-            raise ValueError(f"expected images (B, H, W, 3) or (B, 3, H, W), got shape {tuple(x.shape)}")
+            raise ValueError(
+                f"expected images (B, H, W, 3) or (B, 3, H, W), got shape {tuple(x.shape)}"
+            )
         if x.shape[-1] == 3 and x.shape[1] != 3:
             x = x.permute(0, 3, 1, 2)  # (B, 3, H, W)
         is_uint8 = x.dtype == torch.uint8
@@ -96,7 +101,9 @@ class FrozenEncoder(nn.Module):
         H, W = x.shape[-2:]
         scale = self.resize / min(H, W)
         size = (max(self.crop, round(H * scale)), max(self.crop, round(W * scale)))
-        x = F.interpolate(x, size=size, mode="bicubic", align_corners=False, antialias=True)  # short side = resize
+        x = F.interpolate(
+            x, size=size, mode="bicubic", align_corners=False, antialias=True
+        )  # short side = resize
         top, left = (size[0] - self.crop) // 2, (size[1] - self.crop) // 2
         x = x[:, :, top : top + self.crop, left : left + self.crop]  # (B, 3, crop, crop)
         return (x.clamp(0, 1) - self.mean) / self.std
@@ -137,24 +144,33 @@ def infer_vit_config(state: dict[str, torch.Tensor], where: str) -> ViTConfig:
     """Size, patch, resolution and the optional parts (layer scale, registers, learned positions)
     from the tensors' shapes (timm / DINOv2 layout)."""
     if "patch_embed.proj.weight" not in state:
-        raise CheckpointError(f"{where}: no 'patch_embed.proj.weight'; this is not a ViT encoder in timm's layout")
+        raise CheckpointError(
+            f"{where}: no 'patch_embed.proj.weight'; this is not a ViT encoder in timm's layout"
+        )
     w = state["patch_embed.proj.weight"]  # (D, 3, p, p)
     if w.ndim != 4 or w.shape[1] != 3 or w.shape[2] != w.shape[3]:
-        raise CheckpointError(f"{where}: 'patch_embed.proj.weight' has shape {tuple(w.shape)}, not (D, 3, p, p) of an RGB ViT")
+        raise CheckpointError(
+            f"{where}: 'patch_embed.proj.weight' has shape {tuple(w.shape)}, not (D, 3, p, p) of "
+            "an RGB ViT"
+        )
     dim, patch = w.shape[0], w.shape[-1]
     depth = len({k.split(".")[1] for k in state if k.startswith("blocks.")})
     size = next((n for n, (d, L, _) in VIT_SIZES.items() if d == dim and L == depth), None)
     if size is None:
         known = ", ".join(f"{n} ({d} wide, {L} deep)" for n, (d, L, _) in VIT_SIZES.items())
-        raise CheckpointError(f"{where}: a ViT of width {dim} and depth {depth} is none of the known sizes: {known}")
+        raise CheckpointError(
+            f"{where}: a ViT of width {dim} and depth {depth} is none of the known sizes: {known}"
+        )
     img, pos_kind = 224, "sincos"
     if "pos_embed" in state:
         table = state["pos_embed"]
         n = table.shape[1] - 1 if table.ndim == 3 else -1
         side = int(round(max(n, 0) ** 0.5))
         if table.ndim != 3 or side * side != n or table.shape[-1] != dim:
-            raise CheckpointError(f"{where}: 'pos_embed' has shape {tuple(table.shape)}; expected (1, 1+M*M, {dim}) "
-                                  "for [CLS] plus a square patch grid")
+            raise CheckpointError(
+                f"{where}: 'pos_embed' has shape {tuple(table.shape)}; expected (1, 1+M*M, {dim}) "
+                "for [CLS] plus a square patch grid"
+            )
         img = side * patch
         pos_kind = "sincos" if is_sincos_table(table) else "learned"
     registers = int(state["register_tokens"].shape[1]) if "register_tokens" in state else 0
@@ -164,13 +180,22 @@ def infer_vit_config(state: dict[str, torch.Tensor], where: str) -> ViTConfig:
     # DINOv2's hub settings: plain models resize by scale factor (grid + 0.1) / M, register
     # models to the exact size with antialiasing.
     learned = pos_kind == "learned"
-    return ViTConfig(size=size, img_size=img, patch_size=patch, mlp_ratio=mlp_ratio,
-                     layer_scale=any(k.endswith((".ls1.gamma", ".ls2.gamma")) for k in state), num_registers=registers, pos_embed=pos_kind,
-                     pos_interp_offset=0.1 if learned and not registers else 0.0,
-                     pos_interp_antialias=learned and registers > 0)
+    return ViTConfig(
+        size=size,
+        img_size=img,
+        patch_size=patch,
+        mlp_ratio=mlp_ratio,
+        layer_scale=any(k.endswith((".ls1.gamma", ".ls2.gamma")) for k in state),
+        num_registers=registers,
+        pos_embed=pos_kind,
+        pos_interp_offset=0.1 if learned and not registers else 0.0,
+        pos_interp_antialias=learned and registers > 0,
+    )
 
 
-def vit_from_state_dict(state: dict[str, torch.Tensor], where: str) -> tuple[VisionTransformer, dict]:
+def vit_from_state_dict(
+    state: dict[str, torch.Tensor], where: str
+) -> tuple[VisionTransformer, dict]:
     """Build and load a ViT; report which keys were used. Shapes that do not fit are an error."""
     state = clean_state_dict(state)
     cfg = infer_vit_config(state, where)
@@ -181,44 +206,73 @@ def vit_from_state_dict(state: dict[str, torch.Tensor], where: str) -> tuple[Vis
         if k not in own:
             ignored.append(k)
         elif own[k].shape != v.shape:
-            raise CheckpointError(f"{where}: '{k}' has shape {tuple(v.shape)}, but a {cfg.size} ViT/{cfg.patch_size} "
-                                  f"(width {cfg.embed_dim}, inferred from patch_embed and the block count) expects "
-                                  f"{tuple(own[k].shape)}; the file does not fit this architecture")
+            raise CheckpointError(
+                f"{where}: '{k}' has shape {tuple(v.shape)}, but a {cfg.size} ViT/{cfg.patch_size} "
+                f"(width {cfg.embed_dim}, inferred from patch_embed and the block count) expects "
+                f"{tuple(own[k].shape)}; the file does not fit this architecture"
+            )
         else:
             used.append(k)
     # A fixed sine-cosine table is recomputed if absent; a learned one must be in the file.
-    missing = [k for k in own if k not in state and not (k == "pos_embed" and cfg.pos_embed == "sincos")]
+    missing = [
+        k for k in own if k not in state and not (k == "pos_embed" and cfg.pos_embed == "sincos")
+    ]
     if missing:
-        raise CheckpointError(f"{where}: encoder keys missing: {', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}")
+        raise CheckpointError(
+            f"{where}: encoder keys missing: "
+            f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}"
+        )
     vit.load_state_dict({k: state[k] for k in used}, strict=False)
     info = {"used": len(used), "ignored": ignored, "config": asdict(cfg)}
-    log.info("%s: loaded %d tensors as a %s ViT/%d (%s positions, %d registers, layer scale %s); ignored %d: %s",
-             where, len(used), cfg.size, cfg.patch_size, cfg.pos_embed, cfg.num_registers, cfg.layer_scale,
-             len(ignored), ", ".join(ignored[:8]) + (" ..." if len(ignored) > 8 else ""))
+    log.info(
+        "%s: loaded %d tensors as a %s ViT/%d (%s positions, %d registers, layer scale %s); "
+        "ignored %d: %s",
+        where,
+        len(used),
+        cfg.size,
+        cfg.patch_size,
+        cfg.pos_embed,
+        cfg.num_registers,
+        cfg.layer_scale,
+        len(ignored),
+        ", ".join(ignored[:8]) + (" ..." if len(ignored) > 8 else ""),
+    )
     return vit, info
 
 
 def _resolve(spec: str | Path) -> Path:
     path = Path(spec)
     if path.is_dir():
-        for cand in (path / "checkpoints" / "last.pt", path / "last.pt", path / "encoder.safetensors"):
+        for cand in (
+            path / "checkpoints" / "last.pt",
+            path / "last.pt",
+            path / "encoder.safetensors",
+        ):
             if cand.is_file():
                 return cand
-        raise CheckpointError(f"{path} is a folder without checkpoints/last.pt or encoder.safetensors")
+        raise CheckpointError(
+            f"{path} is a folder without checkpoints/last.pt or encoder.safetensors"
+        )
     if not path.exists():
-        raise CheckpointError(f"encoder '{spec}' does not exist (give a run folder, .pt, .safetensors or random:<size>)")
+        raise CheckpointError(
+            f"encoder '{spec}' does not exist (give a run folder, .pt, .safetensors or "
+            "random:<size>)"
+        )
     return path
 
 
 def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
-    """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors, random:<size>[:<seed>]."""
+    """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors,
+    random:<size>[:<seed>]."""
     text = str(spec)
     if text.startswith("random:"):
         parts = text.split(":")
         size = parts[1] if len(parts) > 1 else "small"
         if size not in VIT_SIZES or (len(parts) > 2 and not parts[2].isdigit()) or len(parts) > 3:
-            raise CheckpointError(f"encoder spec '{text}' is not random:<size>[:<seed>] with a size of "
-                                  f"{', '.join(VIT_SIZES)} and an integer seed")
+            raise CheckpointError(
+                f"encoder spec '{text}' is not random:<size>[:<seed>] with a size of "
+                f"{', '.join(VIT_SIZES)} and an integer seed"
+            )
         seed = int(parts[2]) if len(parts) > 2 else 0
         with torch.random.fork_rng():  # seed the init without moving the caller's global RNG
             torch.manual_seed(seed)
@@ -244,12 +298,16 @@ def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     elif all(isinstance(v, torch.Tensor) for v in ckpt.values()):
         name, state = path.stem, ckpt
     else:
-        raise CheckpointError(f"{path} is neither a crobo checkpoint nor a dict with a 'model' state dict")
+        raise CheckpointError(
+            f"{path} is neither a crobo checkpoint nor a dict with a 'model' state dict"
+        )
     vit, info = vit_from_state_dict(state, str(path))
     return vit, name, info
 
 
-def load_encoder(spec: str | Path, crop: int = 224, resize: int = 256, device: str | torch.device = "cpu") -> FrozenEncoder:
+def load_encoder(
+    spec: str | Path, crop: int = 224, resize: int = 256, device: str | torch.device = "cpu"
+) -> FrozenEncoder:
     """A frozen encoder mapping uint8 RGB images to [CLS] features (see module docstring)."""
     vit, name, info = load_vit(spec)
     enc = FrozenEncoder(vit, name, crop=crop, resize=resize).to(device)
@@ -258,7 +316,9 @@ def load_encoder(spec: str | Path, crop: int = 224, resize: int = 256, device: s
 
 
 def export_main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="crobo export", description="Write a run's encoder alone (timm keys) as safetensors.")
+    parser = argparse.ArgumentParser(
+        prog="crobo export", description="Write a run's encoder alone (timm keys) as safetensors."
+    )
     parser.add_argument("source", help="run folder or checkpoint")
     parser.add_argument("--out", required=True, help="FILE.safetensors")
     parser.add_argument("--force", action="store_true", help="overwrite an existing file")
@@ -272,8 +332,14 @@ def export_main(argv: list[str]) -> int:
     from safetensors.torch import save_file
 
     cfg = vit.cfg
-    meta = {"format": ENCODER_FORMAT, "name": name, "size": cfg.size, "patch_size": str(cfg.patch_size),
-            "img_size": str(cfg.img_size), "embed_dim": str(cfg.embed_dim)}
+    meta = {
+        "format": ENCODER_FORMAT,
+        "name": name,
+        "size": cfg.size,
+        "patch_size": str(cfg.patch_size),
+        "img_size": str(cfg.img_size),
+        "embed_dim": str(cfg.embed_dim),
+    }
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
     save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(tmp), metadata=meta)

@@ -8,9 +8,22 @@ from conftest import REPO
 
 def test_gpu_pretrain_benchmark_runs_small_on_cpu():
     proc = subprocess.run(
-        [sys.executable, str(REPO / "benchmarks" / "gpu_pretrain.py"), "--device", "cpu", "--sizes", "tiny",
-         "--batches", "2", "--steps", "1"],
-        capture_output=True, text=True, timeout=300, env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin"},
+        [
+            sys.executable,
+            str(REPO / "benchmarks" / "gpu_pretrain.py"),
+            "--device",
+            "cpu",
+            "--sizes",
+            "tiny",
+            "--batches",
+            "2",
+            "--steps",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin"},
     )
     assert proc.returncode == 0, proc.stderr
     assert "bf16 matmul" in proc.stdout and "ViT-T/16" in proc.stdout
@@ -18,9 +31,25 @@ def test_gpu_pretrain_benchmark_runs_small_on_cpu():
 
 def test_bc_kitchen_benchmark_runs_small(tmp_path):
     proc = subprocess.run(
-        [sys.executable, str(REPO / "benchmarks" / "bc_kitchen.py"), "--size", "32", "--demos", "2", "--rollouts", "1",
-         "--workers", "0", "--render-frames", "10", "--work", str(tmp_path)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            str(REPO / "benchmarks" / "bc_kitchen.py"),
+            "--size",
+            "32",
+            "--demos",
+            "2",
+            "--rollouts",
+            "1",
+            "--workers",
+            "0",
+            "--render-frames",
+            "10",
+            "--work",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
         env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl"},
     )
     assert proc.returncode == 0, proc.stderr
@@ -31,9 +60,21 @@ def test_bc_kitchen_benchmark_runs_small(tmp_path):
 
 def test_gpu_memory_estimate_counts_saved_tensors():
     proc = subprocess.run(
-        [sys.executable, str(REPO / "benchmarks" / "gpu_memory_estimate.py"), "--config", "tiny_test", "--sizes",
-         "tiny", "--batches", "1", "2"],
-        capture_output=True, text=True, timeout=300, env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin"},
+        [
+            sys.executable,
+            str(REPO / "benchmarks" / "gpu_memory_estimate.py"),
+            "--config",
+            "tiny_test",
+            "--sizes",
+            "tiny",
+            "--batches",
+            "1",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin"},
     )
     assert proc.returncode == 0, proc.stderr
     row = next(line for line in proc.stdout.splitlines() if line.startswith("ViT-T/16"))

@@ -1,25 +1,37 @@
 """The CLEVR-style generator: files, labels against MuJoCo's own segmentation, determinism, CLI."""
 
 import json
-import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
+import av
 import numpy as np
 import pytest
+from conftest import run_cli
 from PIL import Image
 
-av = pytest.importorskip("av")
-mujoco = pytest.importorskip("mujoco")
-from conftest import run_cli  # noqa: E402
+from crobo.data import clevr_scene as scene
+from crobo.data.clevr import generate, list_videos, load_labels, read_meta
+from crobo.envs.gl import load_mujoco
+from crobo.errors import ConfigError, DataError
 
-from crobo.data import clevr_scene as scene  # noqa: E402
-from crobo.data.clevr import generate, list_videos, load_labels, read_meta  # noqa: E402
-from crobo.errors import ConfigError, DataError  # noqa: E402
+mujoco = load_mujoco()
 
 ARGS = dict(videos=2, frames=8, size=64, seed=3, min_objects=3, max_objects=5)
-FIELDS = {"id", "shape", "color", "material", "size", "radius", "position", "quaternion", "velocity",
-          "pixel", "depth", "in_frame", "visible_pixels", "visible"}
+FIELDS = {
+    "id",
+    "shape",
+    "color",
+    "material",
+    "size",
+    "radius",
+    "position",
+    "quaternion",
+    "velocity",
+    "pixel",
+    "depth",
+    "in_frame",
+    "visible_pixels",
+    "visible",
+}
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +49,11 @@ def test_layout_meta_and_split(clevr_dir):
     entries = list_videos(clevr_dir)
     assert [e.name for e in entries] == ["clevr_00000", "clevr_00001"]
     assert all(e.video.is_file() and e.labels.is_file() for e in entries)
-    assert [e.name for e in list_videos(clevr_dir, split="test")] == meta["split"]["test"] == ["clevr_00001"]
+    assert (
+        [e.name for e in list_videos(clevr_dir, split="test")]
+        == meta["split"]["test"]
+        == ["clevr_00001"]
+    )
     assert meta["split"]["train"] == ["clevr_00000"]
     assert not list(clevr_dir.rglob("*.part"))
     with Image.open(clevr_dir / "preview.png") as preview:
@@ -65,8 +81,12 @@ def test_labels_have_every_object_in_every_frame(clevr_dir):
             assert [o["id"] for o in frame_raw["objects"]] == list(range(labels.num_objects))
             assert all(set(o) == FIELDS for o in frame_raw["objects"])
             for obj, first in zip(frame.objects, labels.frames[0].objects):
-                assert (obj.shape, obj.color, obj.material, obj.size) == \
-                    (first.shape, first.color, first.material, first.size)
+                assert (obj.shape, obj.color, obj.material, obj.size) == (
+                    first.shape,
+                    first.color,
+                    first.material,
+                    first.size,
+                )
                 assert obj.shape in scene.SHAPES and obj.color in scene.COLORS
                 assert obj.material in scene.MATERIALS and obj.radius == scene.SIZES[obj.size]
                 assert obj.visible == (obj.visible_pixels > 0) and obj.depth > 0
@@ -78,13 +98,15 @@ def test_labels_have_every_object_in_every_frame(clevr_dir):
 def _segmentation(labels, frame_index: int, size: int, fps: float):
     """Render MuJoCo's segmentation of the scene state stored in the labels."""
     frame = labels.frames[frame_index]
-    objects = [scene.ObjectSpec(o.shape, o.color, o.material, o.size, o.position[:2], 0.0, (0.0, 0.0))
-               for o in frame.objects]
+    objects = [
+        scene.ObjectSpec(o.shape, o.color, o.material, o.size, o.position[:2], 0.0, (0.0, 0.0))
+        for o in frame.objects
+    ]
     model = scene.build_model(objects, fps)
     data = mujoco.MjData(model)
     for o in frame.objects:
         adr = model.jnt_qposadr[model.joint(f"joint{o.id}").id]
-        data.qpos[adr:adr + 7] = [*o.position, *o.quaternion]
+        data.qpos[adr : adr + 7] = [*o.position, *o.quaternion]
     mujoco.mj_forward(model, data)
     renderer = mujoco.Renderer(model, size, size)
     try:
@@ -106,18 +128,25 @@ def test_pixel_positions_match_segmentation(clevr_dir):
             objects = labels.frames[t].objects
             counts = np.bincount(owner[owner >= 0], minlength=len(objects))
             for obj in objects:
-                # The labelled pixel count is the same segmentation, up to the rounding of the state.
-                assert abs(int(counts[obj.id]) - obj.visible_pixels) <= max(3, 0.05 * obj.visible_pixels)
+                # The labelled pixel count is the same segmentation, up to the rounding of the
+                # state.
+                assert abs(int(counts[obj.id]) - obj.visible_pixels) <= max(
+                    3, 0.05 * obj.visible_pixels
+                )
                 if not obj.in_frame or obj.visible_pixels < 6:
                     continue
                 col, row = int(obj.pixel[0]), int(obj.pixel[1])
-                window = owner[max(row - 1, 0):row + 2, max(col - 1, 0):col + 2]
+                window = owner[max(row - 1, 0) : row + 2, max(col - 1, 0) : col + 2]
                 at_centre = owner[row, col]
                 checked += 1
                 if obj.id in window:
                     hits += 1
                 else:  # only an object nearer to the camera may cover the centre
-                    assert at_centre >= 0 and objects[at_centre].depth < obj.depth, (entry.name, t, obj)
+                    assert at_centre >= 0 and objects[at_centre].depth < obj.depth, (
+                        entry.name,
+                        t,
+                        obj,
+                    )
     assert checked >= 6 and hits >= 0.8 * checked
 
 
@@ -134,15 +163,33 @@ def test_objects_move_between_first_and_last_frame(clevr_dir):
 def test_same_seed_same_labels_and_videos_whatever_the_workers(clevr_dir, tmp_path):
     again = generate(tmp_path / "again", progress=False, workers=2, **ARGS)
     for name in ("clevr_00000", "clevr_00001"):
-        assert (again / "labels" / f"{name}.json").read_text() == (clevr_dir / "labels" / f"{name}.json").read_text()
-        assert (again / "videos" / f"{name}.mp4").read_bytes() == (clevr_dir / "videos" / f"{name}.mp4").read_bytes()
+        assert (again / "labels" / f"{name}.json").read_text() == (
+            clevr_dir / "labels" / f"{name}.json"
+        ).read_text()
+        assert (again / "videos" / f"{name}.mp4").read_bytes() == (
+            clevr_dir / "videos" / f"{name}.mp4"
+        ).read_bytes()
     other = generate(tmp_path / "other", progress=False, **{**ARGS, "videos": 1, "seed": 4})
-    assert (other / "labels/clevr_00000.json").read_text() != (clevr_dir / "labels/clevr_00000.json").read_text()
+    assert (other / "labels/clevr_00000.json").read_text() != (
+        clevr_dir / "labels/clevr_00000.json"
+    ).read_text()
 
 
 def test_cli_reuses_a_finished_set_and_refuses_foreign_folders(clevr_dir, tmp_path):
-    flags = ["--videos", "2", "--frames", "8", "--size", "64", "--seed", "3",
-             "--min-objects", "3", "--max-objects", "5"]
+    flags = [
+        "--videos",
+        "2",
+        "--frames",
+        "8",
+        "--size",
+        "64",
+        "--seed",
+        "3",
+        "--min-objects",
+        "3",
+        "--max-objects",
+        "5",
+    ]
     before = {p: p.stat().st_mtime_ns for p in clevr_dir.rglob("*") if p.is_file()}
     proc = run_cli("data", "clevr", "--out", clevr_dir, *flags)
     assert "reusing" in proc.stdout
@@ -155,8 +202,20 @@ def test_cli_reuses_a_finished_set_and_refuses_foreign_folders(clevr_dir, tmp_pa
     assert proc.returncode == 1 and "--force" in proc.stderr and "Traceback" not in proc.stderr
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
 
-    proc = run_cli("data", "clevr", "--out", foreign, "--videos", "1", "--frames", "4", "--size", "32",
-                   "--force", "--no-progress")
+    proc = run_cli(
+        "data",
+        "clevr",
+        "--out",
+        foreign,
+        "--videos",
+        "1",
+        "--frames",
+        "4",
+        "--size",
+        "32",
+        "--force",
+        "--no-progress",
+    )
     assert (foreign / "notes.txt").read_text() == "keep me"
     assert [e.name for e in list_videos(foreign)] == ["clevr_00000"]
 

@@ -1,10 +1,8 @@
 """Scene geometry of the CLEVR-style generator: arena in view, projection, spawning."""
 
 import numpy as np
-import pytest
 
-pytest.importorskip("mujoco")
-from crobo.data import clevr_scene as scene  # noqa: E402
+from crobo.data import clevr_scene as scene
 
 
 def test_arena_stays_in_view_with_the_tallest_object():
@@ -17,9 +15,13 @@ def test_arena_stays_in_view_with_the_tallest_object():
 
 
 def test_projection_maps_the_look_at_point_to_the_image_centre():
-    uv, depth = scene.project(np.array([scene.CAMERA_LOOKAT]), scene.intrinsics(64, 48), scene.world_to_camera())
+    uv, depth = scene.project(
+        np.array([scene.CAMERA_LOOKAT]), scene.intrinsics(64, 48), scene.world_to_camera()
+    )
     np.testing.assert_allclose(uv[0], [32, 24], atol=1e-9)
-    np.testing.assert_allclose(depth[0], np.linalg.norm(np.subtract(scene.CAMERA_POSITION, scene.CAMERA_LOOKAT)))
+    np.testing.assert_allclose(
+        depth[0], np.linalg.norm(np.subtract(scene.CAMERA_POSITION, scene.CAMERA_LOOKAT))
+    )
     R = scene.world_to_camera()[:3, :3]
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
 
@@ -32,7 +34,7 @@ def test_spawned_objects_are_inside_the_arena_and_apart():
             assert scene.arena_distance(np.array(a.xy)) >= a.radius
             lo, hi = scene.SPEED_RANGE
             assert lo - 1e-9 <= np.hypot(*a.velocity) <= hi + 1e-9
-            for b in objects[i + 1:]:
+            for b in objects[i + 1 :]:
                 assert np.hypot(a.xy[0] - b.xy[0], a.xy[1] - b.xy[1]) > a.radius + b.radius
 
 

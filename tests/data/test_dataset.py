@@ -1,14 +1,15 @@
-import numpy as np
 import torch
-
 from conftest import ArraySource
+
 from crobo.data.dataset import PretrainDataset, flatten_repeats
 from crobo.data.views import ViewSampler
 from crobo.training.config import ViewConfig
 
 
 def make(target="crop", seed=0):
-    return PretrainDataset(ArraySource(), ViewSampler(ViewConfig(target=target, frame_gap=(1, 4)), 32), 3, 4, seed)
+    return PretrainDataset(
+        ArraySource(), ViewSampler(ViewConfig(target=target, frame_gap=(1, 4)), 32), 3, 4, seed
+    )
 
 
 def test_sample_shapes_and_determinism():

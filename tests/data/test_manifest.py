@@ -38,7 +38,9 @@ def test_unchanged_files_are_reused_and_changed_ones_reindexed(tmp_path: Path, m
     manifest.build(paths, root / "index.csv", workers=1, progress=False)
     probed = []
     original = manifest.probe
-    monkeypatch.setattr(manifest, "probe", lambda p, full=False: (probed.append(p), original(p, full))[1])
+    monkeypatch.setattr(
+        manifest, "probe", lambda p, full=False: (probed.append(p), original(p, full))[1]
+    )
     again = manifest.build(paths, root / "index.csv", workers=1, progress=False)
     assert probed == [] and again[os.path.abspath(paths[0])].frames == 30
     write_video(root / "a.mp4", frames=12)
@@ -86,7 +88,9 @@ def test_damaged_manifest_says_to_delete_it(tmp_path: Path) -> None:
 def test_index_command(tmp_path: Path) -> None:
     root = _folder(tmp_path / "data")
     proc = run_cli("data", "index", root, "--workers", "1")
-    assert "indexed 3 files" in proc.stdout and "2 ok" in proc.stdout and "1 unreadable" in proc.stdout
+    assert (
+        "indexed 3 files" in proc.stdout and "2 ok" in proc.stdout and "1 unreadable" in proc.stdout
+    )
     assert (root / manifest.MANIFEST_NAME).exists()
 
 
@@ -97,13 +101,18 @@ def test_concurrent_builds_take_turns(tmp_path: Path) -> None:
 
     for i in range(3):
         write_video(tmp_path / "data" / f"v{i}.mp4", frames=8)
-    script = ("import sys; from crobo.data import manifest; "
-              "probed = []; original = manifest.probe; "
-              "manifest.probe = lambda p, full=False: (probed.append(p), original(p, full))[1]; "
-              f"manifest.build(sorted(map(str, __import__('pathlib').Path({str(tmp_path / 'data')!r}).glob('*.mp4'))), "
-              f"{str(tmp_path / 'm.json')!r}, workers=1, progress=False); print(len(probed))")
+    script = (
+        "import sys; from crobo.data import manifest; "
+        "probed = []; original = manifest.probe; "
+        "manifest.probe = lambda p, full=False: (probed.append(p), original(p, full))[1]; "
+        "manifest.build(sorted(map(str, "
+        f"__import__('pathlib').Path({str(tmp_path / 'data')!r}).glob('*.mp4'))), "
+        f"{str(tmp_path / 'm.json')!r}, workers=1, progress=False); print(len(probed))"
+    )
     env = {**os.environ, "PYTHONPATH": str(Path(manifest.__file__).parents[2])}
-    procs = [subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env)
+        for _ in range(2)
+    ]
     counts = sorted(int(p.communicate(timeout=120)[0]) for p in procs)
     assert counts == [0, 3]

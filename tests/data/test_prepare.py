@@ -26,8 +26,13 @@ def test_prepare_mirrors_resizes_and_sets_keyframes(tmp_path: Path) -> None:
     write_video(src / "a.avi", frames=40, size=(96, 64), keyint=100)
     write_video(src / "x" / "b.mkv", frames=20, size=(64, 96), keyint=100)
     before = {p: p.stat().st_mtime_ns for p in src.rglob("*") if p.is_file()}
-    result = prepare(src, dst, EncodeSettings(short_side=32, keyint=8, crf=12, preset="ultrafast"),
-                     workers=1, progress=False)
+    result = prepare(
+        src,
+        dst,
+        EncodeSettings(short_side=32, keyint=8, crf=12, preset="ultrafast"),
+        workers=1,
+        progress=False,
+    )
     assert result == {"done": 2, "skipped": 0, "failed": 0, "errors": []}
     assert {p: p.stat().st_mtime_ns for p in src.rglob("*") if p.is_file()} == before
     with VideoReader(dst / "a.mp4") as video:
@@ -69,8 +74,20 @@ def test_prepare_refuses_output_inside_source(tmp_path: Path) -> None:
 def test_prepare_command_in_parallel(tmp_path: Path) -> None:
     for i in range(3):
         write_video(tmp_path / "src" / f"v{i}.webm", frames=12, size=(80, 60))
-    proc = run_cli("data", "prepare", tmp_path / "src", tmp_path / "dst", "--short-side", "30",
-                   "--keyint", "4", "--workers", "2", "--preset", "ultrafast")
+    proc = run_cli(
+        "data",
+        "prepare",
+        tmp_path / "src",
+        tmp_path / "dst",
+        "--short-side",
+        "30",
+        "--keyint",
+        "4",
+        "--workers",
+        "2",
+        "--preset",
+        "ultrafast",
+    )
     assert "re-encoded 3 videos" in proc.stdout
     assert sorted(p.name for p in (tmp_path / "dst").iterdir()) == ["v0.mp4", "v1.mp4", "v2.mp4"]
     assert _keyframes(tmp_path / "dst" / "v1.mp4") == [0, 4, 8]

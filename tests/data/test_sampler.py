@@ -42,12 +42,15 @@ def test_epochs_count_repeats():
     assert plan.steps_for(40) == 20 * 200
 
 
-@pytest.mark.parametrize("kwargs,msg", [
-    (dict(global_batch=15, micro_batch=5, repeats=2), "multiples of data.repeats"),
-    (dict(global_batch=16, micro_batch=6, repeats=2), "not divisible"),
-    (dict(global_batch=16, micro_batch=4, repeats=2, world_size=3), "not divisible"),
-    (dict(global_batch=64, micro_batch=4, repeats=1, num_clips=10), "has 10 clips"),
-])
+@pytest.mark.parametrize(
+    "kwargs,msg",
+    [
+        (dict(global_batch=15, micro_batch=5, repeats=2), "multiples of data.repeats"),
+        (dict(global_batch=16, micro_batch=6, repeats=2), "not divisible"),
+        (dict(global_batch=16, micro_batch=4, repeats=2, world_size=3), "not divisible"),
+        (dict(global_batch=64, micro_batch=4, repeats=1, num_clips=10), "has 10 clips"),
+    ],
+)
 def test_plan_errors(kwargs, msg):
     args = dict(num_clips=100, repeats=2, global_batch=16, micro_batch=4, world_size=1) | kwargs
     with pytest.raises(ConfigError, match=msg):

@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 from synthetic_videos import frame_level, write_frames, write_video
 
-from crobo.data.sources import SOURCE_KINDS, BadDataWarning, ClipSource, VideoFolderSource, build_source
+from crobo.data.sources import (
+    SOURCE_KINDS,
+    BadDataWarning,
+    ClipSource,
+    VideoFolderSource,
+    build_source,
+)
 from crobo.errors import ConfigError, DataError
 
 
@@ -15,7 +21,13 @@ def test_video_folder_finds_all_containers_recursively(tmp_path: Path) -> None:
     source = VideoFolderSource(tmp_path)
     assert isinstance(source, ClipSource)
     assert len(source) == 5
-    assert [Path(source.describe(i)).name for i in range(5)] == ["a.mp4", "d.webm", "e.MOV", "b.avi", "c.mkv"]
+    assert [Path(source.describe(i)).name for i in range(5)] == [
+        "a.mp4",
+        "d.webm",
+        "e.MOV",
+        "b.avi",
+        "c.mkv",
+    ]
     rng = np.random.default_rng(0)
     for i in range(len(source)):
         [(frame, later)] = source.read(i, rng, 1, (3, 5))
@@ -69,7 +81,9 @@ def test_list_file_paths_are_relative_to_the_list(tmp_path: Path) -> None:
     write_video(tmp_path / "videos" / "b.mp4", frames=12)
     listing = tmp_path / "lists" / "train.txt"
     listing.parent.mkdir()
-    listing.write_text(f"# clips\n../videos/a.mp4\n\n{tmp_path / 'videos' / 'b.mp4'}\n../videos/gone.mp4\n")
+    listing.write_text(
+        f"# clips\n../videos/a.mp4\n\n{tmp_path / 'videos' / 'b.mp4'}\n../videos/gone.mp4\n"
+    )
     with pytest.warns(BadDataWarning, match="1 files listed .* missing"):
         source = build_source("list", listing)
     assert len(source) == 2
@@ -78,8 +92,12 @@ def test_list_file_paths_are_relative_to_the_list(tmp_path: Path) -> None:
 
 
 def _kinetics(tmp_path: Path) -> Path:
-    rows = [("abseiling", "aaa", 10, 20, "train"), ("air drumming", "bbb", 0, 10, "train"),
-            ("air drumming", "ccc", 5, 15, "train"), ("abseiling", "ddd", 3, 13, "val")]
+    rows = [
+        ("abseiling", "aaa", 10, 20, "train"),
+        ("air drumming", "bbb", 0, 10, "train"),
+        ("air drumming", "ccc", 5, 15, "train"),
+        ("abseiling", "ddd", 3, 13, "val"),
+    ]
     lines = ["label,youtube_id,time_start,time_end,split"]
     for label, vid, start, end, split in rows:
         lines.append(f'"{label}",{vid},{start},{end},{split}')
@@ -87,7 +105,9 @@ def _kinetics(tmp_path: Path) -> Path:
     (tmp_path / "annotations" / "train.csv").write_text("\n".join(lines) + "\n")
     write_video(tmp_path / "train" / "abseiling" / "aaa_000010_000020.mp4", frames=12)
     write_video(tmp_path / "train" / "air_drumming" / "bbb_000000_000010.mp4", frames=12)
-    write_video(tmp_path / "val" / "ddd_000003_000013.mp4", frames=12)  # flat, as CVDF's tarballs unpack
+    write_video(
+        tmp_path / "val" / "ddd_000003_000013.mp4", frames=12
+    )  # flat, as CVDF's tarballs unpack
     return tmp_path
 
 
@@ -99,7 +119,9 @@ def test_kinetics_csv_layout_split_and_missing_reported_once(tmp_path: Path) -> 
     assert "ccc_000005_000015.mp4" in str(caught[0].message)
     assert len(source) == 2 and source.summary()["missing"] == 1
     assert source.describe(1).endswith("air_drumming/bbb_000000_000010.mp4")
-    val = build_source("kinetics", root, annotations=root / "annotations" / "train.csv", split="val")
+    val = build_source(
+        "kinetics", root, annotations=root / "annotations" / "train.csv", split="val"
+    )
     assert len(val) == 1
     with pytest.raises(ConfigError, match="train, val"):
         build_source("kinetics", root, annotations=root / "annotations" / "train.csv", split="test")

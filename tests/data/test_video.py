@@ -12,7 +12,9 @@ ISCC = Path(__import__("iscc_samples").__file__).parent / "files" / "video"
 
 def _sequential(path: Path, reader: VideoReader) -> dict[int, np.ndarray]:
     with av.open(str(path)) as container:
-        return {reader._index_of(f): f.to_ndarray(format="rgb24") for f in container.decode(video=0)}
+        return {
+            reader._index_of(f): f.to_ndarray(format="rgb24") for f in container.decode(video=0)
+        }
 
 
 @pytest.mark.parametrize("name", ["demo.mp4", "demo.avi", "demo.mkv", "demo.webm"])
@@ -35,9 +37,9 @@ def test_close_partner_is_decoded_without_a_second_seek(tmp_path: Path, monkeypa
     original = VideoReader._seek
     monkeypatch.setattr(VideoReader, "_seek", lambda self, i: (seeks.append(i), original(self, i)))
     with VideoReader(path, keyint=30) as video:
-        frames = video.frames_at([2, 9])          # same keyframe group: one seek
+        frames = video.frames_at([2, 9])  # same keyframe group: one seek
         assert len(seeks) == 1
-        frames.update(video.frames_at([45]))      # the next group: a second seek
+        frames.update(video.frames_at([45]))  # the next group: a second seek
         assert len(seeks) == 2
     assert [frame_level(frames[i]) for i in (2, 9, 45)] == [2, 9, 45]
 
@@ -49,13 +51,13 @@ def test_keyframes_come_from_the_mp4_index(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setattr(VideoReader, "_seek", lambda self, i: (seeks.append(i), original(self, i)))
     with VideoReader(path) as video:
         assert list(video._keyframes()) == [0, 10, 20, 30, 40, 50]
-        frames = video.frames_at([3, 9, 12, 25])   # 3 -> 9 decode on, 12 decode on, 25 seek to 20
+        frames = video.frames_at([3, 9, 12, 25])  # 3 -> 9 decode on, 12 decode on, 25 seek to 20
     assert len(seeks) == 2
     assert [frame_level(frames[i]) for i in (3, 9, 12, 25)] == [3, 9, 12, 25]
 
 
 def test_learns_the_keyframe_interval_without_an_index(tmp_path: Path) -> None:
-    path = write_video(tmp_path / "clip.mkv", frames=60, keyint=10)   # Matroska: sparse cues only
+    path = write_video(tmp_path / "clip.mkv", frames=60, keyint=10)  # Matroska: sparse cues only
     with VideoReader(path) as video:
         assert video._keyframes() is None
         video.frames_at([0, 25])
@@ -95,14 +97,22 @@ def _broken(tmp_path: Path, kind: str) -> Path:
     elif kind == "garbage":
         noise = np.random.default_rng(0).integers(0, 256, len(data) // 4, dtype=np.uint8).tobytes()
         cut = len(data) // 3
-        path.write_bytes(data[:cut] + noise + data[cut + len(noise):])
+        path.write_bytes(data[:cut] + noise + data[cut + len(noise) :])
     return path
 
 
-@pytest.mark.parametrize("kind,reasons", [("empty", {"empty"}), ("text", {"unreadable"}),
-                                          ("truncated", {"unreadable", "truncated"}),
-                                          ("garbage", {"decode_error", "truncated"})])
-def test_broken_files_raise_bad_clip_error_naming_the_file(tmp_path: Path, kind: str, reasons: set) -> None:
+@pytest.mark.parametrize(
+    "kind,reasons",
+    [
+        ("empty", {"empty"}),
+        ("text", {"unreadable"}),
+        ("truncated", {"unreadable", "truncated"}),
+        ("garbage", {"decode_error", "truncated"}),
+    ],
+)
+def test_broken_files_raise_bad_clip_error_naming_the_file(
+    tmp_path: Path, kind: str, reasons: set
+) -> None:
     path = _broken(tmp_path, kind)
     with pytest.raises(BadClipError) as err:
         with VideoReader(path) as video:

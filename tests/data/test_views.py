@@ -7,9 +7,9 @@ from crobo.training.config import ViewConfig
 
 
 def inside(inner, outer):
-    t, l, h, w = inner
+    top, left, h, w = inner
     T, L, H, W = outer
-    return t >= T and l >= L and t + h <= T + H and l + w <= L + W
+    return top >= T and left >= L and top + h <= T + H and left + w <= L + W
 
 
 def test_local_box_inside_global_box_and_scales_in_range():
@@ -17,28 +17,35 @@ def test_local_box_inside_global_box_and_scales_in_range():
     rng = np.random.default_rng(0)
     for _ in range(500):
         H, W = int(rng.integers(120, 400)), int(rng.integers(120, 400))
-        g, l = sampler.boxes(H, W, rng)
+        g, loc = sampler.boxes(H, W, rng)
         assert inside(g, (0, 0, H, W))
-        assert inside(l, g)
+        assert inside(loc, g)
         # area shares within the ranges, up to the rounding of box sides
         g_share = g[2] * g[3] / (H * W)
-        l_share = l[2] * l[3] / (g[2] * g[3])
-        assert 0.5 - 0.03 <= g_share <= 1.0 + 1e-9 or g == ((H - g[2]) // 2, (W - g[3]) // 2, g[2], g[3])
+        l_share = loc[2] * loc[3] / (g[2] * g[3])
+        assert 0.5 - 0.03 <= g_share <= 1.0 + 1e-9 or g == (
+            (H - g[2]) // 2,
+            (W - g[3]) // 2,
+            g[2],
+            g[3],
+        )
         assert 0.3 - 0.05 <= l_share <= 0.6 + 0.05
-        assert 3 / 4 - 0.1 <= l[3] / l[2] <= 4 / 3 + 0.1
+        assert 3 / 4 - 0.1 <= loc[3] / loc[2] <= 4 / 3 + 0.1
 
 
 def test_random_resized_box_falls_back_to_a_centred_box():
     rng = np.random.default_rng(0)
     # a 1000 x 10 strip cannot hold a box of aspect >= 3/4 and area >= 90%: centred fallback
-    t, l, h, w = random_resized_box(1000, 10, (0.9, 1.0), (3 / 4, 4 / 3), rng)
-    assert (h, w) == (13, 10) and t == (1000 - 13) // 2
+    top, _, h, w = random_resized_box(1000, 10, (0.9, 1.0), (3 / 4, 4 / 3), rng)
+    assert (h, w) == (13, 10) and top == (1000 - 13) // 2
 
 
 def gradient_frame(H=180, W=240):
     """A frame whose every pixel is distinct: red grows with x, green with y."""
     yy, xx = np.mgrid[0:H, 0:W]
-    return np.stack([xx * 255 // (W - 1), yy * 255 // (H - 1), (xx + yy) % 256], axis=-1).astype(np.uint8)
+    return np.stack([xx * 255 // (W - 1), yy * 255 // (H - 1), (xx + yy) % 256], axis=-1).astype(
+        np.uint8
+    )
 
 
 @pytest.mark.parametrize("flip", [False, True])
@@ -81,7 +88,9 @@ def test_later_frame_uses_the_same_region_of_both_frames():
     for _ in range(20):
         pair = sampler(frame, later, rng)
         assert pair.source_box == pair.target_box
-        np.testing.assert_array_equal(pair.source, pair.target)  # identical frames -> identical views
+        np.testing.assert_array_equal(
+            pair.source, pair.target
+        )  # identical frames -> identical views
 
 
 def test_frame_target_is_the_source_view_and_later_targets_need_a_frame():

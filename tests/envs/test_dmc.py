@@ -10,7 +10,11 @@ def test_every_task_resets_steps_and_renders_to_spec(name):
     with make_env(name, size=32, seed=0) as env:
         spec = env.observation_spec()
         step = env.reset()
-        assert step.state.shape == (sum(int(np.prod(s.shape)) for s in spec.values()),) == (env.state_dim,)
+        assert (
+            step.state.shape
+            == (sum(int(np.prod(s.shape)) for s in spec.values()),)
+            == (env.state_dim,)
+        )
         assert step.state.dtype == np.float32
         assert step.frame.shape == (32, 32, 3) and step.frame.dtype == np.uint8
         assert step.frame.std() > 0  # a real picture, not a blank buffer

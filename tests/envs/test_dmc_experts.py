@@ -5,8 +5,16 @@ import pytest
 import torch
 
 from crobo.envs.dmc import TASKS, DMCEnv
-from crobo.envs.dmc_experts import (EXPERT_DIR, ReacherExpert, StateMLP, evaluate_expert, expert_path, load_expert,
-                                    load_mlp_expert, save_mlp_expert)
+from crobo.envs.dmc_experts import (
+    EXPERT_DIR,
+    ReacherExpert,
+    StateMLP,
+    evaluate_expert,
+    expert_path,
+    load_expert,
+    load_mlp_expert,
+    save_mlp_expert,
+)
 from crobo.errors import CheckpointError, ConfigError
 
 
@@ -57,7 +65,9 @@ def test_reacher_ik_hits_reachable_goals_and_clamps_the_elbow():
         if not 0.06 < np.linalg.norm(goal) < 0.23:
             continue
         q1, q2 = ReacherExpert.target_angles(l1, l2, 2.7, goal, np.zeros(2))
-        tip = l1 * np.array([np.cos(q1), np.sin(q1)]) + l2 * np.array([np.cos(q1 + q2), np.sin(q1 + q2)])
+        tip = l1 * np.array([np.cos(q1), np.sin(q1)]) + l2 * np.array(
+            [np.cos(q1 + q2), np.sin(q1 + q2)]
+        )
         np.testing.assert_allclose(tip, goal, atol=1e-6)
     q1, q2 = ReacherExpert.target_angles(l1, l2, 2.7, np.array([0.01, 0.0]), np.zeros(2))
     assert abs(q2) == pytest.approx(2.7)  # too near the base: fold as far as the elbow goes

@@ -8,8 +8,6 @@ from crobo.envs.kitchen.env import HORIZON
 from crobo.envs.kitchen.experts import HALF_TURN, PLANS, ScriptedExpert, hand, run_episode
 from crobo.errors import ConfigError, CroboError
 
-pytest.importorskip("gymnasium_robotics")
-
 
 @pytest.fixture(scope="module")
 def envs():
@@ -45,7 +43,10 @@ def test_reset_and_render_both_cameras(envs, task):
 def test_cameras_see_different_views(envs):
     env = envs["micro_open"]
     env.reset(seed=0)
-    assert np.abs(env.render("left_cap2").astype(int) - env.render("right_cap2").astype(int)).mean() > 10
+    assert (
+        np.abs(env.render("left_cap2").astype(int) - env.render("right_cap2").astype(int)).mean()
+        > 10
+    )
 
 
 def test_full_size_render():
@@ -140,15 +141,24 @@ def test_expert_opens_the_sliding_door(envs):
 # Seeds on which the (rehearsed) expert succeeded when docs/kitchen.md was measured: a
 # regression test of the expert, not a rate (the rates over seeds 0-19 are in the docs).
 # About 22 s in all on the loaded 2-core machine.
-@pytest.mark.parametrize("task, seeds", [
-    ("knob1_on", (0, 6, 14)),
-    ("light_on", (1, 2, 3)),
-    ("sdoor_open", (0, 1, 2)),
-    ("micro_open", (3, 6, 12)),  # 12: a full-speed plan, found in rehearsal
-    pytest.param("ldoor_open", (0,), marks=pytest.mark.xfail(
-        strict=True, reason="not solvable in 50 steps with this arm: the handle leaves the arm's reach "
-                            "at -0.7..-0.86 rad, the band needs -1.01 (docs/kitchen.md)")),
-])
+@pytest.mark.parametrize(
+    "task, seeds",
+    [
+        ("knob1_on", (0, 6, 14)),
+        ("light_on", (1, 2, 3)),
+        ("sdoor_open", (0, 1, 2)),
+        ("micro_open", (3, 6, 12)),  # 12: a full-speed plan, found in rehearsal
+        pytest.param(
+            "ldoor_open",
+            (0,),
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="not solvable in 50 steps with this arm: the handle leaves the arm's reach "
+                "at -0.7..-0.86 rad, the band needs -1.01 (docs/kitchen.md)",
+            ),
+        ),
+    ],
+)
 def test_expert_solves_each_task(task, seeds):
     with make(task, seed=0, size=16) as env:
         expert = None

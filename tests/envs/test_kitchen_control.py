@@ -5,10 +5,15 @@ import numpy as np
 import pytest
 
 from crobo.envs.kitchen import make
-from crobo.envs.kitchen.control import (STEP_SPEED, joint_action, orientation_error, rotation_error,
-                                        solve_ik, tool_pose, travel_steps)
-
-pytest.importorskip("gymnasium_robotics")
+from crobo.envs.kitchen.control import (
+    STEP_SPEED,
+    joint_action,
+    orientation_error,
+    rotation_error,
+    solve_ik,
+    tool_pose,
+    travel_steps,
+)
 
 
 def _rot_z(angle):

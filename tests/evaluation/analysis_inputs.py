@@ -18,11 +18,16 @@ def write_tiny_run(root: Path, overrides: tuple[str, ...] = (), seed: int = 0) -
     cfg = load_config("tiny_test", [f"run.out_dir={root}", *overrides])
     torch.manual_seed(seed)
     model = PretrainModel(cfg.model)
-    save_atomic(make_pretrain_checkpoint(model.state_dict(), {}, 0, to_dict(cfg)), root / "checkpoints" / "last.pt")
+    save_atomic(
+        make_pretrain_checkpoint(model.state_dict(), {}, 0, to_dict(cfg)),
+        root / "checkpoints" / "last.pt",
+    )
     return root
 
 
-def write_images(root: Path, count: int = 3, size: tuple[int, int] = (48, 64), seed: int = 0) -> Path:
+def write_images(
+    root: Path, count: int = 3, size: tuple[int, int] = (48, 64), seed: int = 0
+) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     for i in range(count):

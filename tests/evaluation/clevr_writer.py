@@ -8,13 +8,28 @@ from pathlib import Path
 
 import numpy as np
 
-COLORS = {"gray": (87, 87, 87), "red": (173, 35, 35), "blue": (42, 75, 215), "green": (29, 105, 20),
-          "brown": (129, 74, 25), "purple": (129, 38, 192), "cyan": (41, 208, 208), "yellow": (255, 238, 51)}
+COLORS = {
+    "gray": (87, 87, 87),
+    "red": (173, 35, 35),
+    "blue": (42, 75, 215),
+    "green": (29, 105, 20),
+    "brown": (129, 74, 25),
+    "purple": (129, 38, 192),
+    "cyan": (41, 208, 208),
+    "yellow": (255, 238, 51),
+}
 SHAPES = ("sphere", "cube", "cylinder")
 
 
-def write_clevr_set(root: Path, videos: int = 8, frames: int = 12, size: int = 64, test: int = 2, seed: int = 0,
-                    palette: int = 8) -> Path:
+def write_clevr_set(
+    root: Path,
+    videos: int = 8,
+    frames: int = 12,
+    size: int = 64,
+    test: int = 2,
+    seed: int = 0,
+    palette: int = 8,
+) -> Path:
     import av
 
     root = Path(root)
@@ -46,9 +61,19 @@ def write_clevr_set(root: Path, videos: int = 8, frames: int = 12, size: int = 6
                     else:
                         cover = (abs(xx - x) <= 4.5) & (abs(yy - y) <= 4.5)
                     img[cover] = COLORS[colors[k]]
-                    objects.append({"id": k, "shape": str(shapes[k]), "color": str(colors[k]), "material": "rubber",
-                                    "size": "small", "pixel": [float(x), float(y)], "in_frame": True,
-                                    "visible": True, "visible_pixels": int(cover.sum())})
+                    objects.append(
+                        {
+                            "id": k,
+                            "shape": str(shapes[k]),
+                            "color": str(colors[k]),
+                            "material": "rubber",
+                            "size": "small",
+                            "pixel": [float(x), float(y)],
+                            "in_frame": True,
+                            "visible": True,
+                            "visible_pixels": int(cover.sum()),
+                        }
+                    )
                 label_frames.append({"index": t, "time": t / 12, "objects": objects})
                 out.mux(stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")))
                 pos += vel
@@ -56,14 +81,44 @@ def write_clevr_set(root: Path, videos: int = 8, frames: int = 12, size: int = 6
                 vel[bounce] *= -1
                 pos = np.clip(pos, 6, size - 6)
             out.mux(stream.encode(None))
-        (root / "labels" / f"{name}.json").write_text(json.dumps(
-            {"format": "crobo-clevr-labels", "version": 1, "name": name, "fps": 12.0, "width": size, "height": size,
-             "frames": label_frames}))
-        entries.append({"name": name, "video": f"videos/{name}.mp4", "labels": f"labels/{name}.json",
-                        "split": "test" if i >= videos - test else "train", "frames": frames, "num_objects": n})
-    meta = {"format": "crobo-clevr", "version": 1, "complete": True, "width": size, "height": size, "fps": 12.0,
-            "vocabulary": {"shape": list(SHAPES), "color": list(COLORS), "material": ["rubber", "metal"],
-                           "size": ["small", "large"]},
-            "split": {s: [e["name"] for e in entries if e["split"] == s] for s in ("train", "test")}, "videos": entries}
+        (root / "labels" / f"{name}.json").write_text(
+            json.dumps(
+                {
+                    "format": "crobo-clevr-labels",
+                    "version": 1,
+                    "name": name,
+                    "fps": 12.0,
+                    "width": size,
+                    "height": size,
+                    "frames": label_frames,
+                }
+            )
+        )
+        entries.append(
+            {
+                "name": name,
+                "video": f"videos/{name}.mp4",
+                "labels": f"labels/{name}.json",
+                "split": "test" if i >= videos - test else "train",
+                "frames": frames,
+                "num_objects": n,
+            }
+        )
+    meta = {
+        "format": "crobo-clevr",
+        "version": 1,
+        "complete": True,
+        "width": size,
+        "height": size,
+        "fps": 12.0,
+        "vocabulary": {
+            "shape": list(SHAPES),
+            "color": list(COLORS),
+            "material": ["rubber", "metal"],
+            "size": ["small", "large"],
+        },
+        "split": {s: [e["name"] for e in entries if e["split"] == s] for s in ("train", "test")},
+        "videos": entries,
+    }
     (root / "meta.json").write_text(json.dumps(meta, indent=1))
     return root

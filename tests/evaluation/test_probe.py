@@ -46,9 +46,14 @@ def test_targets_follow_the_documented_layout(tmp_path):
     assert v.valid[0].sum() == len({o["color"] for o in objects})
     for k in np.flatnonzero(v.valid[0]):  # slot k holds the object of colour k
         assert by_pixel[tuple(v.pixels[0, k])] == data.colors[k]
-    assert v.cell_color.max() <= len(data.colors) and (v.cell_color > 0).sum(1).max() <= v.count.max()
+    assert (
+        v.cell_color.max() <= len(data.colors) and (v.cell_color > 0).sum(1).max() <= v.count.max()
+    )
     # the probe on features that are a linear map of the true positions is near perfect
-    feats = {w.name: np.concatenate([np.nan_to_num(w.pixels).reshape(4, -1), w.valid], 1) for w in data.videos}
+    feats = {
+        w.name: np.concatenate([np.nan_to_num(w.pixels).reshape(4, -1), w.valid], 1)
+        for w in data.videos
+    }
     m = probe_features(data, feats, stride=1, gap=1)["metrics"]
     assert m["positions"]["error_px"] < m["positions"]["baseline_error_px"]
     (root / "meta.json").write_text(json.dumps({"format": "other"}))
@@ -59,8 +64,22 @@ def test_targets_follow_the_documented_layout(tmp_path):
 def test_probe_cli_on_a_tiny_set(tmp_path):
     root = write_clevr_set(tmp_path / "clevr", videos=6, frames=8, test=2)
     out = tmp_path / "out"
-    run_cli("eval", "probe", "--encoder", "random:tiny", "--data", str(root), "--out", str(out), "--stride", "2",
-            "--gap", "2", "--threads", "1")
+    run_cli(
+        "eval",
+        "probe",
+        "--encoder",
+        "random:tiny",
+        "--data",
+        str(root),
+        "--out",
+        str(out),
+        "--stride",
+        "2",
+        "--gap",
+        "2",
+        "--threads",
+        "1",
+    )
     res = json.loads((out / "results.json").read_text())
     m = res["results"]["random-tiny"]
     assert set(m) >= {"positions", "grid_color", "grid_shape", "count", "motion"}
@@ -68,6 +87,15 @@ def test_probe_cli_on_a_tiny_set(tmp_path):
     assert m["rows"]["test"] == 2 * 4 and res["videos"]["test"] == ["clevr_00004", "clevr_00005"]
     for fig in res["figures"].values():
         assert (out / fig).stat().st_size > 1000
-    bad = run_cli("eval", "probe", "--encoder", "random:tiny", "--data", str(tmp_path), "--out", str(tmp_path / "o2"),
-                  check=False)
+    bad = run_cli(
+        "eval",
+        "probe",
+        "--encoder",
+        "random:tiny",
+        "--data",
+        str(tmp_path),
+        "--out",
+        str(tmp_path / "o2"),
+        check=False,
+    )
     assert bad.returncode == 1 and "meta.json" in bad.stderr

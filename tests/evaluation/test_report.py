@@ -21,20 +21,60 @@ def test_compare_writes_one_self_contained_report_naming_every_encoder(tmp_path)
     frames_folder(videos / "a", 5, 0)
     frames_folder(videos / "b", 5, 1)
     out = tmp_path / "cmp"
-    run_cli("compare", "--encoders", str(run), "random:tiny", "--out", str(out), "--videos", str(videos),
-            "--frames", "5", "--data", str(clevr), "--stride", "1", "--gap", "2", "--images", str(images),
-            "--samples", "2", "--threads", "1")
+    run_cli(
+        "compare",
+        "--encoders",
+        str(run),
+        "random:tiny",
+        "--out",
+        str(out),
+        "--videos",
+        str(videos),
+        "--frames",
+        "5",
+        "--data",
+        str(clevr),
+        "--stride",
+        "1",
+        "--gap",
+        "2",
+        "--images",
+        str(images),
+        "--samples",
+        "2",
+        "--threads",
+        "1",
+    )
     doc = (out / "report.html").read_text()
-    for name in ("crobo@0", "random-tiny", "pixels", "Perceptual straightness", "What is where", "Reconstructions"):
+    for name in (
+        "crobo@0",
+        "random-tiny",
+        "pixels",
+        "Perceptual straightness",
+        "What is where",
+        "Reconstructions",
+    ):
         assert name in doc
     assert "no decoder" in doc  # random:tiny has none
     images_in = re.findall(r'src="data:image/png;base64,([^"]+)"', doc)
-    assert len(images_in) >= 6 and all(base64.b64decode(i)[:8] == b"\x89PNG\r\n\x1a\n" for i in images_in)
-    assert "src=\"http" not in doc and "<script" not in doc  # nothing to fetch
+    assert len(images_in) >= 6 and all(
+        base64.b64decode(i)[:8] == b"\x89PNG\r\n\x1a\n" for i in images_in
+    )
+    assert 'src="http' not in doc and "<script" not in doc  # nothing to fetch
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["straightness"]) == {"crobo@0", "random-tiny", "pixels"}
-    again = run_cli("compare", "--encoders", "random:tiny", "--out", str(out), "--analyses", "recon", "--images",
-                    str(images), check=False)
+    again = run_cli(
+        "compare",
+        "--encoders",
+        "random:tiny",
+        "--out",
+        str(out),
+        "--analyses",
+        "recon",
+        "--images",
+        str(images),
+        check=False,
+    )
     assert again.returncode == 1 and "--force" in again.stderr
 
 
@@ -50,16 +90,49 @@ def test_compare_includes_bc_results(tmp_path):
 
     bc = tmp_path / "bc_dmc"
     bc.mkdir()
-    runs = [{"encoder_spec": enc, "task": "reacher/easy", "normalized_peak": peak, "curve": [[10, peak * 9], [20, peak * 10]]}
-            for enc, peak in (("random:tiny", 12.0), ("random:tiny", 14.0), ("state", 80.0))]
+    runs = [
+        {
+            "encoder_spec": enc,
+            "task": "reacher/easy",
+            "normalized_peak": peak,
+            "curve": [[10, peak * 9], [20, peak * 10]],
+        }
+        for enc, peak in (("random:tiny", 12.0), ("random:tiny", 14.0), ("state", 80.0))
+    ]
     table = summarize(runs, ["reacher/easy"], ["random:tiny", "state"])
     write_summary(bc, table, ["reacher/easy"], ["suite dmc, budget quick"], "normalized score")
-    plot_curves("reacher/easy", {e: [r for r in runs if r["encoder_spec"] == e] for e in ("random:tiny", "state")},
-                bc / "curves_reacher_easy.png", "epoch", lambda s: s / 10, "normalized score")
+    plot_curves(
+        "reacher/easy",
+        {e: [r for r in runs if r["encoder_spec"] == e] for e in ("random:tiny", "state")},
+        bc / "curves_reacher_easy.png",
+        "epoch",
+        lambda s: s / 10,
+        "normalized score",
+    )
     out = tmp_path / "report"
-    assert main(["--encoders", "random:tiny", "--analyses", "none", "--bc", str(bc), "--out", str(out)]) == 0
+    assert (
+        main(
+            ["--encoders", "random:tiny", "--analyses", "none", "--bc", str(bc), "--out", str(out)]
+        )
+        == 0
+    )
     doc = (out / "report.html").read_text()
     assert "Behavior cloning: bc_dmc" in doc and "13.0 ± " in doc and "80.0" in doc
-    assert "suite dmc, budget quick" in doc and "learning curve: reacher_easy" in doc and "base64," in doc
+    assert (
+        "suite dmc, budget quick" in doc
+        and "learning curve: reacher_easy" in doc
+        and "base64," in doc
+    )
     with pytest.raises(CroboError, match="--out of `crobo eval bc`"):
-        main(["--encoders", "random:tiny", "--analyses", "none", "--bc", str(tmp_path), "--out", str(tmp_path / "r2")])
+        main(
+            [
+                "--encoders",
+                "random:tiny",
+                "--analyses",
+                "none",
+                "--bc",
+                str(tmp_path),
+                "--out",
+                str(tmp_path / "r2"),
+            ]
+        )

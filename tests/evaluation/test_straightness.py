@@ -1,5 +1,4 @@
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +13,8 @@ def test_straight_trajectory_has_zero_curvature():
     t = np.arange(20, dtype=np.float64)[:, None]
     z = t * np.random.default_rng(0).normal(size=(1, 64)) + 3.0  # points on a line, even spacing
     assert curvature(z).shape == (18,)
-    # the protocol's u = v / (|v| + 1e-8) is a hair short of unit length: arccos(1 - ~1e-9) ~ 0.004 deg
+    # the protocol's u = v / (|v| + 1e-8) is a hair short of unit length: arccos(1 - ~1e-9) ~ 0.004
+    # deg
     np.testing.assert_allclose(curvature(z), 0.0, atol=0.02)
     z_uneven = (t**2) * np.ones((1, 8))  # still a line, uneven steps
     np.testing.assert_allclose(curvature(z_uneven), 0.0, atol=0.02)
@@ -32,7 +32,9 @@ def test_random_high_dimensional_steps_are_near_90_degrees():
     z = np.cumsum(np.random.default_rng(1).normal(size=(200, 4096)), axis=0)
     c = curvature(z)
     assert abs(c.mean() - 90.0) < 1.0
-    back = np.array([[0.0], [1.0], [0.0], [1.0], [0.0]]) * np.ones((1, 5))  # jitter: steps point back
+    back = np.array([[0.0], [1.0], [0.0], [1.0], [0.0]]) * np.ones(
+        (1, 5)
+    )  # jitter: steps point back
     np.testing.assert_allclose(curvature(back), 180.0, atol=0.02)
 
 
@@ -62,9 +64,17 @@ def test_davis_root_and_frame_folders_are_found(tmp_path):
     assert [c.name for c in clips] == ["bear", "cows"]
     skipped = []
     chunks = list(prefetch(iter_chunks(clips, frames=5, batch=2, min_frames=5, skipped=skipped)))
-    assert [(c.clip, len(c.frames), c.last) for c in chunks] == [(0, 2, False), (0, 2, False), (0, 1, True)]
+    assert [(c.clip, len(c.frames), c.last) for c in chunks] == [
+        (0, 2, False),
+        (0, 2, False),
+        (0, 1, True),
+    ]
     assert skipped[0][0] == "cows"
-    assert [c.name for c in find_clips([davis / "JPEGImages"])] == ["480p/bear", "480p/cows", "480p/dog"]
+    assert [c.name for c in find_clips([davis / "JPEGImages"])] == [
+        "480p/bear",
+        "480p/cows",
+        "480p/dog",
+    ]
 
 
 def test_cli_on_frame_folders_and_a_real_video(tmp_path):
@@ -74,18 +84,47 @@ def test_cli_on_frame_folders_and_a_real_video(tmp_path):
     a = frames_folder(tmp_path / "clips" / "a", 6, 0)
     frames_folder(tmp_path / "clips" / "b", 3, 1)  # too short: skipped
     out = tmp_path / "out"
-    run_cli("eval", "straightness", "--encoder", "random:tiny", "--encoder", "random:tiny:1", "--videos",
-            str(tmp_path / "clips"), str(video), "--frames", "6", "--out", str(out), "--batch", "4", "--threads", "1")
+    run_cli(
+        "eval",
+        "straightness",
+        "--encoder",
+        "random:tiny",
+        "--encoder",
+        "random:tiny:1",
+        "--videos",
+        str(tmp_path / "clips"),
+        str(video),
+        "--frames",
+        "6",
+        "--out",
+        str(out),
+        "--batch",
+        "4",
+        "--threads",
+        "1",
+    )
     res = json.loads((out / "results.json").read_text())
     assert res["videos"] == ["a", video.name] and res["skipped"][0]["video"] == "b"
     assert set(res["summary"]) == {"random-tiny#1", "random-tiny#2", "pixels"}
     for row in res["summary"].values():
         assert row["n"] == 2 and 0 <= row["mean"] <= 180 and row["ci95"] is not None
-    assert res["per_video"]["pixels"]["a"] < 1.0  # a brightness ramp is a straight line in pixels (until clipping)
+    assert (
+        res["per_video"]["pixels"]["a"] < 1.0
+    )  # a brightness ramp is a straight line in pixels (until clipping)
     for fig in res["figures"].values():
         assert (out / fig).stat().st_size > 1000
     assert len([k for k in res["figures"] if k.startswith("pca/")]) == 2
-    again = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(a), "--out", str(out), check=False)
+    again = run_cli(
+        "eval",
+        "straightness",
+        "--encoder",
+        "random:tiny",
+        "--videos",
+        str(a),
+        "--out",
+        str(out),
+        check=False,
+    )
     assert again.returncode == 1 and "--force" in again.stderr
 
 
@@ -98,5 +137,7 @@ def test_broken_videos_are_skipped_with_a_reason_and_loader_errors_reach_the_cal
     assert [n for n, _ in skipped] == ["broken.mp4"] and "not a readable video" in skipped[0][1]
     assert [len(c.frames) for c in chunks if not c.extra.get("broken")] == [4]
     with pytest.raises(Exception, match="not a readable video"):
-        list(prefetch(iter_chunks(clips, frames=4, batch=8)))  # without a skip list the error propagates
+        list(
+            prefetch(iter_chunks(clips, frames=4, batch=8))
+        )  # without a skip list the error propagates
     assert good.is_dir()

@@ -1,7 +1,14 @@
 import pytest
 import torch
 
-from crobo.models.pretrain import ModelConfig, PretrainModel, masked_mse, patch_targets, patchify, unpatchify
+from crobo.models.pretrain import (
+    ModelConfig,
+    PretrainModel,
+    masked_mse,
+    patch_targets,
+    patchify,
+    unpatchify,
+)
 
 SMALL = dict(size="tiny", img_size=32, decoder_dim=32, decoder_depth=2, decoder_heads=2)
 
@@ -11,12 +18,18 @@ def batch(B=3, N=4, size=32):
     return torch.randn(B, 3, size, size), torch.randn(B, 3, size, size), torch.rand(B, N)
 
 
-@pytest.mark.parametrize("context,aux", [("none", False), ("cls", False), ("cls", True), ("patches", False)])
+@pytest.mark.parametrize(
+    "context,aux", [("none", False), ("cls", False), ("cls", True), ("patches", False)]
+)
 def test_every_parameter_gets_a_gradient(context, aux):
-    model = PretrainModel(ModelConfig(context=context, aux_patches_loss=aux, mask_ratio=0.5, **SMALL))
+    model = PretrainModel(
+        ModelConfig(context=context, aux_patches_loss=aux, mask_ratio=0.5, **SMALL)
+    )
     loss, pred, mask = model(*batch())
     loss.backward()
-    missing = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    missing = [
+        n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0
+    ]
     assert missing == []
     assert pred.shape == (3, 4, 16 * 16 * 3) and mask.shape == (3, 4)
 

@@ -5,11 +5,12 @@ import pytest
 import torch
 
 from crobo.models.pos_embed import sincos_2d
-from crobo.models.vit import ViTConfig, VisionTransformer
+from crobo.models.vit import VisionTransformer, ViTConfig
 
 
 def mae_reference_table(dim, grid):
     """MAE's published recipe, re-derived in numpy independently of crobo's code."""
+
     def one_d(d, pos):
         omega = 1.0 / 10000 ** (np.arange(d // 2, dtype=np.float64) / (d / 2.0))
         out = np.outer(pos.reshape(-1), omega)
@@ -28,13 +29,25 @@ def test_position_table_matches_mae_recipe():
 
 def test_timm_key_layout():
     keys = set(VisionTransformer(ViTConfig(size="tiny", img_size=32)).state_dict())
-    for k in ["patch_embed.proj.weight", "patch_embed.proj.bias", "cls_token", "pos_embed", "norm.weight",
-              "blocks.0.norm1.weight", "blocks.0.attn.qkv.weight", "blocks.0.attn.proj.bias",
-              "blocks.11.norm2.bias", "blocks.11.mlp.fc1.weight", "blocks.11.mlp.fc2.bias"]:
+    for k in [
+        "patch_embed.proj.weight",
+        "patch_embed.proj.bias",
+        "cls_token",
+        "pos_embed",
+        "norm.weight",
+        "blocks.0.norm1.weight",
+        "blocks.0.attn.qkv.weight",
+        "blocks.0.attn.proj.bias",
+        "blocks.11.norm2.bias",
+        "blocks.11.mlp.fc1.weight",
+        "blocks.11.mlp.fc2.bias",
+    ]:
         assert k in keys, k
 
 
-@pytest.mark.parametrize("size,dim,params_m", [("tiny", 192, 5.5), ("small", 384, 21.7), ("base", 768, 85.8)])
+@pytest.mark.parametrize(
+    "size,dim,params_m", [("tiny", 192, 5.5), ("small", 384, 21.7), ("base", 768, 85.8)]
+)
 def test_sizes(size, dim, params_m):
     vit = VisionTransformer(ViTConfig(size=size))
     assert vit.embed_dim == dim
@@ -54,7 +67,8 @@ def test_subset_encoding_and_other_sizes():
 
 
 def test_subset_encoding_equals_encoding_those_patches_alone():
-    """Gathering kept tokens before the blocks = a ViT over exactly those patches (with their positions)."""
+    """Gathering kept tokens before the blocks = a ViT over exactly those patches (with their
+    positions)."""
     torch.manual_seed(0)
     vit = VisionTransformer(ViTConfig(size="tiny", img_size=32)).eval()
     x = torch.randn(1, 3, 32, 32)

@@ -1,18 +1,28 @@
-"""The optional ViT parts used for foreign encoders (DINOv2): off by default, shapes as documented."""
+"""The optional ViT parts used for foreign encoders (DINOv2): off by default, shapes as
+documented."""
 
 import torch
 
-from crobo.models.vit import ViTConfig, VisionTransformer, resize_pos_table
+from crobo.models.vit import VisionTransformer, ViTConfig, resize_pos_table
 
 
 def test_defaults_keep_crobo_layout():
     keys = set(VisionTransformer(ViTConfig(size="tiny", img_size=32)).state_dict())
     assert not any(".ls1." in k or ".ls2." in k or k == "register_tokens" for k in keys)
-    assert "pos_embed" not in dict(VisionTransformer(ViTConfig(size="tiny", img_size=32)).named_parameters())
+    assert "pos_embed" not in dict(
+        VisionTransformer(ViTConfig(size="tiny", img_size=32)).named_parameters()
+    )
 
 
 def test_registers_are_left_out_of_the_output_and_learned_tables_resize():
-    cfg = ViTConfig(size="tiny", img_size=28, patch_size=14, layer_scale=True, num_registers=4, pos_embed="learned")
+    cfg = ViTConfig(
+        size="tiny",
+        img_size=28,
+        patch_size=14,
+        layer_scale=True,
+        num_registers=4,
+        pos_embed="learned",
+    )
     vit = VisionTransformer(cfg)
     assert vit.register_tokens.shape == (1, 4, 192) and vit.blocks[0].ls1.gamma.shape == (192,)
     x = torch.rand(2, 3, 56, 42)

@@ -1,14 +1,22 @@
-import pickle
-
 import pytest
 import torch
 
 from crobo.errors import CheckpointError
-from crobo.training.checkpoint import load_pretrain_checkpoint, make_pretrain_checkpoint, read_checkpoint, save_atomic
+from crobo.training.checkpoint import (
+    load_pretrain_checkpoint,
+    make_pretrain_checkpoint,
+    read_checkpoint,
+    save_atomic,
+)
 
 
 def test_round_trip_weights_only(tmp_path):
-    ckpt = make_pretrain_checkpoint({"encoder.w": torch.ones(2)}, {"state": {}, "param_groups": []}, 7, {"method": "crobo", "views": {"ratio": [0.75, 1.33]}})
+    ckpt = make_pretrain_checkpoint(
+        {"encoder.w": torch.ones(2)},
+        {"state": {}, "param_groups": []},
+        7,
+        {"method": "crobo", "views": {"ratio": [0.75, 1.33]}},
+    )
     path = save_atomic(ckpt, tmp_path / "c" / "last.pt")
     raw = torch.load(path, weights_only=True)
     assert raw["step"] == 7 and torch.equal(raw["model"]["encoder.w"], torch.ones(2))

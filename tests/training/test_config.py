@@ -1,56 +1,92 @@
 import pytest
+import yaml
 
 from crobo.errors import ConfigError
 from crobo.training.config import PretrainConfig, build, dump_yaml, load_config, preset_names
-import yaml
 
 
 def test_every_preset_builds():
     names = preset_names()
-    for required in ["crobo_vits16", "crobo_vitb16", "crobo_vitl16", "tobo_vits16", "cropmae_vits16", "siammae_vits16",
-                     "mae_vits16", "timecrop_vits16", "crobo_vits16_mask75", "crobo_vits16_mask90",
-                     "crobo_vits16_mask95", "crobo_demo"]:
+    for required in [
+        "crobo_vits16",
+        "crobo_vitb16",
+        "crobo_vitl16",
+        "tobo_vits16",
+        "cropmae_vits16",
+        "siammae_vits16",
+        "mae_vits16",
+        "timecrop_vits16",
+        "crobo_vits16_mask75",
+        "crobo_vits16_mask90",
+        "crobo_vits16_mask95",
+        "crobo_demo",
+    ]:
         assert required in names
     for name in names:
         assert isinstance(load_config(name), PretrainConfig)
 
 
 def test_the_family_is_data():
-    table = {n: load_config(n) for n in ["mae_vits16", "siammae_vits16", "cropmae_vits16", "tobo_vits16",
-                                          "crobo_vits16", "timecrop_vits16"]}
+    table = {
+        n: load_config(n)
+        for n in [
+            "mae_vits16",
+            "siammae_vits16",
+            "cropmae_vits16",
+            "tobo_vits16",
+            "crobo_vits16",
+            "timecrop_vits16",
+        ]
+    }
     got = {n: (c.views.target, c.model.context) for n, c in table.items()}
     assert got == {
-        "mae_vits16": ("frame", "none"), "siammae_vits16": ("later_frame", "patches"),
-        "cropmae_vits16": ("crop", "patches"), "tobo_vits16": ("later_frame", "cls"),
-        "crobo_vits16": ("crop", "cls"), "timecrop_vits16": ("later_crop", "cls"),
+        "mae_vits16": ("frame", "none"),
+        "siammae_vits16": ("later_frame", "patches"),
+        "cropmae_vits16": ("crop", "patches"),
+        "tobo_vits16": ("later_frame", "cls"),
+        "crobo_vits16": ("crop", "cls"),
+        "timecrop_vits16": ("later_crop", "cls"),
     }
 
 
 def test_paper_recipe():
     c = load_config("crobo_vits16")
     assert (c.model.size, c.model.patch_size, c.model.mask_ratio) == ("small", 16, 0.9)
-    assert (c.optim.global_batch, c.optim.epochs, c.optim.warmup_epochs, c.data.repeats) == (1536, 400, 40, 2)
+    assert (c.optim.global_batch, c.optim.epochs, c.optim.warmup_epochs, c.data.repeats) == (
+        1536,
+        400,
+        40,
+        2,
+    )
     assert c.optim.peak_lr == pytest.approx(1.5e-4 * 1536 / 256)
     assert c.optim.betas == (0.9, 0.95) and c.optim.weight_decay == 0.05
     assert load_config("crobo_vits16_mask95").model.mask_ratio == 0.95
 
 
 def test_overrides_and_types():
-    c = load_config("crobo_vits16", ["optim.global_batch=256", "views.local_scale=[0.2,0.5]", "run.compile=true"])
-    assert c.optim.global_batch == 256 and c.views.local_scale == (0.2, 0.5) and c.run.compile is True
+    c = load_config(
+        "crobo_vits16",
+        ["optim.global_batch=256", "views.local_scale=[0.2,0.5]", "run.compile=true"],
+    )
+    assert (
+        c.optim.global_batch == 256 and c.views.local_scale == (0.2, 0.5) and c.run.compile is True
+    )
     assert c.optim.peak_lr == pytest.approx(1.5e-4)
 
 
-@pytest.mark.parametrize("override,msg", [
-    ("optim.global_bach=256", "unknown config key 'optim.global_bach'"),
-    ("modle.size=tiny", "unknown config key 'modle'"),
-    ("optim.global_batch=lots", "optim.global_batch must be an integer"),
-    ("run.compile=1", "run.compile must be true or false"),
-    ("views.local_scale=0.3", "views.local_scale must be a list of 2"),
-    ("views.target=video", "views.target 'video' is not one of"),
-    ("model.size=huge", "unknown ViT size 'huge'"),
-    ("optim.global_batch", "not of the form key=value"),
-])
+@pytest.mark.parametrize(
+    "override,msg",
+    [
+        ("optim.global_bach=256", "unknown config key 'optim.global_bach'"),
+        ("modle.size=tiny", "unknown config key 'modle'"),
+        ("optim.global_batch=lots", "optim.global_batch must be an integer"),
+        ("run.compile=1", "run.compile must be true or false"),
+        ("views.local_scale=0.3", "views.local_scale must be a list of 2"),
+        ("views.target=video", "views.target 'video' is not one of"),
+        ("model.size=huge", "unknown ViT size 'huge'"),
+        ("optim.global_batch", "not of the form key=value"),
+    ],
+)
 def test_errors_name_the_key(override, msg):
     with pytest.raises(ConfigError, match=msg.replace("[", r"\[").replace("(", r"\(")):
         load_config("crobo_vits16", [override])

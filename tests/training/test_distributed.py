@@ -5,15 +5,25 @@ import subprocess
 import sys
 
 import torch
-
 from conftest import REPO
+
 from crobo.training.checkpoint import load_pretrain_checkpoint
 
 
 def run(args, nproc):
     env = dict(os.environ, PYTHONPATH=str(REPO / "src"), OMP_NUM_THREADS="1")
-    launcher = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={nproc}"] if nproc > 1 else [sys.executable]
-    proc = subprocess.run([*launcher, "-m", "crobo", "pretrain", *args], env=env, capture_output=True, text=True, timeout=600)
+    launcher = (
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={nproc}"]
+        if nproc > 1
+        else [sys.executable]
+    )
+    proc = subprocess.run(
+        [*launcher, "-m", "crobo", "pretrain", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc
 
@@ -29,7 +39,13 @@ def assert_same_params(a, b):
 
 
 def test_two_processes_match_one_and_resume_across_world_sizes(tmp_path, video_folder):
-    common = ["--config", "tiny_test", f"data.path={video_folder}", "run.keep_every=4", "run.threads=1"]
+    common = [
+        "--config",
+        "tiny_test",
+        f"data.path={video_folder}",
+        "run.keep_every=4",
+        "run.threads=1",
+    ]
     one, two = tmp_path / "one", tmp_path / "two"
     run([*common, f"run.out_dir={one}"], 1)  # 1 process x micro 4 x 2 accumulation steps
     p = run([*common, f"run.out_dir={two}"], 2)  # 2 processes x micro 4 x 1

@@ -2,8 +2,8 @@ import json
 
 import pytest
 import torch
-
 from conftest import ArraySource
+
 from crobo.errors import CroboError
 from crobo.training import loop
 from crobo.training.checkpoint import load_pretrain_checkpoint
@@ -46,14 +46,18 @@ def test_run_folder_and_exact_resume(tmp_path, memory_source):
 
 def test_losses_fall_on_a_learnable_signal(tmp_path, memory_source):
     out = tmp_path / "r"
-    loop.train(load_config("tiny_test", [f"run.out_dir={out}", "optim.epochs=40", "run.log_every=100"]))
-    l = losses(out)
-    first = sum(l[s] for s in range(1, 6)) / 5
-    final = sum(l[s] for s in range(36, 41)) / 5
+    loop.train(
+        load_config("tiny_test", [f"run.out_dir={out}", "optim.epochs=40", "run.log_every=100"])
+    )
+    curve = losses(out)
+    first = sum(curve[s] for s in range(1, 6)) / 5
+    final = sum(curve[s] for s in range(36, 41)) / 5
     assert final < first
 
 
-def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, memory_source, monkeypatch):
+def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(
+    tmp_path, memory_source, monkeypatch
+):
     out = tmp_path / "r"
     calls = {"n": 0}
     real = loop.PretrainModel.forward
@@ -61,7 +65,11 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, memo
     def flaky(self, *a):
         calls["n"] += 1
         loss, pred, mask = real(self, *a)
-        return (loss * float("nan") if calls["n"] > 10 else loss), pred, mask  # 2 micro-steps a step
+        return (
+            (loss * float("nan") if calls["n"] > 10 else loss),
+            pred,
+            mask,
+        )  # 2 micro-steps a step
 
     monkeypatch.setattr(loop.PretrainModel, "forward", flaky)
     with pytest.raises(loop.TrainingDiverged, match="at step 5") as err:

@@ -9,7 +9,8 @@ floor, seen by a camera looking slightly down, like CLEVR. Nothing is downloaded
     from crobo.data.clevr import generate, list_videos, load_labels
     root = generate("data/clevr", videos=24, frames=48, size=128, seed=0)
     for entry in list_videos(root, split="test"):
-        labels = load_labels(entry.labels)   # VideoLabels: frames -> objects -> pixel, position, ...
+        # VideoLabels: frames -> objects -> pixel, position, ...
+        labels = load_labels(entry.labels)
 
 Video `i` depends only on (seed, i): its random draws come from `np.random.default_rng([seed, i])`,
 so the output does not depend on the number of workers and an interrupted run resumes.
@@ -25,22 +26,40 @@ from concurrent.futures import ProcessPoolExecutor
 from fractions import Fraction
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from crobo.data import clevr_scene as scene  # first: sets MUJOCO_GL before mujoco is imported
+import av
+import numpy as np
+from tqdm import tqdm
 
-import av  # noqa: E402  (after clevr_scene on purpose)
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
-from crobo.data.clevr_labels import (  # noqa: E402,F401  (re-exported: the module's public API)
-    LABELS_FORMAT, META_FORMAT, VERSION, FrameLabels, ObjectLabel, VideoEntry, VideoLabels,
-    list_videos, load_labels, read_meta,
+from crobo.data import clevr_scene as scene
+from crobo.data.clevr_labels import (  # noqa: F401  (re-exported: the module's public API)
+    LABELS_FORMAT,
+    META_FORMAT,
+    VERSION,
+    FrameLabels,
+    ObjectLabel,
+    VideoEntry,
+    VideoLabels,
+    list_videos,
+    load_labels,
+    read_meta,
 )
-from crobo.data.clevr_output import (  # noqa: E402,F401
-    ClevrArgs, entry_for, find_done, split_of, video_name, write_json, write_meta, write_preview,
+from crobo.data.clevr_output import (  # noqa: F401
+    ClevrArgs,
+    entry_for,
+    find_done,
+    split_of,
+    video_name,
+    write_json,
+    write_meta,
+    write_preview,
 )
-from crobo.errors import ConfigError, CroboError  # noqa: E402
+from crobo.envs.gl import GL_HELP, load_mujoco
+from crobo.errors import ConfigError, CroboError
+
+if TYPE_CHECKING:
+    import mujoco
 
 
 def shadow_map_size(image_size: int) -> int:
@@ -49,7 +68,9 @@ def shadow_map_size(image_size: int) -> int:
     return int(min(2048, max(256, 4 * image_size)))
 
 
-def _open_writer(path: Path, size: int, fps: float) -> tuple[av.container.OutputContainer, av.VideoStream]:
+def _open_writer(
+    path: Path, size: int, fps: float
+) -> tuple[av.container.OutputContainer, av.VideoStream]:
     container = av.open(str(path), mode="w", format="mp4")
     stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
     stream.width = stream.height = size
@@ -62,17 +83,31 @@ def _open_writer(path: Path, size: int, fps: float) -> tuple[av.container.Output
     return container, stream
 
 
-def _object_label(i: int, obj: scene.ObjectSpec, model: mujoco.MjModel, data: mujoco.MjData,
-                  pixel: np.ndarray, depth: float, covered: int, size: int) -> dict:
+def _object_label(
+    i: int,
+    obj: scene.ObjectSpec,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    pixel: np.ndarray,
+    depth: float,
+    covered: int,
+    size: int,
+) -> dict:
     body = model.body(f"body{i}").id
     dof = model.jnt_dofadr[model.joint(f"joint{i}").id]
     in_frame = bool(depth > 0 and 0 <= pixel[0] < size and 0 <= pixel[1] < size)
     return {
-        "id": i, "shape": obj.shape, "color": obj.color, "material": obj.material, "size": obj.size,
+        "id": i,
+        "shape": obj.shape,
+        "color": obj.color,
+        "material": obj.material,
+        "size": obj.size,
         "radius": obj.radius,
         "position": [round(float(v), 5) for v in data.xpos[body]],
         "quaternion": [round(float(v), 5) for v in data.xquat[body]],
-        "velocity": [round(float(v), 5) for v in data.qvel[dof:dof + 3]],  # free joint: world frame
+        "velocity": [
+            round(float(v), 5) for v in data.qvel[dof : dof + 3]
+        ],  # free joint: world frame
         "pixel": [round(float(v), 3) for v in pixel],
         "depth": round(float(depth), 5),
         "in_frame": in_frame,
@@ -83,12 +118,12 @@ def _object_label(i: int, obj: scene.ObjectSpec, model: mujoco.MjModel, data: mu
 
 def _renderer(model: mujoco.MjModel, size: int) -> mujoco.Renderer:
     try:
-        return mujoco.Renderer(model, size, size)
+        return load_mujoco().Renderer(model, size, size)
     except Exception as err:  # the GL back-end's own error types differ (EGL, OSMesa, GLFW)
         raise CroboError(
-            f"MuJoCo cannot open an offscreen renderer with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
-            f"({type(err).__name__}: {err}). Headless machines need EGL (libegl1) or OSMesa "
-            "(apt-get install libosmesa6, then MUJOCO_GL=osmesa).") from err
+            "MuJoCo cannot open an offscreen renderer with "
+            f"MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} ({type(err).__name__}: {err}). {GL_HELP}"
+        ) from err
 
 
 def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
@@ -97,6 +132,7 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
     The mp4 and the labels are written under temporary names and renamed, labels last, so a
     labels file on disk means its video is complete.
     """
+    mujoco = load_mujoco()
     name = video_name(index)
     rng = np.random.default_rng([args.seed, index])
     objects = scene.sample_objects(rng, args.min_objects, args.max_objects)
@@ -122,22 +158,28 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
                 if t:
                     mujoco.mj_step(model, data, nstep=steps)
                 renderer.update_scene(data, scene.CAMERA_NAME)
-                rgb = renderer.render()                                   # (S, S, 3) uint8
+                rgb = renderer.render()  # (S, S, 3) uint8
                 frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
                 frame.pts = t  # in the stream's time base, 1 / fps
                 container.mux(stream.encode(frame))
                 renderer.enable_segmentation_rendering()
-                seg = renderer.render()                                   # (S, S, 2): object id, type
+                seg = renderer.render()  # (S, S, 2): object id, type
                 renderer.disable_segmentation_rendering()
                 is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
                 covered = np.bincount(seg[..., 0][is_geom], minlength=model.ngeom)[geoms]  # (N,)
-                pixels, depths = scene.project(data.xpos[bodies], K, extrinsics)      # (N, 2), (N,)
-                frames.append({
-                    "index": t,
-                    "time": round(t / args.fps, 6),
-                    "objects": [_object_label(i, obj, model, data, pixels[i], depths[i], covered[i], args.size)
-                                for i, obj in enumerate(objects)],
-                })
+                pixels, depths = scene.project(data.xpos[bodies], K, extrinsics)  # (N, 2), (N,)
+                frames.append(
+                    {
+                        "index": t,
+                        "time": round(t / args.fps, 6),
+                        "objects": [
+                            _object_label(
+                                i, obj, model, data, pixels[i], depths[i], covered[i], args.size
+                            )
+                            for i, obj in enumerate(objects)
+                        ],
+                    }
+                )
             container.mux(stream.encode(None))
     except BaseException:
         tmp_video.unlink(missing_ok=True)
@@ -145,16 +187,35 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
     finally:
         renderer.close()
     os.replace(tmp_video, video_path)
-    labels = {"format": LABELS_FORMAT, "version": VERSION, "name": name, "seed": [args.seed, index],
-              "fps": args.fps, "width": args.size, "height": args.size, "frames": frames}
+    labels = {
+        "format": LABELS_FORMAT,
+        "version": VERSION,
+        "name": name,
+        "seed": [args.seed, index],
+        "fps": args.fps,
+        "width": args.size,
+        "height": args.size,
+        "frames": frames,
+    }
     write_json(labels_path, labels)
     return entry_for(index, len(objects), args)
 
 
-def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int = 128, seed: int = 0,
-             fps: float = 12.0, min_objects: int = 3, max_objects: int = 6, shadows: bool = True,
-             test_fraction: float = 0.25, workers: int = 1, force: bool = False,
-             progress: bool = True) -> Path:
+def generate(
+    out_dir: str | Path,
+    videos: int = 24,
+    frames: int = 48,
+    size: int = 128,
+    seed: int = 0,
+    fps: float = 12.0,
+    min_objects: int = 3,
+    max_objects: int = 6,
+    shadows: bool = True,
+    test_fraction: float = 0.25,
+    workers: int = 1,
+    force: bool = False,
+    progress: bool = True,
+) -> Path:
     """Generate (or reuse) a CLEVR-style set in out_dir and return out_dir.
 
     Args:
@@ -170,24 +231,36 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
         force: write into a non-empty folder that is not a clevr output.
         progress: show a tqdm bar over videos.
     """
-    args = ClevrArgs(videos=videos, frames=frames, size=size, seed=seed, fps=float(fps),
-                     min_objects=min_objects, max_objects=max_objects, shadows=shadows,
-                     test_fraction=test_fraction)
+    args = ClevrArgs(
+        videos=videos,
+        frames=frames,
+        size=size,
+        seed=seed,
+        fps=float(fps),
+        min_objects=min_objects,
+        max_objects=max_objects,
+        shadows=shadows,
+        test_fraction=test_fraction,
+    )
     args.check()
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1 (got {workers})")
     out = Path(out_dir)
     done, state = find_done(out, args, force)
     if state == "reuse":
-        print(f"{out}: already holds this clevr set ({videos} videos x {frames} frames at {size}px, "
-              f"seed {seed}); reusing it")
+        print(
+            f"{out}: already holds this clevr set ({videos} videos x {frames} frames at {size}px, "
+            f"seed {seed}); reusing it"
+        )
         return out
     if state != "new":
         print(f"{out}: {state}")
     (out / "videos").mkdir(parents=True, exist_ok=True)
     (out / "labels").mkdir(parents=True, exist_ok=True)
     entries = dict(done)
-    write_meta(out, args, list(entries.values()), complete=False)  # marks the folder as ours at once
+    write_meta(
+        out, args, list(entries.values()), complete=False
+    )  # marks the folder as ours at once
     todo = [i for i in range(videos) if i not in done]
     bar = tqdm(total=videos, initial=len(done), unit="video", desc="clevr", disable=not progress)
     start = time.perf_counter()
@@ -195,14 +268,20 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
         results = (render_video(args, i, out) for i in todo)
         pool = None
     else:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn"))
+        pool = ProcessPoolExecutor(
+            max_workers=min(workers, len(todo)), mp_context=get_context("spawn")
+        )
         results = pool.map(render_video, [args] * len(todo), todo, [out] * len(todo))
     try:
         for count, entry in enumerate(results, 1):
             entries[int(entry["name"].split("_")[-1])] = entry
-            write_meta(out, args, list(entries.values()), complete=False)  # an interrupted run resumes here
+            write_meta(
+                out, args, list(entries.values()), complete=False
+            )  # an interrupted run resumes here
             bar.update(1)
-            bar.set_postfix(rendering=f"{count * frames / (time.perf_counter() - start):.0f} frames/s")
+            bar.set_postfix(
+                rendering=f"{count * frames / (time.perf_counter() - start):.0f} frames/s"
+            )
     finally:
         bar.close()
         if pool is not None:
@@ -215,9 +294,13 @@ def generate(out_dir: str | Path, videos: int = 24, frames: int = 48, size: int 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="crobo data clevr",
-        description="Generate CLEVR-style videos (MuJoCo, no download) with per-frame object labels: "
-                    "DIR/videos/*.mp4, DIR/labels/*.json, DIR/meta.json.")
-    parser.add_argument("--out", required=True, type=Path, help="output folder (new, empty or an earlier clevr set)")
+        description="Generate CLEVR-style videos (MuJoCo, no download) with per-frame object "
+        "labels: "
+        "DIR/videos/*.mp4, DIR/labels/*.json, DIR/meta.json.",
+    )
+    parser.add_argument(
+        "--out", required=True, type=Path, help="output folder (new, empty or an earlier clevr set)"
+    )
     parser.add_argument("--videos", type=int, default=24)
     parser.add_argument("--frames", type=int, default=48, help="frames per video")
     parser.add_argument("--size", type=int, default=128, help="image side in pixels (even)")
@@ -226,21 +309,40 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--min-objects", type=int, default=3)
     parser.add_argument("--max-objects", type=int, default=6)
     parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster)")
-    parser.add_argument("--test-fraction", type=float, default=0.25, help="share of videos in the test split")
-    parser.add_argument("--workers", type=int, default=1, help="parallel processes (output does not depend on it)")
-    parser.add_argument("--force", action="store_true", help="write into a non-empty folder that is not a clevr set")
+    parser.add_argument(
+        "--test-fraction", type=float, default=0.25, help="share of videos in the test split"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="parallel processes (output does not depend on it)"
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="write into a non-empty folder that is not a clevr set"
+    )
     parser.add_argument("--no-progress", action="store_true")
     a = parser.parse_args(argv)
     start = time.perf_counter()
-    out = generate(a.out, videos=a.videos, frames=a.frames, size=a.size, seed=a.seed, fps=a.fps,
-                   min_objects=a.min_objects, max_objects=a.max_objects, shadows=not a.no_shadows,
-                   test_fraction=a.test_fraction, workers=a.workers, force=a.force,
-                   progress=not a.no_progress)
+    out = generate(
+        a.out,
+        videos=a.videos,
+        frames=a.frames,
+        size=a.size,
+        seed=a.seed,
+        fps=a.fps,
+        min_objects=a.min_objects,
+        max_objects=a.max_objects,
+        shadows=not a.no_shadows,
+        test_fraction=a.test_fraction,
+        workers=a.workers,
+        force=a.force,
+        progress=not a.no_progress,
+    )
     meta = read_meta(out)
     count = len(meta["videos"])
-    print(f"{out}: {count} video{'s' if count != 1 else ''} ({len(meta['split']['train'])} train, "
-          f"{len(meta['split']['test'])} test), {a.frames} frames at {a.size}x{a.size}, "
-          f"{time.perf_counter() - start:.1f} s")
+    print(
+        f"{out}: {count} video{'s' if count != 1 else ''} ({len(meta['split']['train'])} train, "
+        f"{len(meta['split']['test'])} test), {a.frames} frames at {a.size}x{a.size}, "
+        f"{time.perf_counter() - start:.1f} s"
+    )
     return 0
 
 

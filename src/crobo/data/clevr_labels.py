@@ -4,7 +4,8 @@ Layout written by `crobo data clevr` (see `crobo.data.clevr`):
 
     DIR/meta.json              generator args, camera, image size, fps, videos and their split
     DIR/videos/<name>.mp4      h264, yuv420p
-    DIR/labels/<name>.json     per frame, per object: attributes, 3-D state, pixel position, visibility
+    DIR/labels/<name>.json     per frame, per object: attributes, 3-D state, pixel
+                               position, visibility
     DIR/preview.png            first frames of the first videos, a cross on each labelled centre
 
 Pixel positions follow the convention in `crobo.data.clevr_scene`: (x, y) with x to the right,
@@ -31,20 +32,20 @@ VERSION = 1
 class ObjectLabel:
     """One object in one frame."""
 
-    id: int                                          # index of the object in its video, 0..N-1
-    shape: str                                       # sphere | cube | cylinder
-    color: str                                       # one of CLEVR's 8 colours
-    material: str                                    # rubber | metal
-    size: str                                        # small | large
-    radius: float                                    # world units (CLEVR's 0.35 / 0.7)
-    position: tuple[float, float, float]             # centre, world frame (z up, floor at z = 0)
-    quaternion: tuple[float, float, float, float]    # orientation (w, x, y, z)
-    velocity: tuple[float, float, float]             # linear velocity of the centre, units/s
-    pixel: tuple[float, float]                       # projected centre (x, y), may lie outside the image
-    depth: float                                     # distance along the viewing axis, world units
-    in_frame: bool                                   # the centre projects inside the image, in front of the camera
-    visible_pixels: int                              # pixels the object covers in the rendered frame
-    visible: bool                                    # visible_pixels > 0 (not fully occluded or outside)
+    id: int  # index of the object in its video, 0..N-1
+    shape: str  # sphere | cube | cylinder
+    color: str  # one of CLEVR's 8 colours
+    material: str  # rubber | metal
+    size: str  # small | large
+    radius: float  # world units (CLEVR's 0.35 / 0.7)
+    position: tuple[float, float, float]  # centre, world frame (z up, floor at z = 0)
+    quaternion: tuple[float, float, float, float]  # orientation (w, x, y, z)
+    velocity: tuple[float, float, float]  # linear velocity of the centre, units/s
+    pixel: tuple[float, float]  # projected centre (x, y), may lie outside the image
+    depth: float  # distance along the viewing axis, world units
+    in_frame: bool  # the centre projects inside the image, in front of the camera
+    visible_pixels: int  # pixels the object covers in the rendered frame
+    visible: bool  # visible_pixels > 0 (not fully occluded or outside)
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ class FrameLabels:
     """All objects of one video frame."""
 
     index: int
-    time: float                                      # seconds since the first frame
+    time: float  # seconds since the first frame
     objects: tuple[ObjectLabel, ...]
 
 
@@ -90,7 +91,7 @@ class VideoEntry:
     name: str
     video: Path
     labels: Path
-    split: str                                       # train | test
+    split: str  # train | test
     frames: int
     num_objects: int
 
@@ -101,8 +102,10 @@ def _read_json(path: Path, what: str) -> dict:
     try:
         data = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise DataError(f"{path}: cannot read it as JSON ({err}); regenerate the set with "
-                        "`crobo data clevr --force`") from err
+        raise DataError(
+            f"{path}: cannot read it as JSON ({err}); regenerate the set with "
+            "`crobo data clevr --force`"
+        ) from err
     if not isinstance(data, dict):
         raise DataError(f"{path}: expected a JSON object, found {type(data).__name__}")
     return data
@@ -114,10 +117,14 @@ def read_meta(out_dir: str | Path) -> dict:
     path = Path(out_dir) / "meta.json"
     meta = _read_json(path, "meta.json")
     if meta.get("format") != META_FORMAT:
-        raise DataError(f"{path}: not a `crobo data clevr` meta file (format {meta.get('format')!r})")
+        raise DataError(
+            f"{path}: not a `crobo data clevr` meta file (format {meta.get('format')!r})"
+        )
     if not meta.get("complete"):
-        raise DataError(f"{path}: the set was not finished; run the same `crobo data clevr` command "
-                        "again to complete it")
+        raise DataError(
+            f"{path}: the set was not finished; run the same `crobo data clevr` command "
+            "again to complete it"
+        )
     return meta
 
 
@@ -127,8 +134,14 @@ def list_videos(out_dir: str | Path, split: str | None = None) -> list[VideoEntr
         raise DataError(f"unknown split {split!r}; valid: 'train', 'test' or None for all")
     root = Path(out_dir)
     entries = [
-        VideoEntry(name=v["name"], video=root / v["video"], labels=root / v["labels"], split=v["split"],
-                   frames=int(v["frames"]), num_objects=int(v["num_objects"]))
+        VideoEntry(
+            name=v["name"],
+            video=root / v["video"],
+            labels=root / v["labels"],
+            split=v["split"],
+            frames=int(v["frames"]),
+            num_objects=int(v["num_objects"]),
+        )
         for v in read_meta(root)["videos"]
     ]
     return [e for e in entries if split is None or e.split == split]
@@ -136,12 +149,20 @@ def list_videos(out_dir: str | Path, split: str | None = None) -> list[VideoEntr
 
 def _object(raw: dict) -> ObjectLabel:
     return ObjectLabel(
-        id=int(raw["id"]), shape=raw["shape"], color=raw["color"], material=raw["material"],
-        size=raw["size"], radius=float(raw["radius"]),
-        position=tuple(map(float, raw["position"])), quaternion=tuple(map(float, raw["quaternion"])),
-        velocity=tuple(map(float, raw["velocity"])), pixel=tuple(map(float, raw["pixel"])),
-        depth=float(raw["depth"]), in_frame=bool(raw["in_frame"]),
-        visible_pixels=int(raw["visible_pixels"]), visible=bool(raw["visible"]),
+        id=int(raw["id"]),
+        shape=raw["shape"],
+        color=raw["color"],
+        material=raw["material"],
+        size=raw["size"],
+        radius=float(raw["radius"]),
+        position=tuple(map(float, raw["position"])),
+        quaternion=tuple(map(float, raw["quaternion"])),
+        velocity=tuple(map(float, raw["velocity"])),
+        pixel=tuple(map(float, raw["pixel"])),
+        depth=float(raw["depth"]),
+        in_frame=bool(raw["in_frame"]),
+        visible_pixels=int(raw["visible_pixels"]),
+        visible=bool(raw["visible"]),
     )
 
 
@@ -150,16 +171,28 @@ def load_labels(path: str | Path) -> VideoLabels:
     path = Path(path)
     data = _read_json(path, "labels file")
     if data.get("format") != LABELS_FORMAT or data.get("version") != VERSION:
-        raise DataError(f"{path}: not a version-{VERSION} `crobo data clevr` labels file "
-                        f"(format {data.get('format')!r}, version {data.get('version')!r})")
+        raise DataError(
+            f"{path}: not a version-{VERSION} `crobo data clevr` labels file "
+            f"(format {data.get('format')!r}, version {data.get('version')!r})"
+        )
     try:
         frames = tuple(
-            FrameLabels(index=int(f["index"]), time=float(f["time"]),
-                        objects=tuple(_object(o) for o in f["objects"]))
+            FrameLabels(
+                index=int(f["index"]),
+                time=float(f["time"]),
+                objects=tuple(_object(o) for o in f["objects"]),
+            )
             for f in data["frames"]
         )
-        return VideoLabels(name=data["name"], fps=float(data["fps"]), width=int(data["width"]),
-                           height=int(data["height"]), frames=frames)
+        return VideoLabels(
+            name=data["name"],
+            fps=float(data["fps"]),
+            width=int(data["width"]),
+            height=int(data["height"]),
+            frames=frames,
+        )
     except (KeyError, TypeError, ValueError) as err:
-        raise DataError(f"{path}: malformed labels ({type(err).__name__}: {err}); regenerate the set "
-                        "with `crobo data clevr --force`") from err
+        raise DataError(
+            f"{path}: malformed labels ({type(err).__name__}: {err}); regenerate the set "
+            "with `crobo data clevr --force`"
+        ) from err

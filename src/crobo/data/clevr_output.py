@@ -39,14 +39,20 @@ class ClevrArgs:
     def check(self) -> None:
         """Raise ConfigError naming the first invalid argument."""
         if self.videos < 1 or self.frames < 2:
-            raise ConfigError(f"--videos must be >= 1 and --frames >= 2 (got {self.videos}, {self.frames})")
+            raise ConfigError(
+                f"--videos must be >= 1 and --frames >= 2 (got {self.videos}, {self.frames})"
+            )
         if self.size < 16 or self.size % 2:
-            raise ConfigError(f"--size must be an even number >= 16 for yuv420p video (got {self.size})")
+            raise ConfigError(
+                f"--size must be an even number >= 16 for yuv420p video (got {self.size})"
+            )
         if not 1 <= self.fps <= 120:
             raise ConfigError(f"--fps must be in [1, 120] (got {self.fps})")
         if not 1 <= self.min_objects <= self.max_objects <= 10:
-            raise ConfigError("need 1 <= --min-objects <= --max-objects <= 10 "
-                              f"(got {self.min_objects}, {self.max_objects})")
+            raise ConfigError(
+                "need 1 <= --min-objects <= --max-objects <= 10 "
+                f"(got {self.min_objects}, {self.max_objects})"
+            )
         if not 0 <= self.test_fraction < 1:
             raise ConfigError(f"--test-fraction must be in [0, 1) (got {self.test_fraction})")
 
@@ -60,7 +66,8 @@ def video_name(index: int) -> str:
 
 def split_of(index: int, args: ClevrArgs) -> str:
     """Fixed split: every 1/test_fraction-th video is a test video, so video i keeps its split when
-    more videos are generated with the same seed; with 2+ videos at least the last one is a test video."""
+    more videos are generated with the same seed; with 2+ videos at least the last one is a test
+    video."""
     f = args.test_fraction
     if math.floor((index + 1) * f) > math.floor(index * f):
         return "test"
@@ -77,9 +84,10 @@ def _camera_meta(size: int) -> dict:
         "fovy_deg": scene.CAMERA_FOVY,
         "intrinsics": scene.intrinsics(size, size).round(6).tolist(),
         "world_to_camera": scene.world_to_camera().round(6).tolist(),
-        "convention": "OpenCV: camera x right, y down, z forward; pixel (x, y) from the image's top-left "
-                      "corner, pixel row i / column j centred at (j + 0.5, i + 0.5); "
-                      "[x, y, 1] ~ K @ (R @ p + t) with world_to_camera = [[R, t], [0, 1]]",
+        "convention": "OpenCV: camera x right, y down, z forward; pixel (x, y) from the image's "
+        "top-left "
+        "corner, pixel row i / column j centred at (j + 0.5, i + 0.5); "
+        "[x, y, 1] ~ K @ (R @ p + t) with world_to_camera = [[R, t], [0, 1]]",
         "arena": [list(c) for c in scene.ARENA],
     }
 
@@ -87,8 +95,14 @@ def _camera_meta(size: int) -> dict:
 def entry_for(index: int, num_objects: int, args: ClevrArgs) -> dict:
     """The meta.json entry of video `index` (paths relative to the output folder)."""
     name = video_name(index)
-    return {"name": name, "video": f"videos/{name}.mp4", "labels": f"labels/{name}.json",
-            "split": split_of(index, args), "frames": args.frames, "num_objects": num_objects}
+    return {
+        "name": name,
+        "video": f"videos/{name}.mp4",
+        "labels": f"labels/{name}.json",
+        "split": split_of(index, args),
+        "frames": args.frames,
+        "num_objects": num_objects,
+    }
 
 
 def write_json(path: Path, obj: dict) -> None:
@@ -102,12 +116,21 @@ def write_meta(out_dir: Path, args: ClevrArgs, entries: list[dict], complete: bo
     """Write DIR/meta.json; `complete` is False while videos are still being made."""
     entries = sorted(entries, key=lambda e: e["name"])
     meta = {
-        "format": META_FORMAT, "version": VERSION, "complete": complete,
-        "generator": "crobo data clevr", "args": asdict(args),
-        "width": args.size, "height": args.size, "fps": args.fps,
+        "format": META_FORMAT,
+        "version": VERSION,
+        "complete": complete,
+        "generator": "crobo data clevr",
+        "args": asdict(args),
+        "width": args.size,
+        "height": args.size,
+        "fps": args.fps,
         "camera": _camera_meta(args.size),
-        "vocabulary": {"shape": list(scene.SHAPES), "color": list(scene.COLORS),
-                       "material": list(scene.MATERIALS), "size": list(scene.SIZES)},
+        "vocabulary": {
+            "shape": list(scene.SHAPES),
+            "color": list(scene.COLORS),
+            "material": list(scene.MATERIALS),
+            "size": list(scene.SIZES),
+        },
         "split": {s: [e["name"] for e in entries if e["split"] == s] for s in ("train", "test")},
         "videos": entries,
     }
@@ -135,9 +158,11 @@ def find_done(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, di
     if previous is None:
         if not force:
             raise DataError(
-                f"--out {out_dir} is not empty and holds no `crobo data clevr` output (no clevr meta.json). "
+                f"--out {out_dir} is not empty and holds no `crobo data clevr` output (no clevr "
+                "meta.json). "
                 "Choose a new or empty folder, or pass --force to write into it (meta.json, "
-                "videos/clevr_*.mp4 and labels/clevr_*.json there would be overwritten).")
+                "videos/clevr_*.mp4 and labels/clevr_*.json there would be overwritten)."
+            )
         return {}, "not empty and not a clevr set; writing into it anyway (--force)"
     listed = {e.get("name"): e for e in previous.get("videos", []) if isinstance(e, dict)}
     if previous.get("args") != asdict(args):
@@ -150,8 +175,11 @@ def find_done(out_dir: Path, args: ClevrArgs, force: bool) -> tuple[dict[int, di
     done = {}
     for index in range(args.videos):
         name = video_name(index)
-        if (name in listed and (out_dir / "labels" / f"{name}.json").is_file()
-                and (out_dir / "videos" / f"{name}.mp4").is_file()):
+        if (
+            name in listed
+            and (out_dir / "labels" / f"{name}.json").is_file()
+            and (out_dir / "videos" / f"{name}.mp4").is_file()
+        ):
             done[index] = listed[name]
     if len(done) == args.videos and previous.get("complete"):
         return done, "reuse"

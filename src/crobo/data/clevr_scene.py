@@ -15,28 +15,19 @@ Camera conventions used by the labels (OpenCV style):
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-# Scenes are only ever rendered offscreen; EGL needs no display. MuJoCo reads this at import.
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
+from crobo.envs.gl import load_mujoco
 
-from crobo.errors import CroboError  # noqa: E402
-
-try:
-    import mujoco  # noqa: E402
-except ModuleNotFoundError:
-    raise  # the CLI answers with the extra to install
-except Exception as err:  # a GL back-end that cannot load fails inside mujoco's own import
-    raise CroboError(
-        f"MuJoCo cannot load its GL back-end MUJOCO_GL={os.environ.get('MUJOCO_GL')!r} "
-        f"({type(err).__name__}: {err}). Headless machines need EGL (libegl1, MUJOCO_GL=egl) or "
-        "OSMesa (apt-get install libosmesa6, then MUJOCO_GL=osmesa).") from err
+if TYPE_CHECKING:
+    import mujoco
 
 # CLEVR's palette (RGB 0-255) and sizes (sphere radius; a cube's half side is radius / sqrt(2),
-# so its corner-to-corner extent matches the sphere; a cylinder's radius and half height are radius).
+# so its corner-to-corner extent matches the sphere; a cylinder's radius and half height are
+# radius).
 COLORS: dict[str, tuple[int, int, int]] = {
     "gray": (87, 87, 87),
     "red": (173, 35, 35),
@@ -55,15 +46,15 @@ SIZES: dict[str, float] = {"small": 0.35, "large": 0.7}
 # camera) that follows the camera's view of the floor, bounded by invisible walls, so every object
 # stays in the picture. Its near edge is wide enough to fill the image, its far edge wider.
 ARENA: tuple[tuple[float, float], ...] = ((-2.35, -3.9), (2.35, -3.9), (4.35, 3.0), (-4.35, 3.0))
-SPAWN_MARGIN = 0.3        # extra distance from the walls at spawn
-MIN_GAP = 0.25            # free space between two objects at spawn
+SPAWN_MARGIN = 0.3  # extra distance from the walls at spawn
+MIN_GAP = 0.25  # free space between two objects at spawn
 SPEED_RANGE = (1.0, 2.8)  # initial speed along the floor, units/s
 CAMERA_POSITION = (0.0, -9.0, 5.6)
 CAMERA_LOOKAT = (0.0, 0.4, 0.0)
-CAMERA_FOVY = 40.0        # vertical field of view, degrees
+CAMERA_FOVY = 40.0  # vertical field of view, degrees
 CAMERA_NAME = "cam"
-PHYSICS_DT = 0.005        # target physics step; the real one divides a frame interval evenly
-FRICTION = 0.03           # sliding friction: cubes and cylinders glide for a few seconds
+PHYSICS_DT = 0.005  # target physics step; the real one divides a frame interval evenly
+FRICTION = 0.03  # sliding friction: cubes and cylinders glide for a few seconds
 # Contact time constant (s) and damping ratio of object-object and object-wall contacts: below
 # critical damping (1) collisions bounce; at 0.15 and below some scenes blew up in trials.
 BOUNCE_SOLREF = "0.02 0.3"
@@ -78,7 +69,7 @@ class ObjectSpec:
     material: str
     size: str
     xy: tuple[float, float]
-    yaw: float                     # rotation about the vertical axis, radians
+    yaw: float  # rotation about the vertical axis, radians
     velocity: tuple[float, float]  # initial velocity along the floor, units/s
 
     @property
@@ -91,7 +82,9 @@ class ObjectSpec:
         return self.radius / math.sqrt(2) if self.shape == "cube" else self.radius
 
 
-def sample_objects(rng: np.random.Generator, min_objects: int, max_objects: int) -> list[ObjectSpec]:
+def sample_objects(
+    rng: np.random.Generator, min_objects: int, max_objects: int
+) -> list[ObjectSpec]:
     """Draw between min_objects and max_objects non-overlapping objects with random velocities
     (fewer only if 200 tries find no free place for the next one)."""
     count = int(rng.integers(min_objects, max_objects + 1))
@@ -100,26 +93,31 @@ def sample_objects(rng: np.random.Generator, min_objects: int, max_objects: int)
     while len(objects) < count:
         size = str(rng.choice(list(SIZES)))
         radius = SIZES[size]
-        # Rejection sampling in the arena's bounding box; every shape's footprint fits in its radius.
+        # Rejection sampling in the arena's bounding box; every shape's footprint fits in its
+        # radius.
         for _ in range(200):
             xy = rng.uniform(lo, hi)
             if arena_distance(xy) < radius + SPAWN_MARGIN:
                 continue
-            if all(np.hypot(*(xy - np.asarray(o.xy))) > radius + o.radius + MIN_GAP for o in objects):
+            if all(
+                np.hypot(*(xy - np.asarray(o.xy))) > radius + o.radius + MIN_GAP for o in objects
+            ):
                 break
         else:
             break  # the floor is full: keep the objects placed so far
         angle = rng.uniform(0.0, 2 * math.pi)
         speed = rng.uniform(*SPEED_RANGE)
-        objects.append(ObjectSpec(
-            shape=str(rng.choice(SHAPES)),
-            color=str(rng.choice(list(COLORS))),
-            material=str(rng.choice(MATERIALS)),
-            size=size,
-            xy=(float(xy[0]), float(xy[1])),
-            yaw=float(rng.uniform(0.0, 2 * math.pi)),
-            velocity=(speed * math.cos(angle), speed * math.sin(angle)),
-        ))
+        objects.append(
+            ObjectSpec(
+                shape=str(rng.choice(SHAPES)),
+                color=str(rng.choice(list(COLORS))),
+                material=str(rng.choice(MATERIALS)),
+                size=size,
+                xy=(float(xy[0]), float(xy[1])),
+                yaw=float(rng.uniform(0.0, 2 * math.pi)),
+                velocity=(speed * math.cos(angle), speed * math.sin(angle)),
+            )
+        )
     return objects
 
 
@@ -145,9 +143,11 @@ def _walls_xml(thickness: float = 0.5, height: float = 1.5) -> str:
         centre = (a + b) / 2 - normal * thickness
         half_length = np.linalg.norm(b - a) / 2 + 2 * thickness
         yaw = math.degrees(math.atan2(b[1] - a[1], b[0] - a[0]))
-        walls.append(f'<geom name="wall{i}" type="box" pos="{centre[0]:.4f} {centre[1]:.4f} {height:.2f}" '
-                     f'euler="0 0 {yaw:.4f}" size="{half_length:.4f} {thickness} {height:.2f}" '
-                     f'rgba="0 0 0 0" class="wall"/>')
+        walls.append(
+            f'<geom name="wall{i}" type="box" pos="{centre[0]:.4f} {centre[1]:.4f} {height:.2f}" '
+            f'euler="0 0 {yaw:.4f}" size="{half_length:.4f} {thickness} {height:.2f}" '
+            f'rgba="0 0 0 0" class="wall"/>'
+        )
     return "\n    ".join(walls)
 
 
@@ -156,25 +156,32 @@ def _geom_xml(index: int, obj: ObjectSpec) -> str:
     if obj.shape == "sphere":
         shape = f'type="sphere" size="{r:.4f}"'
     elif obj.shape == "cube":
-        shape = f'type="box" size="{r / math.sqrt(2):.4f} {r / math.sqrt(2):.4f} {r / math.sqrt(2):.4f}"'
+        half = f"{r / math.sqrt(2):.4f}"
+        shape = f'type="box" size="{half} {half} {half}"'
     else:
         shape = f'type="cylinder" size="{r:.4f} {r:.4f}"'
     # Metal is denser than rubber; mass only matters for who pushes whom in a collision.
     density = 2700 if obj.material == "metal" else 1100
-    return (f'<geom name="obj{index}" {shape} material="{obj.material}_{obj.color}" '
-            f'density="{density}" class="object"/>')
+    return (
+        f'<geom name="obj{index}" {shape} material="{obj.material}_{obj.color}" '
+        f'density="{density}" class="object"/>'
+    )
 
 
 def _materials_xml() -> str:
     lines = []
     for name, (r, g, b) in COLORS.items():
         rgb = f"{r / 255:.3f} {g / 255:.3f} {b / 255:.3f}"
-        lines.append(f'<material name="rubber_{name}" rgba="{rgb} 1" specular="0.03" shininess="0.05"/>')
+        lines.append(
+            f'<material name="rubber_{name}" rgba="{rgb} 1" specular="0.03" shininess="0.05"/>'
+        )
         # Metal: darker diffuse colour and a bright highlight (lit by the back light on flat tops).
         # MuJoCo's `reflectance` showed no effect on these boxes in the offscreen renderer, so
         # the shine comes from specular light alone.
         dark = f"{0.6 * r / 255:.3f} {0.6 * g / 255:.3f} {0.6 * b / 255:.3f}"
-        lines.append(f'<material name="metal_{name}" rgba="{dark} 1" specular="1" shininess="0.5"/>')
+        lines.append(
+            f'<material name="metal_{name}" rgba="{dark} 1" specular="1" shininess="0.5"/>'
+        )
     return "\n    ".join(lines)
 
 
@@ -198,17 +205,22 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
     body_list = []
     for i, obj in enumerate(objects):
         quat = f"{math.cos(obj.yaw / 2):.6f} 0 0 {math.sin(obj.yaw / 2):.6f}"
-        body_list.append(f'<body name="body{i}" pos="{obj.xy[0]:.4f} {obj.xy[1]:.4f} {obj.height + 1e-3:.4f}" '
-                      f'quat="{quat}">\n      <freejoint name="joint{i}"/>\n      {_geom_xml(i, obj)}\n    </body>')
+        body_list.append(
+            f'<body name="body{i}" pos="{obj.xy[0]:.4f} {obj.xy[1]:.4f} {obj.height + 1e-3:.4f}" '
+            f'quat="{quat}">\n      <freejoint name="joint{i}"/>\n      {_geom_xml(i, obj)}\n    '
+            "</body>"
+        )
     bodies = "\n    ".join(body_list)
     return f"""<mujoco model="clevr">
   <option timestep="{timestep:.6f}" gravity="0 0 -9.81" integrator="implicitfast"/>
   <visual>
     <quality shadowsize="{shadow_size}" offsamples="0"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.25 0.25 0.25" specular="0.3 0.3 0.3"/>
-    <!-- znear, zfar and shadowclip are multiples of the extent: clip planes at 0.1 and 50 units, and
+    <!-- znear, zfar and shadowclip are multiples of the extent: clip planes at 0.1 and 50 units,
+    and
          the directional light's shadow map spans +-7 units around it, just the arena, so its texels
-         stay small (a 40 x 40 floor would otherwise set the extent to ~17 and the span to +-120). -->
+         stay small (a 40 x 40 floor would otherwise set the extent to ~17 and the span to +-120).
+         -->
     <map znear="0.01" zfar="5" shadowclip="0.7"/>
   </visual>
   <statistic extent="10" center="0 -0.45 0.5"/>
@@ -236,7 +248,8 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
     <light name="back" directional="true" pos="0 8 5" dir="0 -0.84 -0.53" castshadow="false"
            diffuse="0.12 0.12 0.12" specular="0.6 0.6 0.6"/>
     <camera name="{CAMERA_NAME}" pos="{cam_pos}" xyaxes="{xyaxes}" fovy="{CAMERA_FOVY}"/>
-    <geom name="floor" type="plane" size="40 40 0.1" material="floor" friction="{FRICTION} 0.005 0.0001"
+    <geom name="floor" type="plane" size="40 40 0.1" material="floor" friction="{FRICTION} 0.005
+    0.0001"
           solmix="1000"/>
     {walls}
     {bodies}
@@ -246,7 +259,8 @@ def scene_xml(objects: list[ObjectSpec], timestep: float, shadow_size: int = 102
 
 
 def intrinsics(width: int, height: int, fovy_deg: float = CAMERA_FOVY) -> np.ndarray:
-    """3x3 pinhole matrix K of MuJoCo's camera (square pixels, principal point at the image centre)."""
+    """3x3 pinhole matrix K of MuJoCo's camera (square pixels, principal point at the image
+    centre)."""
     f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
     return np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
 
@@ -261,11 +275,13 @@ def world_to_camera() -> np.ndarray:
     return world
 
 
-def project(points: np.ndarray, K: np.ndarray, extrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project(
+    points: np.ndarray, K: np.ndarray, extrinsics: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Pixel positions (N, 2) and depths (N,) of world points (N, 3)."""
     cam = points @ extrinsics[:3, :3].T + extrinsics[:3, 3]  # (N, 3) in the camera frame
     depth = cam[:, 2]
-    uv = (cam @ K.T)[:, :2] / depth[:, None]                 # (N, 2)
+    uv = (cam @ K.T)[:, :2] / depth[:, None]  # (N, 2)
     return uv, depth
 
 
@@ -278,11 +294,13 @@ def physics_substeps(fps: float) -> tuple[int, float]:
 def build_model(objects: list[ObjectSpec], fps: float, shadow_size: int = 1024) -> mujoco.MjModel:
     """Compile the scene; object i is body `body{i}` with geom `obj{i}`."""
     _, timestep = physics_substeps(fps)
-    return mujoco.MjModel.from_xml_string(scene_xml(objects, timestep, shadow_size))
+    return load_mujoco().MjModel.from_xml_string(scene_xml(objects, timestep, shadow_size))
 
 
-def set_initial_velocities(model: mujoco.MjModel, data: mujoco.MjData, objects: list[ObjectSpec]) -> None:
+def set_initial_velocities(
+    model: mujoco.MjModel, data: mujoco.MjData, objects: list[ObjectSpec]
+) -> None:
     """Give each object's free joint its sampled velocity along the floor."""
     for i, obj in enumerate(objects):
         adr = model.jnt_dofadr[model.joint(f"joint{i}").id]
-        data.qvel[adr:adr + 2] = obj.velocity
+        data.qvel[adr : adr + 2] = obj.velocity

@@ -23,12 +23,18 @@ class PretrainDataset(Dataset):
     seed: the run's seed.
     """
 
-    def __init__(self, source: ClipSource, views: ViewSampler, repeats: int, num_patches: int, seed: int):
+    def __init__(
+        self, source: ClipSource, views: ViewSampler, repeats: int, num_patches: int, seed: int
+    ):
         self.source, self.views = source, views
         self.repeats, self.num_patches, self.seed = repeats, num_patches, seed
         gap = views.cfg.frame_gap
         # whole numbers are frame counts; fractions are seconds (data.gap_unit=seconds)
-        self.gap = tuple(int(g) if float(g).is_integer() else g for g in gap) if views.cfg.needs_later_frame else None
+        self.gap = (
+            tuple(int(g) if float(g).is_integer() else g for g in gap)
+            if views.cfg.needs_later_frame
+            else None
+        )
 
     def __len__(self) -> int:
         return len(self.source)

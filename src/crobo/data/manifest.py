@@ -35,7 +35,7 @@ SAVE_EVERY_S = 60.0  # partial progress survives an interruption of a long index
 class Entry:
     """One file of the index; ``status`` is ``ok`` or ``broken`` (then ``reason`` says why)."""
 
-    path: str            # absolute
+    path: str  # absolute
     size: int
     mtime_ns: int
     status: str
@@ -47,11 +47,17 @@ class Entry:
     width: int = 0
     height: int = 0
     keyint: int = 0
-    full: bool = False   # every frame was decoded (else: packets read, first and last frame decoded)
+    full: bool = False  # every frame was decoded (else: packets read, first and last frame decoded)
 
     def info(self) -> VideoInfo:
-        return VideoInfo(frames=self.frames, fps=self.fps, duration=self.duration,
-                         width=self.width, height=self.height, keyint=self.keyint)
+        return VideoInfo(
+            frames=self.frames,
+            fps=self.fps,
+            duration=self.duration,
+            width=self.width,
+            height=self.height,
+            keyint=self.keyint,
+        )
 
 
 def probe(path: str, full: bool = False) -> Entry:
@@ -102,13 +108,17 @@ def load(path: str | Path) -> dict[str, Entry]:
         else:
             data = json.loads(path.read_text())
             if data.get("format") != FORMAT:
-                raise DataError(f"{path} is not a crobo manifest (format {data.get('format')!r}); "
-                                "give another --out / data.manifest file")
+                raise DataError(
+                    f"{path} is not a crobo manifest (format {data.get('format')!r}); "
+                    "give another --out / data.manifest file"
+                )
             rows = data["entries"]
         base = path.parent
         entries = [Entry(**{k: v for k, v in row.items() if k in names}) for row in rows]
     except (ValueError, KeyError, TypeError) as err:
-        raise DataError(f"the manifest {path} is damaged ({err}); delete it to rebuild the index") from err
+        raise DataError(
+            f"the manifest {path} is damaged ({err}); delete it to rebuild the index"
+        ) from err
     for entry in entries:
         entry.path = os.path.abspath(base / entry.path)
     return {e.path: e for e in entries}
@@ -146,8 +156,13 @@ def _fresh(entry: Entry | None, path: str, full: bool) -> bool:
     return entry.size == stat.st_size and entry.mtime_ns == stat.st_mtime_ns
 
 
-def build(paths: list[str], out: str | Path, workers: int | None = None, full: bool = False,
-          progress: bool = True) -> dict[str, Entry]:
+def build(
+    paths: list[str],
+    out: str | Path,
+    workers: int | None = None,
+    full: bool = False,
+    progress: bool = True,
+) -> dict[str, Entry]:
     """Index ``paths``, reusing entries of ``out`` whose file size and mtime are unchanged.
 
     Returns the entries of ``paths`` (entries of other files already in ``out`` are kept
@@ -165,7 +180,7 @@ def build(paths: list[str], out: str | Path, workers: int | None = None, full: b
 def _locked(lock: Path):
     """An exclusive advisory lock on ``lock`` (no-op where fcntl does not exist)."""
     try:
-        import fcntl  # noqa: PLC0415
+        import fcntl
     except ImportError:  # Windows: no lock; concurrent builds only duplicate work
         yield
         return
@@ -177,20 +192,32 @@ def _locked(lock: Path):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _build_locked(paths: list[str], out: str | Path, workers: int | None, full: bool,
-                  progress: bool) -> dict[str, Entry]:
-    from tqdm import tqdm  # noqa: PLC0415
+def _build_locked(
+    paths: list[str], out: str | Path, workers: int | None, full: bool, progress: bool
+) -> dict[str, Entry]:
+    from tqdm import tqdm
 
     entries = load(out)
     todo = [p for p in paths if not _fresh(entries.get(p), p, full)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
     if todo:
-        bar = tqdm(total=len(todo), desc=f"indexing videos ({workers} proc)", unit="file",
-                   disable=not progress, dynamic_ncols=True)
+        bar = tqdm(
+            total=len(todo),
+            desc=f"indexing videos ({workers} proc)",
+            unit="file",
+            disable=not progress,
+            dynamic_ncols=True,
+        )
         last_save = time.monotonic()
-        pool = multiprocessing.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 4 else None
+        pool = (
+            multiprocessing.get_context("spawn").Pool(workers)
+            if workers > 1 and len(todo) > 4
+            else None
+        )
         jobs = [(p, full) for p in todo]
-        results = pool.imap_unordered(_probe_job, jobs, chunksize=4) if pool else map(_probe_job, jobs)
+        results = (
+            pool.imap_unordered(_probe_job, jobs, chunksize=4) if pool else map(_probe_job, jobs)
+        )
         try:
             for entry in results:
                 entries[entry.path] = entry
@@ -212,12 +239,14 @@ def apply_manifest(source, manifest: str | Path, workers: int | None = None):
     ``manifest`` is ``auto`` (cached next to the data, in ``source.home``) or a file.
     Broken files warn once each and are counted by reason in ``source.summary()``.
     """
-    from crobo.data.sources import BadDataWarning, VideoFilesSource  # noqa: PLC0415
+    from crobo.data.sources import BadDataWarning, VideoFilesSource
 
     out = default_path(source.home) if str(manifest) == "auto" else Path(manifest).expanduser()
     if str(manifest) == "auto" and not os.access(source.home, os.W_OK):
-        raise DataError(f"the data folder {source.home} is read-only, so the index cannot be cached "
-                        "there; set data.manifest to a file elsewhere (e.g. inside the run folder)")
+        raise DataError(
+            f"the data folder {source.home} is read-only, so the index cannot be cached "
+            "there; set data.manifest to a file elsewhere (e.g. inside the run folder)"
+        )
     entries = build(source.paths, out, workers=workers)
     ok = [p for p in source.paths if entries[p].status == "ok"]
     known_bad = dict(source.known_bad)
@@ -225,28 +254,48 @@ def apply_manifest(source, manifest: str | Path, workers: int | None = None):
         entry = entries[path]
         if entry.status != "ok":
             known_bad[entry.reason] = known_bad.get(entry.reason, 0) + 1
-            warnings.warn(f"skipping a broken clip (index {out}): {entry.error}", BadDataWarning, stacklevel=2)
-    return VideoFilesSource(ok, where=source.where, infos={p: entries[p].info() for p in ok},
-                            known_bad=known_bad, gap_unit=source.gap_unit, threads=source.threads,
-                            home=source.home)
+            warnings.warn(
+                f"skipping a broken clip (index {out}): {entry.error}", BadDataWarning, stacklevel=2
+            )
+    return VideoFilesSource(
+        ok,
+        where=source.where,
+        infos={p: entries[p].info() for p in ok},
+        known_bad=known_bad,
+        gap_unit=source.gap_unit,
+        threads=source.threads,
+        home=source.home,
+    )
 
 
 def main(argv: list[str]) -> int:
     """``crobo data index``: build or refresh a video manifest."""
-    from crobo.data.sources import KineticsSource, ListFileSource, VideoFolderSource  # noqa: PLC0415
+    from crobo.data.sources import KineticsSource, ListFileSource, VideoFolderSource
 
     parser = argparse.ArgumentParser(prog="crobo data index", description=__doc__.split("\n\n")[0])
-    parser.add_argument("src", help="a folder of videos, a list file, or (--kind kinetics) the Kinetics root")
-    parser.add_argument("--kind", choices=["video_folder", "list", "kinetics"], default=None,
-                        help="default: video_folder for a folder, list for a file")
+    parser.add_argument(
+        "src", help="a folder of videos, a list file, or (--kind kinetics) the Kinetics root"
+    )
+    parser.add_argument(
+        "--kind",
+        choices=["video_folder", "list", "kinetics"],
+        default=None,
+        help="default: video_folder for a folder, list for a file",
+    )
     parser.add_argument("--annotations", help="Kinetics annotation CSV (with --kind kinetics)")
     parser.add_argument("--split", help="Kinetics split to index (train, val, ...)")
-    parser.add_argument("--out", help=f"the manifest file (.json or .csv); default SRC/{MANIFEST_NAME}")
+    parser.add_argument(
+        "--out", help=f"the manifest file (.json or .csv); default SRC/{MANIFEST_NAME}"
+    )
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    parser.add_argument("--full", action="store_true", help="decode every frame (slow, finds mid-file damage)")
+    parser.add_argument(
+        "--full", action="store_true", help="decode every frame (slow, finds mid-file damage)"
+    )
     args = parser.parse_args(argv)
     if not Path(args.src).exists():
-        raise DataError(f"{args.src} does not exist; give a folder of videos, a list file or the Kinetics root")
+        raise DataError(
+            f"{args.src} does not exist; give a folder of videos, a list file or the Kinetics root"
+        )
     kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the summary below reports missing files
@@ -266,8 +315,11 @@ def main(argv: list[str]) -> int:
             print(f"broken: {entry.error}")
     frames = sum(e.frames for e in entries.values())
     missing = source.known_bad.get("missing", 0)
-    print(f"indexed {len(entries)} files in {time.monotonic() - start:.1f} s: "
-          f"{len(entries) - sum(broken.values())} ok, {frames} frames"
-          + "".join(f", {n} {reason}" for reason, n in sorted(broken.items()))
-          + (f", {missing} listed but missing" if missing else "") + f" -> {out}")
+    print(
+        f"indexed {len(entries)} files in {time.monotonic() - start:.1f} s: "
+        f"{len(entries) - sum(broken.values())} ok, {frames} frames"
+        + "".join(f", {n} {reason}" for reason, n in sorted(broken.items()))
+        + (f", {missing} listed but missing" if missing else "")
+        + f" -> {out}"
+    )
     return 0

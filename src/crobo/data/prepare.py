@@ -24,16 +24,25 @@ from pathlib import Path
 from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoReader
 from crobo.errors import ConfigError, DataError
 
-
-PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
+PRESETS = (
+    "ultrafast",
+    "superfast",
+    "veryfast",
+    "faster",
+    "fast",
+    "medium",
+    "slow",
+    "slower",
+    "veryslow",
+)
 
 
 @dataclass(frozen=True)
 class EncodeSettings:
     """How outputs are encoded (libx264, yuv420p)."""
 
-    short_side: int = 256   # outputs are never upscaled: a smaller input keeps its size
-    keyint: int = 16        # a keyframe exactly every `keyint` frames (no scene-cut keyframes)
+    short_side: int = 256  # outputs are never upscaled: a smaller input keeps its size
+    keyint: int = 16  # a keyframe exactly every `keyint` frames (no scene-cut keyframes)
     crf: int = 23
     preset: str = "veryfast"
 
@@ -49,8 +58,10 @@ def x264_params(settings: EncodeSettings) -> str:
     against x264's defaults, +6% size, -0.5 dB PSNR; deblocking stays on (x264's
     ``fastdecode`` tune also drops it: a little faster again, visibly blockier).
     """
-    return (f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0"
-            ":bframes=3:b-pyramid=none:b-adapt=0:cabac=0")
+    return (
+        f"keyint={settings.keyint}:min-keyint={settings.keyint}:scenecut=0"
+        ":bframes=3:b-pyramid=none:b-adapt=0:cabac=0"
+    )
 
 
 def output_size(width: int, height: int, short_side: int) -> tuple[int, int]:
@@ -64,30 +75,40 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
 
     Raises BadClipError when the source cannot be decoded.
     """
-    import av  # noqa: PLC0415
-    from av.video.frame import PictureType  # noqa: PLC0415
+    import av
+    from av.video.frame import PictureType
 
     with VideoReader(src) as reader:
         container, stream = reader._container, reader._stream
         width, height = output_size(reader.width, reader.height, settings.short_side)
-        rate = Fraction(stream.average_rate or stream.guessed_rate or Fraction(reader.fps).limit_denominator(1001))
+        rate = Fraction(
+            stream.average_rate
+            or stream.guessed_rate
+            or Fraction(reader.fps).limit_denominator(1001)
+        )
         frames = 0
         with av.open(str(dst), "w") as out:
             video = out.add_stream("libx264", rate=rate)
             video.width, video.height, video.pix_fmt = width, height, "yuv420p"
             video.options = {
-                "crf": str(settings.crf), "preset": settings.preset, "x264-params": x264_params(settings),
+                "crf": str(settings.crf),
+                "preset": settings.preset,
+                "x264-params": x264_params(settings),
                 "threads": "1",  # one process per core does the parallel work
             }
             try:
                 for frame in container.decode(stream):
                     small = frame.reformat(width, height, "yuv420p", interpolation="AREA")
                     small.pts, small.time_base = frames, 1 / rate
-                    small.pict_type = PictureType.NONE  # keyframes where keyint says, not where the source had them
+                    small.pict_type = (
+                        PictureType.NONE
+                    )  # keyframes where keyint says, not where the source had them
                     out.mux(video.encode(small))
                     frames += 1
             except av.FFmpegError as err:
-                raise BadClipError(src, "decode_error", f"decoding stopped after frame {frames}: {err}") from err
+                raise BadClipError(
+                    src, "decode_error", f"decoding stopped after frame {frames}: {err}"
+                ) from err
             if frames == 0:
                 raise BadClipError(src, "empty", "the video stream has no frames")
             out.mux(video.encode())
@@ -107,7 +128,7 @@ def _alive(pid: int) -> bool:
 def _remove_stale_partials(final: Path) -> None:
     """Delete temporary outputs for ``final`` left by processes that no longer run."""
     for leftover in final.parent.glob(f".{glob.escape(final.stem)}.*.partial.mp4"):
-        pid = leftover.name[len(final.stem) + 2:].split(".")[0]
+        pid = leftover.name[len(final.stem) + 2 :].split(".")[0]
         if not pid.isdigit() or not _alive(int(pid)):
             leftover.unlink(missing_ok=True)
 
@@ -134,41 +155,59 @@ def _job(job: tuple[str, str, EncodeSettings]) -> tuple[str, str]:
 
 def plan(src_root: Path, dst_root: Path) -> list[tuple[str, str]]:
     """(source, output) pairs for every video under ``src_root``, mirrored under ``dst_root``."""
-    from crobo.data.sources import _files  # noqa: PLC0415
+    from crobo.data.sources import _files
 
     pairs: dict[str, str] = {}
     for path in _files(src_root, VIDEO_EXTENSIONS):
         out = str((dst_root / path.relative_to(src_root)).with_suffix(".mp4"))
         if out in pairs:
-            raise ConfigError(f"{pairs[out]} and {path} would both become {out}; rename one of them")
+            raise ConfigError(
+                f"{pairs[out]} and {path} would both become {out}; rename one of them"
+            )
         pairs[out] = str(path)
     return [(src, out) for out, src in pairs.items()]
 
 
-def prepare(src_root: str | Path, dst_root: str | Path, settings: EncodeSettings,
-            workers: int | None = None, progress: bool = True) -> dict[str, int | list[str]]:
+def prepare(
+    src_root: str | Path,
+    dst_root: str | Path,
+    settings: EncodeSettings,
+    workers: int | None = None,
+    progress: bool = True,
+) -> dict[str, int | list[str]]:
     """Re-encode every video under ``src_root`` not yet present under ``dst_root``.
 
     Returns counts (``done``, ``skipped`` as already finished, ``failed``) and ``errors``.
     """
-    from tqdm import tqdm  # noqa: PLC0415
+    from tqdm import tqdm
 
     src_root, dst_root = Path(src_root).resolve(), Path(dst_root).resolve()
     if not src_root.is_dir():
         raise DataError(f"source folder {src_root} does not exist")
     if dst_root == src_root or src_root in dst_root.parents:
-        raise ConfigError(f"the output folder {dst_root} must lie outside the source folder {src_root}")
+        raise ConfigError(
+            f"the output folder {dst_root} must lie outside the source folder {src_root}"
+        )
     pairs = plan(src_root, dst_root)
     if not pairs:
         raise DataError(f"no video files ({', '.join(VIDEO_EXTENSIONS)}) under {src_root}")
     todo = [(s, d, settings) for s, d in pairs if not Path(d).exists()]
     errors: list[str] = []
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
-    bar = tqdm(total=len(todo), desc=f"re-encoding ({workers} proc)", unit="video",
-               disable=not progress or not todo, dynamic_ncols=True)
-    pool = multiprocessing.get_context("spawn").Pool(workers) if workers > 1 and len(todo) > 1 else None
+    bar = tqdm(
+        total=len(todo),
+        desc=f"re-encoding ({workers} proc)",
+        unit="video",
+        disable=not progress or not todo,
+        dynamic_ncols=True,
+    )
+    pool = (
+        multiprocessing.get_context("spawn").Pool(workers)
+        if workers > 1 and len(todo) > 1
+        else None
+    )
     try:
-        for src, error in (pool.imap_unordered(_job, todo) if pool else map(_job, todo)):
+        for _src, error in pool.imap_unordered(_job, todo) if pool else map(_job, todo):
             if error:
                 errors.append(error)
                 bar.write(f"failed: {error}")
@@ -177,16 +216,24 @@ def prepare(src_root: str | Path, dst_root: str | Path, settings: EncodeSettings
         if pool:
             pool.terminate()
         bar.close()
-    return {"done": len(todo) - len(errors), "skipped": len(pairs) - len(todo), "failed": len(errors),
-            "errors": errors}
+    return {
+        "done": len(todo) - len(errors),
+        "skipped": len(pairs) - len(todo),
+        "failed": len(errors),
+        "errors": errors,
+    }
 
 
 def main(argv: list[str]) -> int:
     """``crobo data prepare``: re-encode a video folder for fast sampling."""
-    parser = argparse.ArgumentParser(prog="crobo data prepare", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="crobo data prepare", description=__doc__.split("\n\n")[0]
+    )
     parser.add_argument("src", help="folder of videos (searched recursively)")
     parser.add_argument("dst", help="output folder (mirrors SRC; must lie outside it)")
-    parser.add_argument("--short-side", type=int, default=256, help="short side in pixels (never upscaled)")
+    parser.add_argument(
+        "--short-side", type=int, default=256, help="short side in pixels (never upscaled)"
+    )
     parser.add_argument("--keyint", type=int, default=16, help="a keyframe every K frames")
     parser.add_argument("--crf", type=int, default=23, help="x264 quality (lower = better, larger)")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
@@ -197,8 +244,12 @@ def main(argv: list[str]) -> int:
     settings = EncodeSettings(args.short_side, args.keyint, args.crf, args.preset)
     start = time.monotonic()
     result = prepare(args.src, args.dst, settings, workers=args.workers)
-    print(f"re-encoded {result['done']} videos, skipped {result['skipped']} already done, "
-          f"{result['failed']} failed, in {time.monotonic() - start:.1f} s -> {args.dst}")
+    print(
+        f"re-encoded {result['done']} videos, skipped {result['skipped']} already done, "
+        f"{result['failed']} failed, in {time.monotonic() - start:.1f} s -> {args.dst}"
+    )
     if result["failed"] and not result["done"] and not result["skipped"]:
-        raise DataError(f"no video under {args.src} could be re-encoded; first error: {result['errors'][0]}")
+        raise DataError(
+            f"no video under {args.src} could be re-encoded; first error: {result['errors'][0]}"
+        )
     return 0

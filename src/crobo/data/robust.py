@@ -43,22 +43,31 @@ class RobustSource:
     by a lower confidence bound, so a share just under the limit does not stop a run.
     """
 
-    def __init__(self, source: "ClipSource", max_bad_fraction: float = 0.1, max_tries: int = 100,
-                 min_seen: int = 20) -> None:
+    def __init__(
+        self,
+        source: ClipSource,
+        max_bad_fraction: float = 0.1,
+        max_tries: int = 100,
+        min_seen: int = 20,
+    ) -> None:
         if not 0.0 <= max_bad_fraction <= 1.0:
             raise ConfigError(f"max_bad_fraction must be in [0, 1], got {max_bad_fraction}")
         self.source = source
         self.max_bad_fraction = max_bad_fraction
         self.max_tries = max_tries
-        self.bad: dict[int, str] = {}      # clip index -> reason
-        self.seen: set[int] = set()        # clip indices read (ok or not)
+        self.bad: dict[int, str] = {}  # clip index -> reason
+        self.seen: set[int] = set()  # clip indices read (ok or not)
         self.min_seen = min_seen
         inner = getattr(source, "summary", dict)()
-        self._known_bad = sum(n for reason, n in inner.items() if reason not in ("clips", "missing"))
+        self._known_bad = sum(
+            n for reason, n in inner.items() if reason not in ("clips", "missing")
+        )
         if self._known_bad and self._known_bad / (self._known_bad + len(source)) > max_bad_fraction:
-            raise DataError(f"too much broken data in {getattr(source, 'where', 'the source')}: "
-                            f"{self._summary_line()}; fix or re-encode the files (crobo data prepare) "
-                            "or raise data.max_bad_fraction")
+            raise DataError(
+                f"too much broken data in {getattr(source, 'where', 'the source')}: "
+                f"{self._summary_line()}; fix or re-encode the files (crobo data prepare) "
+                "or raise data.max_bad_fraction"
+            )
 
     def __len__(self) -> int:
         return len(self.source)
@@ -66,8 +75,9 @@ class RobustSource:
     def describe(self, index: int) -> str:
         return self.source.describe(index)
 
-    def read(self, index: int, rng: np.random.Generator, count: int,
-             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    def read(
+        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
+    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
         for _ in range(self.max_tries):
             if index not in self.bad:
                 self.seen.add(index)
@@ -76,27 +86,35 @@ class RobustSource:
                 except BadClipError as err:
                     self._mark(index, err)
             index = int(rng.integers(len(self.source)))
-        raise DataError(f"{self.max_tries} draws in a row hit broken clips ({self._summary_line()}); "
-                        "check the data or lower data.max_bad_fraction")
+        raise DataError(
+            f"{self.max_tries} draws in a row hit broken clips ({self._summary_line()}); "
+            "check the data or lower data.max_bad_fraction"
+        )
 
     def _mark(self, index: int, err: BadClipError) -> None:
         self.bad[index] = err.reason
         warnings.warn(f"skipping a broken clip: {err}", BadDataWarning, stacklevel=3)
         total = len(self.source) + self._known_bad
         if len(self.bad) == len(self.source):
-            raise DataError(f"no clip of {len(self.source)} is readable ({self._summary_line()}); "
-                            f"the last: {err}")
+            raise DataError(
+                f"no clip of {len(self.source)} is readable ({self._summary_line()}); "
+                f"the last: {err}"
+            )
         if (len(self.bad) + self._known_bad) / total > self.max_bad_fraction:
-            raise DataError(f"too much broken data: {self._summary_line()}, more than "
-                            f"max_bad_fraction={self.max_bad_fraction}; the last: {err}")
+            raise DataError(
+                f"too much broken data: {self._summary_line()}, more than "
+                f"max_bad_fraction={self.max_bad_fraction}; the last: {err}"
+            )
         if len(self.seen) >= self.min_seen:
             low = _share_lower_bound(len(self.bad), len(self.seen))
             estimate = (self._known_bad + len(self.source) * low) / total
             if estimate > self.max_bad_fraction:
-                raise DataError(f"too much broken data: {len(self.bad)} of the {len(self.seen)} clips read "
-                                f"so far are broken (at least {estimate:.0%} of the data, more than "
-                                f"max_bad_fraction={self.max_bad_fraction}; {self._summary_line()}); "
-                                f"the last: {err}")
+                raise DataError(
+                    f"too much broken data: {len(self.bad)} of the {len(self.seen)} clips read "
+                    f"so far are broken (at least {estimate:.0%} of the data, more than "
+                    f"max_bad_fraction={self.max_bad_fraction}; {self._summary_line()}); "
+                    f"the last: {err}"
+                )
 
     def summary(self) -> dict[str, int]:
         """Counts: ``clips`` (usable at the start), ``bad`` (found broken here), and by reason."""

@@ -8,8 +8,8 @@ gradient, so 1 process x 2 accumulation steps equals 2 processes x 1 (up to floa
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
@@ -36,11 +36,13 @@ class BatchPlan:
         R, G, M, W = self.repeats, self.global_batch, self.micro_batch, self.world_size
         if G % R or M % R:
             raise ConfigError(
-                f"optim.global_batch ({G}) and optim.micro_batch ({M}) must be multiples of data.repeats ({R})"
+                f"optim.global_batch ({G}) and optim.micro_batch ({M}) must be multiples of "
+                f"data.repeats ({R})"
             )
         if G % (M * W):
             raise ConfigError(
-                f"optim.global_batch ({G}) is not divisible by optim.micro_batch ({M}) x {W} processes; "
+                f"optim.global_batch ({G}) is not divisible by optim.micro_batch ({M}) x {W} "
+                "processes; "
                 f"choose a micro_batch that divides {G // W if G % W == 0 else G} evenly"
             )
         if self.steps_per_pass < 1:
@@ -66,7 +68,8 @@ class BatchPlan:
         return self.num_clips // self.clips_per_step  # the tail of each pass is dropped
 
     def steps_for(self, epochs: float) -> int:
-        """Optimiser steps for `epochs` (an epoch = one sample per clip; a pass = `repeats` epochs)."""
+        """Optimiser steps for `epochs` (an epoch = one sample per clip; a pass = `repeats`
+        epochs)."""
         return int(round(epochs / self.repeats * self.steps_per_pass))
 
 
@@ -88,7 +91,9 @@ class MicroBatchSampler:
         p = self.plan
         pass_index, within = divmod(step, p.steps_per_pass)
         perm = pass_permutation(p.num_clips, self.seed, pass_index)
-        chunk = perm[within * p.clips_per_step : (within + 1) * p.clips_per_step]  # this step's clips
+        chunk = perm[
+            within * p.clips_per_step : (within + 1) * p.clips_per_step
+        ]  # this step's clips
         part = micro * p.world_size + self.rank
         sub = chunk[part * p.clips_per_micro : (part + 1) * p.clips_per_micro]
         return [(pass_index, int(i)) for i in sub]

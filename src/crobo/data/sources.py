@@ -38,8 +38,9 @@ class ClipSource(Protocol):
 
     def describe(self, index: int) -> str: ...
 
-    def read(self, index: int, rng: np.random.Generator, count: int,
-             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
+    def read(
+        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
+    ) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
 
 
 def _files(root: Path, extensions: tuple[str, ...]) -> list[Path]:
@@ -47,8 +48,11 @@ def _files(root: Path, extensions: tuple[str, ...]) -> list[Path]:
     found = []
     for folder, dirs, names in os.walk(root, followlinks=True):
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        found += [Path(folder) / n for n in names
-                  if not n.startswith(".") and n.lower().endswith(extensions)]
+        found += [
+            Path(folder) / n
+            for n in names
+            if not n.startswith(".") and n.lower().endswith(extensions)
+        ]
     return sorted(found)
 
 
@@ -62,8 +66,11 @@ def _need_dir(root: str | Path, what: str) -> Path:
 def _warn_missing(missing: list[str], where: str) -> None:
     if missing:
         shown = ", ".join(missing[:3]) + (", ..." if len(missing) > 3 else "")
-        warnings.warn(f"{len(missing)} files listed in {where} are missing and were left out: {shown}",
-                      BadDataWarning, stacklevel=3)
+        warnings.warn(
+            f"{len(missing)} files listed in {where} are missing and were left out: {shown}",
+            BadDataWarning,
+            stacklevel=3,
+        )
 
 
 class VideoFilesSource:
@@ -81,14 +88,23 @@ class VideoFilesSource:
         home: the folder an ``auto`` manifest is cached in (the data folder).
     """
 
-    def __init__(self, paths: list[Path], where: str, infos: dict[str, VideoInfo] | None = None,
-                 known_bad: dict[str, int] | None = None, gap_unit: str = "frames",
-                 threads: int = 0, home: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        paths: list[Path],
+        where: str,
+        infos: dict[str, VideoInfo] | None = None,
+        known_bad: dict[str, int] | None = None,
+        gap_unit: str = "frames",
+        threads: int = 0,
+        home: str | Path | None = None,
+    ) -> None:
         if gap_unit not in GAP_UNITS:
             raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
         if not paths:
-            raise DataError(f"no readable video files ({', '.join(VIDEO_EXTENSIONS)}) in {where}; "
-                            "check data.path and data.source")
+            raise DataError(
+                f"no readable video files ({', '.join(VIDEO_EXTENSIONS)}) in {where}; "
+                "check data.path and data.source"
+            )
         self.paths = [os.path.abspath(p) for p in paths]
         self.where = where
         self.home = Path(home) if home is not None else Path(self.paths[0]).parent
@@ -103,11 +119,19 @@ class VideoFilesSource:
     def describe(self, index: int) -> str:
         return self.paths[index]
 
-    def read(self, index: int, rng: np.random.Generator, count: int,
-             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    def read(
+        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
+    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
         path = self.paths[index]
-        return sample_clip(path, rng, count, gap, info=self.infos.get(path), threads=self.threads,
-                           gap_unit=self.gap_unit)
+        return sample_clip(
+            path,
+            rng,
+            count,
+            gap,
+            info=self.infos.get(path),
+            threads=self.threads,
+            gap_unit=self.gap_unit,
+        )
 
     def summary(self) -> dict[str, int]:
         return {"clips": len(self), **self.known_bad}
@@ -129,11 +153,15 @@ class ListFileSource(VideoFilesSource):
     one warning and counted as ``missing``.
     """
 
-    def __init__(self, list_file: str | Path, known_bad: dict[str, int] | None = None, **kwargs) -> None:
+    def __init__(
+        self, list_file: str | Path, known_bad: dict[str, int] | None = None, **kwargs
+    ) -> None:
         list_file = Path(list_file).expanduser()
         if not list_file.is_file():
-            raise DataError(f"list file {list_file} does not exist; data.path must name a text file "
-                            "with one video path per line")
+            raise DataError(
+                f"list file {list_file} does not exist; data.path must name a text file "
+                "with one video path per line"
+            )
         paths, missing = [], []
         for line in list_file.read_text().splitlines():
             line = line.strip()
@@ -149,7 +177,9 @@ class ListFileSource(VideoFilesSource):
         super().__init__(paths, where=str(list_file), known_bad=dict(+bad), **kwargs)
 
 
-def kinetics_paths(root: Path, annotations: Path, split: str | None) -> tuple[list[Path], list[str]]:
+def kinetics_paths(
+    root: Path, annotations: Path, split: str | None
+) -> tuple[list[Path], list[str]]:
     """Paths of the clips an annotation CSV lists that exist, and the listed ones missing.
 
     Layout: ``<root>/<split>/<label>/<youtube_id>_<start:06d>_<end:06d>.mp4``; a label folder
@@ -160,16 +190,22 @@ def kinetics_paths(root: Path, annotations: Path, split: str | None) -> tuple[li
         rows = list(csv.DictReader(handle))
     need = {"label", "youtube_id", "time_start", "time_end", "split"}
     if not rows or not need <= set(rows[0]):
-        raise DataError(f"{annotations} is not a Kinetics annotation CSV: it needs the columns "
-                        f"{', '.join(sorted(need))}")
+        raise DataError(
+            f"{annotations} is not a Kinetics annotation CSV: it needs the columns "
+            f"{', '.join(sorted(need))}"
+        )
     found, missing = [], []
     for row in rows:
         if split is not None and row["split"] != split:
             continue
-        name = f"{row['youtube_id']}_{int(float(row['time_start'])):06d}_{int(float(row['time_end'])):06d}.mp4"
+        start, end = int(float(row["time_start"])), int(float(row["time_end"]))
+        name = f"{row['youtube_id']}_{start:06d}_{end:06d}.mp4"
         folder = root / row["split"]
-        candidates = [folder / row["label"] / name, folder / row["label"].replace(" ", "_") / name,
-                      folder / name]
+        candidates = [
+            folder / row["label"] / name,
+            folder / row["label"].replace(" ", "_") / name,
+            folder / name,
+        ]
         hit = next((c for c in candidates if c.is_file()), None)
         if hit is None:
             missing.append(str(candidates[0]))
@@ -177,7 +213,9 @@ def kinetics_paths(root: Path, annotations: Path, split: str | None) -> tuple[li
             found.append(hit)
     if split is not None and not found and not missing:
         splits = sorted({row["split"] for row in rows})
-        raise ConfigError(f"split '{split}' has no rows in {annotations}; its splits: {', '.join(splits)}")
+        raise ConfigError(
+            f"split '{split}' has no rows in {annotations}; its splits: {', '.join(splits)}"
+        )
     return found, missing
 
 
@@ -190,15 +228,26 @@ class KineticsSource(VideoFilesSource):
         split: keep rows of this split (e.g. ``train``); None keeps all rows.
     """
 
-    def __init__(self, root: str | Path, annotations: str | Path | None = None, split: str | None = None,
-                 known_bad: dict[str, int] | None = None, **kwargs) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        annotations: str | Path | None = None,
+        split: str | None = None,
+        known_bad: dict[str, int] | None = None,
+        **kwargs,
+    ) -> None:
         root = _need_dir(root, "Kinetics")
         if annotations is None:
-            guesses = [root / "annotations" / f"{split or 'train'}.csv", root / f"{split or 'train'}.csv"]
+            guesses = [
+                root / "annotations" / f"{split or 'train'}.csv",
+                root / f"{split or 'train'}.csv",
+            ]
             annotations = next((g for g in guesses if g.is_file()), None)
             if annotations is None:
-                raise ConfigError(f"no annotation CSV found at {' or '.join(map(str, guesses))}; "
-                                  "set data.annotations to the Kinetics CSV file")
+                raise ConfigError(
+                    f"no annotation CSV found at {' or '.join(map(str, guesses))}; "
+                    "set data.annotations to the Kinetics CSV file"
+                )
         annotations = Path(annotations).expanduser()
         if not annotations.is_file():
             raise DataError(f"annotation file {annotations} does not exist; check data.annotations")
@@ -207,12 +256,14 @@ class KineticsSource(VideoFilesSource):
         bad = Counter(known_bad or {})
         bad["missing"] += len(missing)
         kwargs.setdefault("home", root)
-        super().__init__(paths, where=f"{root} (listed in {annotations})", known_bad=dict(+bad), **kwargs)
+        super().__init__(
+            paths, where=f"{root} (listed in {annotations})", known_bad=dict(+bad), **kwargs
+        )
 
 
 def _load_rgb(path: str) -> np.ndarray:
     """An image file as (H, W, 3) uint8 RGB; BadClipError when it cannot be decoded."""
-    from PIL import Image, UnidentifiedImageError  # noqa: PLC0415
+    from PIL import Image, UnidentifiedImageError
 
     try:
         with Image.open(path) as image:
@@ -229,19 +280,28 @@ class FrameFolderSource:
     folder that directly holds images is one clip, frames in file-name order.
     """
 
-    def __init__(self, root: str | Path, fps: float | None = None, gap_unit: str = "frames") -> None:
+    def __init__(
+        self, root: str | Path, fps: float | None = None, gap_unit: str = "frames"
+    ) -> None:
         root = _need_dir(root, "frame")
         if gap_unit not in GAP_UNITS:
             raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
         if gap_unit == "seconds" and not fps:
-            raise ConfigError("frame folders have no frame rate, so a gap in seconds cannot be converted: "
-                              "use gap_unit 'frames' (or FrameFolderSource(root, fps=...) from Python)")
-        base = next((b for b in (root / "JPEGImages" / "480p", root / "JPEGImages") if b.is_dir()), root)
+            raise ConfigError(
+                "frame folders have no frame rate, so a gap in seconds cannot be converted: "
+                "use gap_unit 'frames' (or FrameFolderSource(root, fps=...) from Python)"
+            )
+        base = next(
+            (b for b in (root / "JPEGImages" / "480p", root / "JPEGImages") if b.is_dir()), root
+        )
         frames: dict[str, list[str]] = {}
         for path in _files(base, IMAGE_EXTENSIONS):
             frames.setdefault(str(path.parent), []).append(str(path))
         if not frames:
-            raise DataError(f"no frame folders (sub-folders of {', '.join(IMAGE_EXTENSIONS)} files) under {base}")
+            raise DataError(
+                f"no frame folders (sub-folders of {', '.join(IMAGE_EXTENSIONS)} files) under "
+                f"{base}"
+            )
         self.folders = sorted(frames)
         self._frames = [sorted(frames[f]) for f in self.folders]
         self.fps, self.gap_unit = fps, gap_unit
@@ -252,8 +312,9 @@ class FrameFolderSource:
     def describe(self, index: int) -> str:
         return self.folders[index]
 
-    def read(self, index: int, rng: np.random.Generator, count: int,
-             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    def read(
+        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
+    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
         files = self._frames[index]
         if gap is not None and self.gap_unit == "seconds":
             gap = (round(gap[0] * self.fps), round(gap[1] * self.fps))
@@ -272,7 +333,9 @@ class ImageFolderSource:
         root = _need_dir(root, "image")
         self.paths = [str(p) for p in _files(root, IMAGE_EXTENSIONS)]
         if not self.paths:
-            raise DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {root}; check data.path")
+            raise DataError(
+                f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {root}; check data.path"
+            )
         self.root = root
 
     def __len__(self) -> int:
@@ -281,12 +344,15 @@ class ImageFolderSource:
     def describe(self, index: int) -> str:
         return self.paths[index]
 
-    def read(self, index: int, rng: np.random.Generator, count: int,
-             gap: tuple[int, int] | None) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    def read(
+        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
+    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
         if gap is not None:
-            raise ConfigError(f"the image source ({self.root}) holds still images: it has no later "
-                              "frames, so it only serves single-frame targets (crop); use a video or "
-                              "frame-folder source for time-based targets")
+            raise ConfigError(
+                f"the image source ({self.root}) holds still images: it has no later "
+                "frames, so it only serves single-frame targets (crop); use a video or "
+                "frame-folder source for time-based targets"
+            )
         image = _load_rgb(self.paths[index])
         # The same decoded image serves every repeated sample; views must not write into it.
         image.flags.writeable = False
@@ -296,10 +362,17 @@ class ImageFolderSource:
         return {"clips": len(self)}
 
 
-def build_source(kind: str, path: str | Path, *, annotations: str | Path | None = None,
-                 split: str | None = None, manifest: str | Path | None = None,
-                 max_bad_fraction: float = 0.1, gap_unit: str = "frames",
-                 index_workers: int | None = None) -> RobustSource:
+def build_source(
+    kind: str,
+    path: str | Path,
+    *,
+    annotations: str | Path | None = None,
+    split: str | None = None,
+    manifest: str | Path | None = None,
+    max_bad_fraction: float = 0.1,
+    gap_unit: str = "frames",
+    index_workers: int | None = None,
+) -> RobustSource:
     """The clip source a data config names, wrapped in :class:`RobustSource`.
 
     Args:
@@ -319,8 +392,14 @@ def build_source(kind: str, path: str | Path, *, annotations: str | Path | None 
         raise ConfigError(f"data source '{kind}' is not known; valid: {', '.join(SOURCE_KINDS)}")
     if kind in ("frames", "images"):
         if manifest is not None:
-            raise ConfigError(f"data.manifest indexes video files; the '{kind}' source does not use it")
-        inner: ClipSource = FrameFolderSource(path, gap_unit=gap_unit) if kind == "frames" else ImageFolderSource(path)
+            raise ConfigError(
+                f"data.manifest indexes video files; the '{kind}' source does not use it"
+            )
+        inner: ClipSource = (
+            FrameFolderSource(path, gap_unit=gap_unit)
+            if kind == "frames"
+            else ImageFolderSource(path)
+        )
         return RobustSource(inner, max_bad_fraction)
     if kind == "video_folder":
         inner = VideoFolderSource(path, gap_unit=gap_unit)
@@ -329,7 +408,7 @@ def build_source(kind: str, path: str | Path, *, annotations: str | Path | None 
     else:
         inner = ListFileSource(path, gap_unit=gap_unit)
     if manifest is not None:
-        from crobo.data.manifest import apply_manifest  # noqa: PLC0415
+        from crobo.data.manifest import apply_manifest
 
         inner = apply_manifest(inner, manifest, workers=index_workers)
     return RobustSource(inner, max_bad_fraction)

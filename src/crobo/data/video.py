@@ -45,9 +45,10 @@ class BadClipError(DataError):
         self.path = str(path)
         self.reason = reason
         self.detail = detail
-        super().__init__(f"{path}: {detail} ({reason}). Re-encode or remove the file, or let "
-                         "the data source skip it (max_bad_fraction).")
-
+        super().__init__(
+            f"{path}: {detail} ({reason}). Re-encode or remove the file, or let "
+            "the data source skip it (max_bad_fraction)."
+        )
 
     def __reduce__(self):  # rebuilt from its three arguments (data-loader workers pickle errors)
         return BadClipError, (self.path, self.reason, self.detail)
@@ -57,12 +58,12 @@ class BadClipError(DataError):
 class VideoInfo:
     """What a sampler needs to know about one video file."""
 
-    frames: int        # decodable frames in presentation order (exact when counted)
+    frames: int  # decodable frames in presentation order (exact when counted)
     fps: float
-    duration: float    # seconds
+    duration: float  # seconds
     width: int
     height: int
-    keyint: int = 0    # typical keyframe interval in frames; 0 = unknown
+    keyint: int = 0  # typical keyframe interval in frames; 0 = unknown
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -70,9 +71,11 @@ class VideoInfo:
 
 def _import_av():
     try:
-        import av  # noqa: PLC0415  (optional dependency: crobo[video])
+        import av  # optional dependency: crobo[video]
     except ModuleNotFoundError as err:
-        raise DataError("reading videos needs PyAV: pip install 'crobo[video]' (or pip install av)") from err
+        raise DataError(
+            "reading videos needs PyAV: pip install 'crobo[video]' (or pip install av)"
+        ) from err
     return av
 
 
@@ -88,9 +91,13 @@ class VideoReader:
             container header or counted by demuxing (no decoding).
     """
 
-    skip_nonref = True  # skip non-reference frames before a target (benchmarks turn it off to compare)
+    skip_nonref = (
+        True  # skip non-reference frames before a target (benchmarks turn it off to compare)
+    )
 
-    def __init__(self, path: str | Path, threads: int = 0, keyint: int = 0, frames: int = 0) -> None:
+    def __init__(
+        self, path: str | Path, threads: int = 0, keyint: int = 0, frames: int = 0
+    ) -> None:
         av = _import_av()
         self.path = str(path)
         try:
@@ -102,7 +109,9 @@ class VideoReader:
         try:
             self._container = av.open(self.path, metadata_errors="ignore")
         except (av.FFmpegError, OSError, UnicodeDecodeError) as err:
-            raise BadClipError(path, "unreadable", f"not a readable video container: {err}") from err
+            raise BadClipError(
+                path, "unreadable", f"not a readable video container: {err}"
+            ) from err
         if not self._container.streams.video:
             self._container.close()
             raise BadClipError(path, "no_video_stream", "the file holds no video stream")
@@ -127,18 +136,18 @@ class VideoReader:
         self.height = int(ctx.height)
         self._frames = int(frames) or int(self._stream.frames or 0)
         self._gop = int(keyint)
-        self._gop_floor = 0          # learnt: the keyframe interval is at least this
-        self._pos = -1               # index of the last decoded frame, -1 = must seek
-        self._last_key = -1          # latest keyframe index at or before _pos
+        self._gop_floor = 0  # learnt: the keyframe interval is at least this
+        self._pos = -1  # index of the last decoded frame, -1 = must seek
+        self._last_key = -1  # latest keyframe index at or before _pos
         self._iter = None
-        self._skip_below = -(2**62)   # pts below which non-reference frames need not be decoded
+        self._skip_below = -(2**62)  # pts below which non-reference frames need not be decoded
         self._keys: np.ndarray | None = None  # keyframe indices from the container index (lazy)
 
     # -- context management ---------------------------------------------------------------
     def close(self) -> None:
         self._container.close()
 
-    def __enter__(self) -> "VideoReader":
+    def __enter__(self) -> VideoReader:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -177,8 +186,14 @@ class VideoReader:
             self._frames, keyint = self._count_packets()
             self._pos = -1
         frames = self.num_frames
-        return VideoInfo(frames=frames, fps=self.fps, duration=frames / self.fps,
-                         width=self.width, height=self.height, keyint=keyint)
+        return VideoInfo(
+            frames=frames,
+            fps=self.fps,
+            duration=frames / self.fps,
+            width=self.width,
+            height=self.height,
+            keyint=keyint,
+        )
 
     # -- decoding -------------------------------------------------------------------------
     def _index_of(self, frame) -> int:
@@ -191,9 +206,13 @@ class VideoReader:
 
     def _seek(self, index: int) -> None:
         try:
-            self._container.seek(max(self._pts(index), 0), stream=self._stream, backward=True, any_frame=False)
+            self._container.seek(
+                max(self._pts(index), 0), stream=self._stream, backward=True, any_frame=False
+            )
         except self._av.FFmpegError as err:
-            raise BadClipError(self.path, "unreadable", f"cannot seek to frame {index}: {err}") from err
+            raise BadClipError(
+                self.path, "unreadable", f"cannot seek to frame {index}: {err}"
+            ) from err
         self._iter = self._decode()
         self._pos = -1
         self._last_key = -1
@@ -216,10 +235,13 @@ class VideoReader:
         try:
             frame = next(self._iter)
         except StopIteration:
-            raise BadClipError(self.path, "truncated",
-                               f"the stream ended before frame {wanted} of {self._frames}") from None
+            raise BadClipError(
+                self.path, "truncated", f"the stream ended before frame {wanted} of {self._frames}"
+            ) from None
         except self._av.FFmpegError as err:
-            raise BadClipError(self.path, "decode_error", f"frame {wanted} failed to decode: {err}") from err
+            raise BadClipError(
+                self.path, "decode_error", f"frame {wanted} failed to decode: {err}"
+            ) from err
         index = self._index_of(frame)
         if frame.key_frame:
             if self._last_key >= 0 and index > self._last_key:
@@ -255,7 +277,7 @@ class VideoReader:
             return key > self._pos and ahead > index - key + SEEK_OVERHEAD_FRAMES
         gop = max(self._gop or DEFAULT_GOP, self._gop_floor)
         if self._last_key >= 0 and self._last_key + gop > index:
-            return False                         # the same group: a seek would land behind us
+            return False  # the same group: a seek would land behind us
         # The seek restarts at the keyframe before the target: (index mod gop) frames on average.
         from_key = (index - self._last_key) % gop if self._last_key >= 0 else gop // 2
         return ahead > from_key + SEEK_OVERHEAD_FRAMES
@@ -283,11 +305,18 @@ class VideoReader:
         try:
             return frame.to_ndarray(format="rgb24")  # (H, W, 3) uint8
         except (self._av.FFmpegError, ValueError) as err:
-            raise BadClipError(self.path, "decode_error", f"frame {index} cannot be converted: {err}") from err
+            raise BadClipError(
+                self.path, "decode_error", f"frame {index} cannot be converted: {err}"
+            ) from err
 
 
-def draw_targets(num_frames: int, rng: np.random.Generator, count: int,
-                 gap: tuple[int, int] | None, path: str = "") -> list[tuple[int, int | None]]:
+def draw_targets(
+    num_frames: int,
+    rng: np.random.Generator,
+    count: int,
+    gap: tuple[int, int] | None,
+    path: str = "",
+) -> list[tuple[int, int | None]]:
     """Draw ``count`` (frame, later frame) index pairs in a clip of ``num_frames`` frames.
 
     The gap is uniform in [gap[0], min(gap[1], num_frames - 1)]; the first frame is then
@@ -302,23 +331,33 @@ def draw_targets(num_frames: int, rng: np.random.Generator, count: int,
             continue
         low, high = int(gap[0]), int(gap[1])
         if num_frames - 1 < low:
-            raise BadClipError(path, "too_short",
-                               f"the clip has {num_frames} frames, fewer than the frame gap {low} + 1")
+            raise BadClipError(
+                path,
+                "too_short",
+                f"the clip has {num_frames} frames, fewer than the frame gap {low} + 1",
+            )
         g = int(rng.integers(low, min(high, num_frames - 1) + 1))
         first = int(rng.integers(num_frames - g))
         pairs.append((first, first + g))
     return pairs
 
 
-def sample_clip(path: str | Path, rng: np.random.Generator, count: int = 1,
-                gap: tuple[float, float] | None = None, info: VideoInfo | None = None,
-                threads: int = 0, gap_unit: str = "frames") -> list[tuple[np.ndarray, np.ndarray | None]]:
+def sample_clip(
+    path: str | Path,
+    rng: np.random.Generator,
+    count: int = 1,
+    gap: tuple[float, float] | None = None,
+    info: VideoInfo | None = None,
+    threads: int = 0,
+    gap_unit: str = "frames",
+) -> list[tuple[np.ndarray, np.ndarray | None]]:
     """``count`` random (frame, later frame or None) samples from one open video file.
 
     ``gap_unit`` ``seconds`` converts the gap range with the file's frame rate.
     """
-    with VideoReader(path, threads=threads, keyint=info.keyint if info else 0,
-                     frames=info.frames if info else 0) as video:
+    with VideoReader(
+        path, threads=threads, keyint=info.keyint if info else 0, frames=info.frames if info else 0
+    ) as video:
         if gap is not None and gap_unit == "seconds":
             gap = (round(gap[0] * video.fps), round(gap[1] * video.fps))
         pairs = draw_targets(video.num_frames, rng, count, gap, str(path))

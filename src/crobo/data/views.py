@@ -27,7 +27,11 @@ class ViewPair(NamedTuple):
 
 
 def random_resized_box(
-    height: int, width: int, scale: tuple[float, float], ratio: tuple[float, float], rng: np.random.Generator
+    height: int,
+    width: int,
+    scale: tuple[float, float],
+    ratio: tuple[float, float],
+    rng: np.random.Generator,
 ) -> Box:
     """A box of area share in `scale` and aspect w/h in `ratio` inside a height x width region.
 
@@ -56,9 +60,12 @@ def random_resized_box(
 
 
 def crop_resize(frame: np.ndarray, box: Box, size: int, flip: bool) -> np.ndarray:
-    """(H, W, 3) uint8 -> (size, size, 3) uint8: the box, bicubic-resized (antialiased), maybe mirrored."""
+    """(H, W, 3) uint8 -> (size, size, 3) uint8: the box, bicubic-resized (antialiased), maybe
+    mirrored."""
     top, left, h, w = box
-    img = Image.fromarray(frame).resize((size, size), Image.BICUBIC, box=(left, top, left + w, top + h))
+    img = Image.fromarray(frame).resize(
+        (size, size), Image.BICUBIC, box=(left, top, left + w, top + h)
+    )
     if flip:
         img = img.transpose(Image.FLIP_LEFT_RIGHT)
     return np.asarray(img)
@@ -93,8 +100,11 @@ class ViewSampler:
             return first, first
         return first, bool(rng.random() < p)
 
-    def __call__(self, frame: np.ndarray, later: np.ndarray | None, rng: np.random.Generator) -> ViewPair:
-        """frame (H, W, 3) uint8; later: the partner frame for later_* targets (same size), else None."""
+    def __call__(
+        self, frame: np.ndarray, later: np.ndarray | None, rng: np.random.Generator
+    ) -> ViewPair:
+        """frame (H, W, 3) uint8; later: the partner frame for later_* targets (same size), else
+        None."""
         if self.cfg.needs_later_frame:
             if later is None:
                 raise ValueError(f"views.target '{self.cfg.target}' needs a later frame")
@@ -105,7 +115,9 @@ class ViewSampler:
         flip_src, flip_tgt = self.flips(rng)
         tgt_frame = later if self.cfg.needs_later_frame else frame
         source = crop_resize(frame, src_box, self.size, flip_src)
-        target = source if (self.cfg.target == "frame" and flip_src == flip_tgt) else crop_resize(
-            tgt_frame, tgt_box, self.size, flip_tgt
+        target = (
+            source
+            if (self.cfg.target == "frame" and flip_src == flip_tgt)
+            else crop_resize(tgt_frame, tgt_box, self.size, flip_tgt)
         )
         return ViewPair(source, target, src_box, tgt_box, (flip_src, flip_tgt))

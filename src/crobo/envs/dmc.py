@@ -1,26 +1,25 @@
 """DeepMind Control Suite tasks of the CortexBench protocol, on dm_control 1.0.44 / MuJoCo 3.11.
 
     env = make_env("walker/stand", size=256, action_repeat=1, seed=0)
-    step = env.reset()                       # Step(state (S,), frame (H, W, 3) uint8, reward 0, last False)
+    # Step(state (S,), frame (H, W, 3) uint8, reward 0, last False)
+    step = env.reset()
     step = env.step(np.zeros(env.action_dim))
     env.close()
 
 Episodes are 1,000 control steps of dm_control (walker 25 s / 0.025 s, reacher and finger
 20 s / 0.02 s); with action repeat k an agent sees 1,000 / k decisions and the reward summed
 over the k physics steps, so returns stay on the 0-1,000 scale for any k. Frames come from
-camera 0 and are rendered headless (set MUJOCO_GL=egl before importing dm_control).
+camera 0 and are rendered headless (MUJOCO_GL defaults to egl when the first env is made).
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from crobo.envs.gl import use_headless_gl
 from crobo.errors import ConfigError
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @dataclass(frozen=True)
@@ -74,12 +73,20 @@ class DMCEnv:
         camera: camera id of the rendered view.
     """
 
-    def __init__(self, name: str, size: int = 256, action_repeat: int = 1, seed: int = 0,
-                 render: bool = True, camera: int = 0) -> None:
+    def __init__(
+        self,
+        name: str,
+        size: int = 256,
+        action_repeat: int = 1,
+        seed: int = 0,
+        render: bool = True,
+        camera: int = 0,
+    ) -> None:
         if action_repeat < 1:
             raise ConfigError(f"action_repeat must be >= 1, got {action_repeat}")
         if size < 8:
             raise ConfigError(f"render size must be >= 8 pixels, got {size}")
+        use_headless_gl()  # dm_control picks its GL back-end when first imported
         from dm_control import suite  # heavy import, only when an env is made
 
         self.name = name
@@ -93,7 +100,9 @@ class DMCEnv:
         self.action_low = np.asarray(aspec.minimum, dtype=np.float32)  # (A,)
         self.action_high = np.asarray(aspec.maximum, dtype=np.float32)  # (A,)
         self.action_dim = int(aspec.shape[0])
-        self.state_dim = int(sum(int(np.prod(s.shape)) for s in self._env.observation_spec().values()))
+        self.state_dim = int(
+            sum(int(np.prod(s.shape)) for s in self._env.observation_spec().values())
+        )
         self.max_steps = -(-self.spec.episode_steps // action_repeat)  # agent decisions per episode
         self._closed = False
 
@@ -120,13 +129,21 @@ class DMCEnv:
         if seed is not None:
             self._env.task.random.seed(seed)
         ts = self._env.reset()
-        return Step(flatten_observation(ts.observation), self.render() if self.render_frames else None, 0.0, False)
+        return Step(
+            flatten_observation(ts.observation),
+            self.render() if self.render_frames else None,
+            0.0,
+            False,
+        )
 
     def step(self, action: np.ndarray) -> Step:
         """Apply a clipped (A,) action for `action_repeat` physics control steps."""
         action = np.asarray(action, dtype=np.float32).reshape(-1)
         if action.shape[0] != self.action_dim:
-            raise ConfigError(f"{self.name}: action has {action.shape[0]} values, the task takes {self.action_dim}")
+            raise ConfigError(
+                f"{self.name}: action has {action.shape[0]} values, the task takes "
+                f"{self.action_dim}"
+            )
         action = np.clip(action, self.action_low, self.action_high)
         reward = 0.0
         for _ in range(self.action_repeat):
@@ -143,13 +160,15 @@ class DMCEnv:
             self._closed = True
             self._env.close()
 
-    def __enter__(self) -> "DMCEnv":
+    def __enter__(self) -> DMCEnv:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
 
-def make_env(name: str, size: int = 256, action_repeat: int = 1, seed: int = 0, render: bool = True) -> DMCEnv:
+def make_env(
+    name: str, size: int = 256, action_repeat: int = 1, seed: int = 0, render: bool = True
+) -> DMCEnv:
     """Build a DMCEnv (see its Args)."""
     return DMCEnv(name, size=size, action_repeat=action_repeat, seed=seed, render=render)

@@ -1,6 +1,7 @@
 """Experts that produce the DMC demonstrations: scripted (reacher/easy) or a learned state MLP.
 
-    expert = load_expert("walker/stand")        # reads assets/experts/walker_stand.safetensors + .json
+    # reads assets/experts/walker_stand.safetensors + .json
+    expert = load_expert("walker/stand")
     action = expert.act(env, step.state)        # (A,) float32 in the action box
 
 Learned experts are SAC actors trained on the flattened state (scripts/train_dmc_expert.py);
@@ -43,7 +44,9 @@ class StateMLP(nn.Module):
         hidden: widths of the hidden ReLU layers.
     """
 
-    def __init__(self, state_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256)) -> None:
+    def __init__(
+        self, state_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256)
+    ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         width = state_dim
@@ -89,7 +92,9 @@ class ReacherExpert:
         self.kd = kd
 
     @staticmethod
-    def target_angles(l1: float, l2: float, elbow_limit: float, goal: np.ndarray, q: np.ndarray) -> np.ndarray:
+    def target_angles(
+        l1: float, l2: float, elbow_limit: float, goal: np.ndarray, q: np.ndarray
+    ) -> np.ndarray:
         """(2,) shoulder and elbow angles that put the fingertip at `goal` (xy, base frame), or
         as near as the elbow's range allows (targets close to the base need more fold)."""
         r = float(np.clip(np.linalg.norm(goal), 1e-6, l1 + l2 - 1e-6))
@@ -97,7 +102,9 @@ class ReacherExpert:
         fold = min(float(np.arccos(cos_elbow)), elbow_limit)
         best, best_dist = None, np.inf
         for elbow in (fold, -fold):
-            shoulder = np.arctan2(goal[1], goal[0]) - np.arctan2(l2 * np.sin(elbow), l1 + l2 * np.cos(elbow))
+            shoulder = np.arctan2(goal[1], goal[0]) - np.arctan2(
+                l2 * np.sin(elbow), l1 + l2 * np.cos(elbow)
+            )
             angles = np.array([shoulder, elbow])
             dist = float(np.abs(joint_error(angles, q)).sum())
             if dist < best_dist:
@@ -110,7 +117,10 @@ class ReacherExpert:
         l2 = float(np.linalg.norm(named.model.body_pos["finger"][:2]))  # elbow -> fingertip
         base = named.data.xpos["arm"][:2]
         elbow_limit = float(env.physics.model.jnt_range[1, 1]) - 0.05  # radians, symmetric range
-        q, qvel = env.physics.data.qpos[:2], state[4:6]  # state = position (2), to_target (2), velocity (2)
+        q, qvel = (
+            env.physics.data.qpos[:2],
+            state[4:6],
+        )  # state = position (2), to_target (2), velocity (2)
         finger = named.data.geom_xpos["finger"][:2]
         goal = finger + state[2:4] - base  # to_target = target - finger, in xy
         error = joint_error(self.target_angles(l1, l2, elbow_limit, goal, q), q)
@@ -140,7 +150,9 @@ def save_mlp_expert(model: StateMLP, task: str, info: dict, root: Path | None = 
     path.parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
     tmp = path.with_suffix(".tmp")
-    save_file(tensors, str(tmp), metadata={"task": task, "format": "crobo-dmc-expert", "version": "1"})
+    save_file(
+        tensors, str(tmp), metadata={"task": task, "format": "crobo-dmc-expert", "version": "1"}
+    )
     tmp.replace(path)
     write_expert_info(task, info, root)
     return path
@@ -163,8 +175,10 @@ def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
 
     path = expert_path(task, root)
     if not path.is_file():
-        raise CheckpointError(f"no expert weights for {task} at {path}. Train one with "
-                              f"scripts/train_dmc_expert.py --task {task}")
+        raise CheckpointError(
+            f"no expert weights for {task} at {path}. Train one with "
+            f"scripts/train_dmc_expert.py --task {task}"
+        )
     try:
         tensors = load_file(str(path))
     except Exception as err:  # safetensors raises its own error types for corrupt headers
@@ -186,7 +200,9 @@ def load_expert(task: str, root: Path | None = None) -> Expert:
     return load_mlp_expert(task, root)
 
 
-def evaluate_expert(expert: Expert, task: str, seeds: list[int], action_repeat: int = 1) -> list[float]:
+def evaluate_expert(
+    expert: Expert, task: str, seeds: list[int], action_repeat: int = 1
+) -> list[float]:
     """Episode returns of an expert on state (no rendering), one episode per seed."""
     returns = []
     with DMCEnv(task, action_repeat=action_repeat, render=False) as env:

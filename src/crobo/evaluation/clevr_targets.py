@@ -61,16 +61,21 @@ def _json(path: Path, what: str) -> dict:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise DataError(f"{path}: no such file; expected the {what} of a `crobo data clevr` output") from None
+        raise DataError(
+            f"{path}: no such file; expected the {what} of a `crobo data clevr` output"
+        ) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise DataError(f"{path}: cannot read it as JSON ({err}); regenerate the set with `crobo data clevr`") from None
+        raise DataError(
+            f"{path}: cannot read it as JSON ({err}); regenerate the set with `crobo data clevr`"
+        ) from None
     if not isinstance(data, dict):
         raise DataError(f"{path}: expected a JSON object")
     return data
 
 
 def colour_slots(objects: list[dict], colors: list[str]) -> dict[int, int]:
-    """{object id: slot} with slot = colour index, the most visible object of each colour (then lowest id)."""
+    """{object id: slot} with slot = colour index, the most visible object of each colour (then
+    lowest id)."""
     best: dict[int, tuple[int, int]] = {}
     for obj in objects:
         c = colors.index(obj["color"])
@@ -80,13 +85,22 @@ def colour_slots(objects: list[dict], colors: list[str]) -> dict[int, int]:
     return {-key[1]: c for c, key in best.items()}
 
 
-def video_targets(entry: dict, root: Path, vocab: dict[str, list[str]], slots: int, grid: int,
-                  width: int, height: int) -> VideoTargets:
+def video_targets(
+    entry: dict,
+    root: Path,
+    vocab: dict[str, list[str]],
+    slots: int,
+    grid: int,
+    width: int,
+    height: int,
+) -> VideoTargets:
     """The targets of one listed video."""
     path = root / entry["labels"]
     labels = _json(path, "labels file")
     if labels.get("format") != LABELS_FORMAT:
-        raise DataError(f"{path}: not a `crobo data clevr` labels file (format {labels.get('format')!r})")
+        raise DataError(
+            f"{path}: not a `crobo data clevr` labels file (format {labels.get('format')!r})"
+        )
     try:
         frames = labels["frames"]
         slot_of = colour_slots(frames[0]["objects"], vocab["color"])
@@ -100,7 +114,12 @@ def video_targets(entry: dict, root: Path, vocab: dict[str, list[str]], slots: i
             best = np.full(grid * grid, -1)
             for obj in frame["objects"]:
                 x, y = map(float, obj["pixel"])
-                seen = bool(obj["in_frame"]) and bool(obj["visible"]) and 0 <= x < width and 0 <= y < height
+                seen = (
+                    bool(obj["in_frame"])
+                    and bool(obj["visible"])
+                    and 0 <= x < width
+                    and 0 <= y < height
+                )
                 k = slot_of.get(int(obj["id"]))
                 if k is not None:
                     pixels[t, k] = (x, y)
@@ -108,15 +127,23 @@ def video_targets(entry: dict, root: Path, vocab: dict[str, list[str]], slots: i
                 if not seen:
                     continue
                 count[t] += 1
-                cell = min(int(y / height * grid), grid - 1) * grid + min(int(x / width * grid), grid - 1)
-                if int(obj["visible_pixels"]) > best[cell]:  # the most visible object names the cell
+                cell = min(int(y / height * grid), grid - 1) * grid + min(
+                    int(x / width * grid), grid - 1
+                )
+                if (
+                    int(obj["visible_pixels"]) > best[cell]
+                ):  # the most visible object names the cell
                     best[cell] = int(obj["visible_pixels"])
                     cell_color[t, cell] = 1 + vocab["color"].index(obj["color"])
                     cell_shape[t, cell] = 1 + vocab["shape"].index(obj["shape"])
     except (KeyError, IndexError, TypeError, ValueError) as err:
-        raise DataError(f"{path}: malformed labels ({type(err).__name__}: {err}); regenerate the set") from None
+        raise DataError(
+            f"{path}: malformed labels ({type(err).__name__}: {err}); regenerate the set"
+        ) from None
     clip = Clip(entry["name"], root / entry["video"])
-    return VideoTargets(entry["name"], entry["split"], clip, pixels, valid, count, cell_color, cell_shape)
+    return VideoTargets(
+        entry["name"], entry["split"], clip, pixels, valid, count, cell_color, cell_shape
+    )
 
 
 def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> ClevrSet:
@@ -124,9 +151,15 @@ def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> Clev
     root = Path(root)
     meta = _json(root / "meta.json", "meta.json")
     if meta.get("format") != META_FORMAT:
-        raise DataError(f"{root}/meta.json is not a `crobo data clevr` meta file (format {meta.get('format')!r})")
+        raise DataError(
+            f"{root}/meta.json is not a `crobo data clevr` meta file (format "
+            f"{meta.get('format')!r})"
+        )
     if not meta.get("complete", False):
-        raise DataError(f"{root}: the set is unfinished; run the same `crobo data clevr` command again to complete it")
+        raise DataError(
+            f"{root}: the set is unfinished; run the same `crobo data clevr` command again to "
+            "complete it"
+        )
     try:
         vocab = {k: list(v) for k, v in meta["vocabulary"].items()}
         entries = list(meta["videos"])
@@ -134,11 +167,29 @@ def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> Clev
         slots = len(vocab["color"])
         max_objects = max(int(e["num_objects"]) for e in entries)
     except (KeyError, TypeError, ValueError) as err:
-        raise DataError(f"{root}/meta.json lacks {err}; regenerate the set with `crobo data clevr`") from None
+        raise DataError(
+            f"{root}/meta.json lacks {err}; regenerate the set with `crobo data clevr`"
+        ) from None
     if max_videos:
-        entries = [e for s in ("train", "test") for e in [x for x in entries if x["split"] == s][:max_videos]]
+        entries = [
+            e
+            for s in ("train", "test")
+            for e in [x for x in entries if x["split"] == s][:max_videos]
+        ]
     videos = tuple(video_targets(e, root, vocab, slots, grid, width, height) for e in entries)
     for split in ("train", "test"):
         if not any(v.split == split for v in videos):
-            raise DataError(f"{root}: no {split} videos; the probe needs both splits (see meta.json 'split')")
-    return ClevrSet(root, width, height, tuple(vocab["color"]), tuple(vocab["shape"]), slots, max_objects, grid, videos)
+            raise DataError(
+                f"{root}: no {split} videos; the probe needs both splits (see meta.json 'split')"
+            )
+    return ClevrSet(
+        root,
+        width,
+        height,
+        tuple(vocab["color"]),
+        tuple(vocab["shape"]),
+        slots,
+        max_objects,
+        grid,
+        videos,
+    )

@@ -1,8 +1,11 @@
-"""Video inputs for the analyses: find clips, read their first frames, and decode ahead of the encoder.
+"""Video inputs for the analyses: find clips, read their first frames, and decode ahead of the
+encoder.
 
-    clips = find_clips(["demo.mp4", "DAVIS/", "frames/bear"])       # video files, frame folders, DAVIS roots
+    # video files, frame folders, DAVIS roots
+    clips = find_clips(["demo.mp4", "DAVIS/", "frames/bear"])
     for chunk in prefetch(iter_chunks(clips, frames=50, batch=25, min_frames=50)):
-        ...                                                         # a background thread decodes ahead
+        # a background thread decodes ahead
+        ...
 
 A DAVIS root (a folder with `ImageSets/2017/<split>.txt`) gives the listed videos'
 `JPEGImages/480p/<name>/` folders; MOSE-style roots (`JPEGImages/<video>/`) and any folder of
@@ -45,7 +48,9 @@ class Clip:
 
 
 def _images(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS)
+    return sorted(
+        p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
+    )
 
 
 def _davis(root: Path, split: str) -> list[Clip]:
@@ -58,8 +63,11 @@ def _davis(root: Path, split: str) -> list[Clip]:
         files = _images(folder) if folder.is_dir() else []
         (clips.append(Clip(name, folder, tuple(files))) if files else missing.append(name))
     if missing:
-        raise DataError(f"{listing} lists {len(missing)} videos without frames under {base}: "
-                        f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}; complete the DAVIS download")
+        raise DataError(
+            f"{listing} lists {len(missing)} videos without frames under {base}: "
+            f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}; complete the DAVIS "
+            "download"
+        )
     return clips
 
 
@@ -68,8 +76,16 @@ def _search(root: Path) -> list[Clip]:
     for folder in sorted([root, *(p for p in root.rglob("*") if p.is_dir())]):
         files = _images(folder)
         if files:
-            clips.append(Clip(str(folder.relative_to(root)) if folder != root else folder.name, folder, tuple(files)))
-        for video in sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_EXTENSIONS):
+            clips.append(
+                Clip(
+                    str(folder.relative_to(root)) if folder != root else folder.name,
+                    folder,
+                    tuple(files),
+                )
+            )
+        for video in sorted(
+            p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_EXTENSIONS
+        ):
             clips.append(Clip(str(video.relative_to(root)), video))
     return clips
 
@@ -81,18 +97,24 @@ def find_clips(paths: Iterable[str | Path], davis_split: str = "val") -> list[Cl
         path = Path(raw)
         if path.is_file():
             if path.suffix.lower() not in VIDEO_EXTENSIONS:
-                raise DataError(f"{path} is not a video file ({', '.join(VIDEO_EXTENSIONS)}); give videos, "
-                                "frame folders or a DAVIS root")
+                raise DataError(
+                    f"{path} is not a video file ({', '.join(VIDEO_EXTENSIONS)}); give videos, "
+                    "frame folders or a DAVIS root"
+                )
             clips.append(Clip(path.name, path))
         elif (path / "ImageSets" / "2017" / f"{davis_split}.txt").is_file():
             clips.extend(_davis(path, davis_split))
         elif path.is_dir():
             found = _search(path)
             if not found:
-                raise DataError(f"{path} holds no videos ({', '.join(VIDEO_EXTENSIONS)}) and no frame folders")
+                raise DataError(
+                    f"{path} holds no videos ({', '.join(VIDEO_EXTENSIONS)}) and no frame folders"
+                )
             clips.extend(found)
         else:
-            raise DataError(f"{path} does not exist; give video files, frame folders or a DAVIS root")
+            raise DataError(
+                f"{path} does not exist; give video files, frame folders or a DAVIS root"
+            )
     seen: dict[str, int] = {}
     unique = []
     for clip in clips:
@@ -103,7 +125,7 @@ def find_clips(paths: Iterable[str | Path], davis_split: str = "val") -> list[Cl
 
 
 def _load_image(path: Path) -> np.ndarray:
-    from PIL import Image, UnidentifiedImageError  # noqa: PLC0415
+    from PIL import Image, UnidentifiedImageError
 
     try:
         with Image.open(path) as image:
@@ -113,7 +135,8 @@ def _load_image(path: Path) -> np.ndarray:
 
 
 def read_frames(clip: Clip, count: int, start: int = 0) -> Iterator[np.ndarray]:
-    """Frames start .. start+count-1 of a clip in order, each (H, W, 3) uint8, decoded one by one."""
+    """Frames start .. start+count-1 of a clip in order, each (H, W, 3) uint8, decoded one by
+    one."""
     if clip.files:
         for path in clip.files[start : start + count]:
             yield _load_image(path)
@@ -132,9 +155,15 @@ class Chunk:
     extra: dict = field(default_factory=dict)  # what `transform` computed in the loader thread
 
 
-def iter_chunks(clips: list[Clip], frames: int, batch: int, min_frames: int = 0,
-                transform: Callable[[np.ndarray], dict] | None = None,
-                skipped: list[tuple[str, str]] | None = None, stride: int = 1) -> Iterator[Chunk]:
+def iter_chunks(
+    clips: list[Clip],
+    frames: int,
+    batch: int,
+    min_frames: int = 0,
+    transform: Callable[[np.ndarray], dict] | None = None,
+    skipped: list[tuple[str, str]] | None = None,
+    stride: int = 1,
+) -> Iterator[Chunk]:
     """Chunks of the first `frames` frames (every `stride`-th of them) of each clip with at least
     `min_frames` frames.
 
@@ -157,10 +186,14 @@ def iter_chunks(clips: list[Clip], frames: int, batch: int, min_frames: int = 0,
                     buffer.append(frame)
                 if len(buffer) == batch or done == take:
                     if len({f.shape for f in buffer}) > 1:
-                        raise BadClipError(clip.path, "decode_error", "frames of different sizes in one clip")
+                        raise BadClipError(
+                            clip.path, "decode_error", "frames of different sizes in one clip"
+                        )
                     if buffer:
                         stack = np.stack(buffer)  # (T, H, W, 3)
-                        yield Chunk(index, stack, done == take, transform(stack) if transform else {})
+                        yield Chunk(
+                            index, stack, done == take, transform(stack) if transform else {}
+                        )
                     else:  # the clip's last frames all fell between strides: close it empty
                         yield Chunk(index, np.zeros((0, 1, 1, 3), np.uint8), True)
                     buffer = []
@@ -192,7 +225,7 @@ def prefetch(items: Iterator, depth: int = 3) -> Iterator:
                 if stop.is_set():
                     return
             q.put((done, None))
-        except BaseException as err:  # noqa: BLE001  (handed to the consumer)
+        except BaseException as err:  # handed to the consumer
             q.put((done, err))
 
     thread = threading.Thread(target=work, name="crobo-prefetch", daemon=True)
@@ -223,11 +256,19 @@ def image_clips(paths: Iterable[str | Path]) -> list[Clip]:
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            files.extend(sorted(p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS))
+            files.extend(
+                sorted(
+                    p
+                    for p in path.rglob("*")
+                    if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
+                )
+            )
         elif path.is_file() and path.suffix.lower() in IMAGE_EXTENSIONS:
             files.append(path)
         else:
-            raise DataError(f"{path} is neither an image ({', '.join(IMAGE_EXTENSIONS)}) nor a folder of images")
+            raise DataError(
+                f"{path} is neither an image ({', '.join(IMAGE_EXTENSIONS)}) nor a folder of images"
+            )
     if not files:
         raise DataError(f"no images under {', '.join(map(str, paths))}")
     return [Clip(p.name, p, (p,)) for p in files]

@@ -25,7 +25,14 @@ import numpy as np
 
 from crobo.errors import CroboError
 from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets, load_clevr_set
-from crobo.evaluation.straightness import _save, add_encoder_args, embed_clips, labels_for, load_encoders, prepare_out
+from crobo.evaluation.straightness import (
+    _save,
+    add_encoder_args,
+    embed_clips,
+    labels_for,
+    load_encoders,
+    prepare_out,
+)
 
 ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6)
 
@@ -36,13 +43,13 @@ class Ridge:
     def __init__(self, alpha: float):
         self.alpha = alpha
 
-    def fit(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray | None = None) -> "Ridge":
+    def fit(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray | None = None) -> Ridge:
         """X (n, D), Y (n, K), mask (n, K) bool or None (all present)."""
         X = np.asarray(X, np.float64)
         Y = np.asarray(Y, np.float64)
         self.mu, self.sd = X.mean(0), X.std(0) + 1e-8
         Xs = (X - self.mu) / self.sd
-        D, K = X.shape[1], Y.shape[1]  # noqa: N806
+        D, K = X.shape[1], Y.shape[1]
         self.W, self.b = np.zeros((D, K)), np.zeros(K)
         groups = {None: list(range(K))} if mask is None else {}
         if mask is not None:
@@ -64,7 +71,9 @@ class Ridge:
         return ((np.asarray(X, np.float64) - self.mu) / self.sd) @ self.W + self.b
 
 
-def r2(y: np.ndarray, pred: np.ndarray, mask: np.ndarray, reference: np.ndarray | None = None) -> float:
+def r2(
+    y: np.ndarray, pred: np.ndarray, mask: np.ndarray, reference: np.ndarray | None = None
+) -> float:
     """Pooled R^2 over the present entries: 1 - SSE / SS about `reference` per column (the training
     mean: out-of-sample R^2, > 0 exactly when the probe beats guessing the training mean; default:
     the test mean, the textbook R^2)."""
@@ -90,12 +99,15 @@ def pixel_error(y: np.ndarray, pred: np.ndarray, valid: np.ndarray) -> float:
 
 def fit_regression(Xtr, Ytr, Mtr, Xva, Yva, Mva, alphas=ALPHAS) -> Ridge:
     """The penalty with the lowest validation error, refit on train + validation."""
+
     def err(a: float) -> float:
         p = Ridge(a).fit(Xtr, Ytr, Mtr).predict(Xva)
         return float(np.nanmean(np.where(Mva, (p - Yva) ** 2, np.nan)))
 
     best = min(alphas, key=err)
-    return Ridge(best).fit(np.concatenate([Xtr, Xva]), np.concatenate([Ytr, Yva]), np.concatenate([Mtr, Mva]))
+    return Ridge(best).fit(
+        np.concatenate([Xtr, Xva]), np.concatenate([Ytr, Yva]), np.concatenate([Mtr, Mva])
+    )
 
 
 def one_hot(labels: np.ndarray, classes: int) -> np.ndarray:
@@ -105,6 +117,7 @@ def one_hot(labels: np.ndarray, classes: int) -> np.ndarray:
 
 def fit_classifier(Xtr, ytr, Xva, yva, classes: int, alphas=ALPHAS) -> Ridge:
     """Ridge on one-hot targets (several label columns at once), argmax per column to predict."""
+
     def acc(model: Ridge, X, y) -> float:
         return float((predict_classes(model, X, classes) == y).mean())
 
@@ -123,9 +136,13 @@ def majority(ytr: np.ndarray, yte: np.ndarray) -> float:
     return float((yte == modes).mean())
 
 
-def stack(videos: list[VideoTargets], feats: dict[str, np.ndarray], stride: int, gap: int) -> dict[str, np.ndarray]:
+def stack(
+    videos: list[VideoTargets], feats: dict[str, np.ndarray], stride: int, gap: int
+) -> dict[str, np.ndarray]:
     """Rows for all strided frames (and frame pairs t, t+gap) of the given videos."""
-    out: dict[str, list] = {k: [] for k in ("X", "pix", "valid", "count", "color", "shape", "Xpair", "disp", "dvalid")}
+    out: dict[str, list] = {
+        k: [] for k in ("X", "pix", "valid", "count", "color", "shape", "Xpair", "disp", "dvalid")
+    }
     for v in videos:
         z = feats[v.name]  # (T', D) for frames 0, stride, ...
         idx = np.arange(len(z)) * stride
@@ -148,9 +165,11 @@ def probe_features(data: ClevrSet, feats: dict[str, np.ndarray], stride: int, ga
     """All four probes for one encoder's features; returns the metrics and test predictions."""
     train = sorted(data.split("train"), key=lambda v: v.name)
     n_val = max(1, len(train) // 5) if len(train) > 1 else 0
-    parts = {"fit": stack(train[: len(train) - n_val] or train, feats, stride, gap),
-             "val": stack(train[len(train) - n_val :] or train, feats, stride, gap),
-             "test": stack(data.split("test"), feats, stride, gap)}
+    parts = {
+        "fit": stack(train[: len(train) - n_val] or train, feats, stride, gap),
+        "val": stack(train[len(train) - n_val :] or train, feats, stride, gap),
+        "test": stack(data.split("test"), feats, stride, gap),
+    }
     f, va, te = parts["fit"], parts["val"], parts["test"]
 
     def rep(mask: np.ndarray) -> np.ndarray:
@@ -159,30 +178,50 @@ def probe_features(data: ClevrSet, feats: dict[str, np.ndarray], stride: int, ga
     res: dict = {}
     m = fit_regression(f["X"], f["pix"], rep(f["valid"]), va["X"], va["pix"], rep(va["valid"]))
     pred = m.predict(te["X"])
-    train_mean = column_mean(np.concatenate([f["pix"], va["pix"]]), rep(np.concatenate([f["valid"], va["valid"]])))
+    train_mean = column_mean(
+        np.concatenate([f["pix"], va["pix"]]), rep(np.concatenate([f["valid"], va["valid"]]))
+    )
     base = np.nan_to_num(train_mean)[None].repeat(len(te["X"]), 0)
-    res["positions"] = {"r2": r2(te["pix"], pred, rep(te["valid"]), train_mean),
-                        "error_px": pixel_error(te["pix"], pred, te["valid"]),
-                        "baseline_error_px": pixel_error(te["pix"], np.nan_to_num(base), te["valid"]), "alpha": m.alpha}
+    res["positions"] = {
+        "r2": r2(te["pix"], pred, rep(te["valid"]), train_mean),
+        "error_px": pixel_error(te["pix"], pred, te["valid"]),
+        "baseline_error_px": pixel_error(te["pix"], np.nan_to_num(base), te["valid"]),
+        "alpha": m.alpha,
+    }
     preds = {"positions": (te["pix"], pred, te["valid"])}
     C = len(data.colors) + 1
     for key, classes in (("color", C), ("shape", len(data.shapes) + 1)):
         c = fit_classifier(f["X"], f[key], va["X"], va[key], classes)
-        res[f"grid_{key}"] = {"accuracy": float((predict_classes(c, te["X"], classes) == te[key]).mean()),
-                              "baseline": majority(np.concatenate([f[key], va[key]]), te[key]), "alpha": c.alpha}
+        res[f"grid_{key}"] = {
+            "accuracy": float((predict_classes(c, te["X"], classes) == te[key]).mean()),
+            "baseline": majority(np.concatenate([f[key], va[key]]), te[key]),
+            "alpha": c.alpha,
+        }
     K = data.max_objects + 1
     c = fit_classifier(f["X"], f["count"][:, None], va["X"], va["count"][:, None], K)
-    res["count"] = {"accuracy": float((predict_classes(c, te["X"], K)[:, 0] == te["count"]).mean()),
-                    "baseline": majority(np.concatenate([f["count"], va["count"]])[:, None], te["count"][:, None]),
-                    "alpha": c.alpha}
+    res["count"] = {
+        "accuracy": float((predict_classes(c, te["X"], K)[:, 0] == te["count"]).mean()),
+        "baseline": majority(
+            np.concatenate([f["count"], va["count"]])[:, None], te["count"][:, None]
+        ),
+        "alpha": c.alpha,
+    }
     if "Xpair" in f and "Xpair" in va and "Xpair" in te:
-        m = fit_regression(f["Xpair"], f["disp"], rep(f["dvalid"]), va["Xpair"], va["disp"], rep(va["dvalid"]))
+        m = fit_regression(
+            f["Xpair"], f["disp"], rep(f["dvalid"]), va["Xpair"], va["disp"], rep(va["dvalid"])
+        )
         pred = m.predict(te["Xpair"])
-        disp_mean = column_mean(np.concatenate([f["disp"], va["disp"]]), rep(np.concatenate([f["dvalid"], va["dvalid"]])))
-        res["motion"] = {"r2": r2(te["disp"], pred, rep(te["dvalid"]), disp_mean),
-                         "error_px": pixel_error(te["disp"], pred, te["dvalid"]),
-                         "baseline_error_px": pixel_error(te["disp"], np.zeros_like(pred), te["dvalid"]),
-                         "gap_frames": gap, "alpha": m.alpha}
+        disp_mean = column_mean(
+            np.concatenate([f["disp"], va["disp"]]),
+            rep(np.concatenate([f["dvalid"], va["dvalid"]])),
+        )
+        res["motion"] = {
+            "r2": r2(te["disp"], pred, rep(te["dvalid"]), disp_mean),
+            "error_px": pixel_error(te["disp"], pred, te["dvalid"]),
+            "baseline_error_px": pixel_error(te["disp"], np.zeros_like(pred), te["dvalid"]),
+            "gap_frames": gap,
+            "alpha": m.alpha,
+        }
         preds["motion"] = (te["disp"], pred, te["dvalid"])
     res["rows"] = {"fit": int(len(f["X"])), "val": int(len(va["X"])), "test": int(len(te["X"]))}
     return {"metrics": res, "predictions": preds}
@@ -200,7 +239,14 @@ def plot_predictions(preds: dict[str, dict], key: str, title: str, path: Path) -
         y, pred, valid = p[key]
         v = np.repeat(valid, 2, axis=1)
         for j, (name, color) in enumerate((("x", "tab:blue"), ("y", "tab:orange"))):
-            ax.scatter(y[:, j::2][v[:, j::2]], pred[:, j::2][v[:, j::2]], s=3, alpha=0.4, color=color, label=name)
+            ax.scatter(
+                y[:, j::2][v[:, j::2]],
+                pred[:, j::2][v[:, j::2]],
+                s=3,
+                alpha=0.4,
+                color=color,
+                label=name,
+            )
         lo, hi = float(y[v].min()), float(y[v].max())
         ax.plot([lo, hi], [lo, hi], "k--", lw=0.7)
         ax.set_title(label, fontsize=8)
@@ -212,34 +258,73 @@ def plot_predictions(preds: dict[str, dict], key: str, title: str, path: Path) -
     return _save(fig, path)
 
 
-def run(encoders, data_dir: str | Path, out: Path, grid: int = 3, stride: int = 2, gap: int = 4,
-        max_videos: int = 0, progress: bool = True) -> dict:
+def run(
+    encoders,
+    data_dir: str | Path,
+    out: Path,
+    grid: int = 3,
+    stride: int = 2,
+    gap: int = 4,
+    max_videos: int = 0,
+    progress: bool = True,
+) -> dict:
     """Features for every video, the probes per encoder, figures and results.json under `out`."""
     if gap < 1 or gap % stride:
         raise CroboError(f"--gap {gap} must be a positive multiple of --stride {stride}")
     data = load_clevr_set(data_dir, grid, max_videos)
     out.mkdir(parents=True, exist_ok=True)
     clips = [v.clip for v in data.videos]
-    traj = embed_clips(encoders, clips, 0, 0, batch=32, pixels=False, progress=progress, stride=stride,
-                       desc="probe features")
+    traj = embed_clips(
+        encoders,
+        clips,
+        0,
+        0,
+        batch=32,
+        pixels=False,
+        progress=progress,
+        stride=stride,
+        desc="probe features",
+    )
     if traj.skipped:
-        raise CroboError(f"{len(traj.skipped)} videos of {data_dir} could not be read: {traj.skipped[0]}")
+        raise CroboError(
+            f"{len(traj.skipped)} videos of {data_dir} could not be read: {traj.skipped[0]}"
+        )
     labels = labels_for(encoders)
     results, preds = {}, {}
     for label in labels:
         out_ = probe_features(data, traj.features[label], stride, gap)
         results[label] = out_["metrics"]
         preds[label] = out_["predictions"]
-    figures = {"positions": str(plot_predictions(preds, "positions", "object positions (test videos)",
-                                                 out / "probe_positions.png").relative_to(out))}
+    figures = {
+        "positions": str(
+            plot_predictions(
+                preds, "positions", "object positions (test videos)", out / "probe_positions.png"
+            ).relative_to(out)
+        )
+    }
     if all("motion" in p for p in preds.values()):
-        figures["motion"] = str(plot_predictions(preds, "motion", f"displacement over {gap} frames (test videos)",
-                                                 out / "probe_motion.png").relative_to(out))
-    res = {"analysis": "probe", "data": str(data_dir), "grid": grid, "stride": stride,
-           "videos": {s: [v.name for v in data.split(s)] for s in ("train", "test")},
-           "slots": "one per colour (the most visible object of that colour in a video's first frame)",
-           "encoders": {lb: {"name": e.name, "spec": e.load_info.get("spec", e.name)} for lb, e in zip(labels, encoders)},
-           "results": results, "figures": figures}
+        figures["motion"] = str(
+            plot_predictions(
+                preds,
+                "motion",
+                f"displacement over {gap} frames (test videos)",
+                out / "probe_motion.png",
+            ).relative_to(out)
+        )
+    res = {
+        "analysis": "probe",
+        "data": str(data_dir),
+        "grid": grid,
+        "stride": stride,
+        "videos": {s: [v.name for v in data.split(s)] for s in ("train", "test")},
+        "slots": "one per colour (the most visible object of that colour in a video's first frame)",
+        "encoders": {
+            lb: {"name": e.name, "spec": e.load_info.get("spec", e.name)}
+            for lb, e in zip(labels, encoders)
+        },
+        "results": results,
+        "figures": figures,
+    }
     (out / "results.json").write_text(json.dumps(res, indent=1))
     return res
 
@@ -249,11 +334,19 @@ def main(argv: list[str]) -> int:
     add_encoder_args(parser)
     parser.add_argument("--data", required=True, help="a `crobo data clevr` output folder")
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--grid", type=int, default=3, help="cells per side of the what-is-where grid")
+    parser.add_argument(
+        "--grid", type=int, default=3, help="cells per side of the what-is-where grid"
+    )
     parser.add_argument("--stride", type=int, default=2, help="use every N-th frame")
-    parser.add_argument("--gap", type=int, default=4, help="frames between the two frames of the motion probe")
-    parser.add_argument("--max-videos", type=int, default=0, help="use the first N videos of each split (0 = all)")
-    parser.add_argument("--force", action="store_true", help="replace an earlier results.json in --out")
+    parser.add_argument(
+        "--gap", type=int, default=4, help="frames between the two frames of the motion probe"
+    )
+    parser.add_argument(
+        "--max-videos", type=int, default=0, help="use the first N videos of each split (0 = all)"
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier results.json in --out"
+    )
     args = parser.parse_args(argv)
     if args.grid < 1 or args.stride < 1:
         raise CroboError("--grid and --stride must be >= 1")
@@ -261,9 +354,13 @@ def main(argv: list[str]) -> int:
     encoders = load_encoders(args.encoder, args.device, args.threads)
     res = run(encoders, args.data, out, args.grid, args.stride, args.gap, args.max_videos)
     for label, m in res["results"].items():
-        line = (f"{label}: positions R2 {m['positions']['r2']:.3f} ({m['positions']['error_px']:.1f} px), "
-                f"colour grid {m['grid_color']['accuracy']:.1%}, shape grid {m['grid_shape']['accuracy']:.1%}, "
-                f"count {m['count']['accuracy']:.1%}")
+        line = (
+            f"{label}: positions R2 {m['positions']['r2']:.3f} ({m['positions']['error_px']:.1f} "
+            "px), "
+            f"colour grid {m['grid_color']['accuracy']:.1%}, shape grid "
+            f"{m['grid_shape']['accuracy']:.1%}, "
+            f"count {m['count']['accuracy']:.1%}"
+        )
         if "motion" in m:
             line += f", motion R2 {m['motion']['r2']:.3f} ({m['motion']['error_px']:.1f} px)"
         print(line)

@@ -32,35 +32,58 @@ from crobo.training.preview import masked_patch_error, save_reconstruction_figur
 
 
 def load_pretrain_model(spec: str | Path) -> tuple[PretrainModel, PretrainConfig, str]:
-    """(model with its decoder, the run's config, a name) from a run folder or pre-training checkpoint."""
+    """(model with its decoder, the run's config, a name) from a run folder or pre-training
+    checkpoint."""
     text = str(spec)
     path = Path(text)
     if text.startswith("random:") or path.suffix == ".safetensors":
-        raise CheckpointError(f"'{spec}' is a bare encoder; reconstructions need the run's decoder too: give a crobo "
-                              "run folder or its checkpoints/*.pt")
+        raise CheckpointError(
+            f"'{spec}' is a bare encoder; reconstructions need the run's decoder too: give a crobo "
+            "run folder or its checkpoints/*.pt"
+        )
     if path.is_dir():
         path = path / "checkpoints" / "last.pt"
     ckpt = read_checkpoint(path)
     if ckpt.get("format") != PRETRAIN_FORMAT or "config" not in ckpt:
-        raise CheckpointError(f"{path} holds an encoder without crobo's pre-training decoder (format "
-                              f"{ckpt.get('format')!r}); reconstructions need a crobo pre-training checkpoint "
-                              "(a run folder or its checkpoints/*.pt)")
+        raise CheckpointError(
+            f"{path} holds an encoder without crobo's pre-training decoder (format "
+            f"{ckpt.get('format')!r}); reconstructions need a crobo pre-training checkpoint "
+            "(a run folder or its checkpoints/*.pt)"
+        )
     cfg = build(PretrainConfig, ckpt["config"])
     model = PretrainModel(cfg.model)
     try:
         model.load_state_dict(ckpt["model"])
     except RuntimeError as err:
-        raise CheckpointError(f"{path}: the weights do not fit the model its config describes ({str(err).splitlines()[0]})") from None
+        raise CheckpointError(
+            f"{path}: the weights do not fit the model its config describes "
+            f"({str(err).splitlines()[0]})"
+        ) from None
     return model.eval().requires_grad_(False), cfg, f"{cfg.method}@{ckpt['step']}"
 
 
-def override_config(cfg: PretrainConfig, mask_ratio: float | None, target: str | None,
-                    global_scale: list[float] | None, local_scale: list[float] | None, flip_prob: float | None) -> PretrainConfig:
+def override_config(
+    cfg: PretrainConfig,
+    mask_ratio: float | None,
+    target: str | None,
+    global_scale: list[float] | None,
+    local_scale: list[float] | None,
+    flip_prob: float | None,
+) -> PretrainConfig:
     """The run's config with the figure's settings replaced (validated like any config)."""
-    model = cfg.model if mask_ratio is None else dataclasses.replace(cfg.model, mask_ratio=mask_ratio)
-    changes = {k: v for k, v in (("target", target), ("flip_prob", flip_prob),
-                                  ("global_scale", tuple(global_scale) if global_scale else None),
-                                  ("local_scale", tuple(local_scale) if local_scale else None)) if v is not None}
+    model = (
+        cfg.model if mask_ratio is None else dataclasses.replace(cfg.model, mask_ratio=mask_ratio)
+    )
+    changes = {
+        k: v
+        for k, v in (
+            ("target", target),
+            ("flip_prob", flip_prob),
+            ("global_scale", tuple(global_scale) if global_scale else None),
+            ("local_scale", tuple(local_scale) if local_scale else None),
+        )
+        if v is not None
+    }
     try:
         views = dataclasses.replace(cfg.views, **changes)
         return dataclasses.replace(cfg, model=model, views=views)
@@ -68,8 +91,11 @@ def override_config(cfg: PretrainConfig, mask_ratio: float | None, target: str |
         raise ConfigError(str(err)) from None
 
 
-def sample_pairs(clips: list[Clip], views: ViewSampler, count: int, num_patches: int, seed: int) -> list[dict]:
-    """`count` view pairs, sample i from clip i mod len(clips) with np.random.default_rng([seed, i])."""
+def sample_pairs(
+    clips: list[Clip], views: ViewSampler, count: int, num_patches: int, seed: int
+) -> list[dict]:
+    """`count` view pairs, sample i from clip i mod len(clips) with np.random.default_rng([seed,
+    i])."""
     out = []
     for i in range(count):
         rng = np.random.default_rng([seed, i])
@@ -79,7 +105,9 @@ def sample_pairs(clips: list[Clip], views: ViewSampler, count: int, num_patches:
         if views.cfg.needs_later_frame:
             lo, hi = views.cfg.frame_gap
             if total <= lo:
-                raise CroboError(f"{clip.path} has {total} frames, too few for views.frame_gap {lo}-{hi}")
+                raise CroboError(
+                    f"{clip.path} has {total} frames, too few for views.frame_gap {lo}-{hi}"
+                )
             gap = int(rng.integers(lo, min(hi, total - 1) + 1))
             index = int(rng.integers(0, total - gap))
             got = frames_at(clip, [index, index + gap])
@@ -88,25 +116,47 @@ def sample_pairs(clips: list[Clip], views: ViewSampler, count: int, num_patches:
             index = int(rng.integers(0, total))
             frame = frames_at(clip, [index])[index]
         pair = views(frame, later, rng)
-        out.append({"clip": clip.name, "frame": index, "source": pair.source, "target": pair.target,
-                    "source_box": pair.source_box, "target_box": pair.target_box,
-                    "noise": rng.random(num_patches, dtype=np.float32)})
+        out.append(
+            {
+                "clip": clip.name,
+                "frame": index,
+                "source": pair.source,
+                "target": pair.target,
+                "source_box": pair.source_box,
+                "target_box": pair.target_box,
+                "noise": rng.random(num_patches, dtype=np.float32),
+            }
+        )
     return out
 
 
 @torch.no_grad()
-def run(spec: str, clips: list[Clip], out: Path, samples: int = 8, seed: int = 0, mask_ratio: float | None = 0.9,
-        target: str | None = None, global_scale=None, local_scale=None, flip_prob: float | None = None) -> dict:
+def run(
+    spec: str,
+    clips: list[Clip],
+    out: Path,
+    samples: int = 8,
+    seed: int = 0,
+    mask_ratio: float | None = 0.9,
+    target: str | None = None,
+    global_scale=None,
+    local_scale=None,
+    flip_prob: float | None = None,
+) -> dict:
     """Reconstruct `samples` view pairs; write figures and results.json under `out`."""
     model, cfg, name = load_pretrain_model(spec)
     out.mkdir(parents=True, exist_ok=True)
     cfg = override_config(cfg, mask_ratio, target, global_scale, local_scale, flip_prob)
     model.cfg = cfg.model  # same weights; only the mask ratio of the figure changes
     if not model.uses_source:
-        raise CroboError(f"{spec} was trained without a source view (context 'none', e.g. MAE): there is no "
-                         "reference [CLS] to reconstruct from")
+        raise CroboError(
+            f"{spec} was trained without a source view (context 'none', e.g. MAE): there is no "
+            "reference [CLS] to reconstruct from"
+        )
     vit = cfg.model.vit
-    pairs = sample_pairs(clips, ViewSampler(cfg.views, vit.img_size), samples, vit.num_patches, seed)
+    pairs = sample_pairs(
+        clips, ViewSampler(cfg.views, vit.img_size), samples, vit.num_patches, seed
+    )
     src = normalize_uint8(torch.from_numpy(np.stack([p["source"] for p in pairs])))  # (B, 3, S, S)
     tgt = normalize_uint8(torch.from_numpy(np.stack([p["target"] for p in pairs])))
     noise = torch.from_numpy(np.stack([p["noise"] for p in pairs]))  # (B, N)
@@ -114,22 +164,54 @@ def run(spec: str, clips: list[Clip], out: Path, samples: int = 8, seed: int = 0
     errors = masked_patch_error(tgt, pred, mask, vit.patch_size, cfg.model.norm_pix_loss).tolist()
     figures, rows = {}, []
     for i, p in enumerate(pairs):
-        path = save_reconstruction_figure(src[i : i + 1], tgt[i : i + 1], pred[i : i + 1], mask[i : i + 1], vit.patch_size,
-                                          cfg.model.norm_pix_loss, out / "samples" / f"sample_{i:03d}.png",
-                                          title=f"{name}: {p['clip']} frame {p['frame']}", errors=[errors[i]])
+        path = save_reconstruction_figure(
+            src[i : i + 1],
+            tgt[i : i + 1],
+            pred[i : i + 1],
+            mask[i : i + 1],
+            vit.patch_size,
+            cfg.model.norm_pix_loss,
+            out / "samples" / f"sample_{i:03d}.png",
+            title=f"{name}: {p['clip']} frame {p['frame']}",
+            errors=[errors[i]],
+        )
         figures[f"sample/{i}"] = str(path.relative_to(out))
-        rows.append({"clip": p["clip"], "frame": p["frame"], "source_box": list(p["source_box"]),
-                     "target_box": list(p["target_box"]), "masked_mse": errors[i]})
+        rows.append(
+            {
+                "clip": p["clip"],
+                "frame": p["frame"],
+                "source_box": list(p["source_box"]),
+                "target_box": list(p["target_box"]),
+                "masked_mse": errors[i],
+            }
+        )
     k = min(samples, 8)
-    grid = save_reconstruction_figure(src[:k], tgt[:k], pred[:k], mask[:k], vit.patch_size, cfg.model.norm_pix_loss,
-                                      out / "reconstructions.png", title=f"{name}, mask {cfg.model.mask_ratio:.0%}",
-                                      errors=errors[:k])
+    grid = save_reconstruction_figure(
+        src[:k],
+        tgt[:k],
+        pred[:k],
+        mask[:k],
+        vit.patch_size,
+        cfg.model.norm_pix_loss,
+        out / "reconstructions.png",
+        title=f"{name}, mask {cfg.model.mask_ratio:.0%}",
+        errors=errors[:k],
+    )
     figures = {"grid": str(grid.relative_to(out)), **figures}
-    results = {"analysis": "recon", "encoder": {"name": name, "spec": str(spec)}, "seed": seed,
-               "mask_ratio": cfg.model.mask_ratio, "views": dataclasses.asdict(cfg.views), "img_size": vit.img_size,
-               "masked_mse": {"mean": float(np.mean(errors)), "per_sample": errors},
-               "error_space": "per-patch normalised pixels" if cfg.model.norm_pix_loss else "ImageNet-normalised pixels",
-               "samples": rows, "figures": figures}
+    results = {
+        "analysis": "recon",
+        "encoder": {"name": name, "spec": str(spec)},
+        "seed": seed,
+        "mask_ratio": cfg.model.mask_ratio,
+        "views": dataclasses.asdict(cfg.views),
+        "img_size": vit.img_size,
+        "masked_mse": {"mean": float(np.mean(errors)), "per_sample": errors},
+        "error_space": "per-patch normalised pixels"
+        if cfg.model.norm_pix_loss
+        else "ImageNet-normalised pixels",
+        "samples": rows,
+        "figures": figures,
+    }
     (out / "results.json").write_text(json.dumps(results, indent=1))
     return results
 
@@ -138,26 +220,55 @@ def main(argv: list[str]) -> int:
     from crobo.evaluation.straightness import prepare_out
 
     parser = argparse.ArgumentParser(prog="crobo eval recon", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--encoder", required=True, metavar="RUN", help="crobo run folder or pre-training checkpoint")
+    parser.add_argument(
+        "--encoder",
+        required=True,
+        metavar="RUN",
+        help="crobo run folder or pre-training checkpoint",
+    )
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--images", nargs="+", metavar="PATH", help="image files or folders")
-    src.add_argument("--videos", nargs="+", metavar="PATH", help="video files, frame folders or a DAVIS root")
+    src.add_argument(
+        "--videos", nargs="+", metavar="PATH", help="video files, frame folders or a DAVIS root"
+    )
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--samples", type=int, default=8, help="view pairs to reconstruct")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--mask-ratio", type=float, default=0.9, help="share of target patches removed (SPEC: 0.9)")
-    parser.add_argument("--target", default=None, help="views.target override (crop, later_crop, frame, later_frame)")
+    parser.add_argument(
+        "--mask-ratio", type=float, default=0.9, help="share of target patches removed (SPEC: 0.9)"
+    )
+    parser.add_argument(
+        "--target",
+        default=None,
+        help="views.target override (crop, later_crop, frame, later_frame)",
+    )
     parser.add_argument("--global-scale", type=float, nargs=2, default=None, metavar=("LO", "HI"))
     parser.add_argument("--local-scale", type=float, nargs=2, default=None, metavar=("LO", "HI"))
     parser.add_argument("--flip-prob", type=float, default=None)
-    parser.add_argument("--force", action="store_true", help="replace an earlier results.json in --out")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier results.json in --out"
+    )
     args = parser.parse_args(argv)
     if args.samples < 1:
         raise CroboError("--samples must be >= 1")
     clips = image_clips(args.images) if args.images else find_clips(args.videos)
     out = prepare_out(args.out, args.force)
-    res = run(args.encoder, clips, out, args.samples, args.seed, args.mask_ratio, args.target, args.global_scale,
-              args.local_scale, args.flip_prob)
-    print(f"{res['encoder']['name']}: masked-patch MSE {res['masked_mse']['mean']:.4f} over {args.samples} samples "
-          f"(mask {res['mask_ratio']:.0%}); wrote {out / 'reconstructions.png'} and {len(res['figures'])} figures")
+    res = run(
+        args.encoder,
+        clips,
+        out,
+        args.samples,
+        args.seed,
+        args.mask_ratio,
+        args.target,
+        args.global_scale,
+        args.local_scale,
+        args.flip_prob,
+    )
+    print(
+        f"{res['encoder']['name']}: masked-patch MSE {res['masked_mse']['mean']:.4f} over "
+        f"{args.samples} samples "
+        f"(mask {res['mask_ratio']:.0%}); wrote {out / 'reconstructions.png'} and "
+        f"{len(res['figures'])} figures"
+    )
     return 0

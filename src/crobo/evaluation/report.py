@@ -26,20 +26,27 @@ from crobo.evaluation.clips import find_clips, image_clips
 
 ANALYSES = ("straightness", "probe", "recon")
 
-CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}
-th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-width:100%;margin:.5em 0}
+CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0
+1em;color:#222}
+table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px
+8px;text-align:right}
+th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-width:100%;margin:.5em
+0}
 .note{color:#666;font-size:90%}code{background:#f6f6f6;padding:0 3px}"""
 
 
 def _img(path: Path, alt: str) -> str:
     data = base64.b64encode(path.read_bytes()).decode()
-    return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"><figcaption class="note">{html.escape(alt)}</figcaption></figure>'
+    alt = html.escape(alt)
+    img = f'<img alt="{alt}" src="data:image/png;base64,{data}">'
+    return f'<figure>{img}<figcaption class="note">{alt}</figcaption></figure>'
 
 
 def _table(head: list[str], rows: list[list[str]]) -> str:
     h = "".join(f"<th>{html.escape(c)}</th>" for c in head)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows
+    )
     return f"<table><tr>{h}</tr>{body}</table>"
 
 
@@ -52,24 +59,45 @@ def section_encoders(labels: list[str], encoders) -> str:
     for lb, e in zip(labels, encoders):
         cfg = e.load_info.get("config") or {}
         arch = f"{cfg.get('size', '?')}/{cfg.get('patch_size', '?')}" if cfg else e.vit.cfg.size
-        extras = ", ".join(x for x in (f"{cfg.get('pos_embed')} positions" if cfg else "",
-                                        f"{cfg.get('num_registers')} registers" if cfg.get("num_registers") else "",
-                                        "layer scale" if cfg.get("layer_scale") else "") if x)
-        rows.append([lb, e.load_info.get("spec", e.name), arch, e.embed_dim, extras, e.load_info.get("used", "")])
-    return "<h2>Encoders</h2>" + _table(["label", "spec", "ViT", "dim", "parts", "tensors loaded"], rows)
+        extras = ", ".join(
+            x
+            for x in (
+                f"{cfg.get('pos_embed')} positions" if cfg else "",
+                f"{cfg.get('num_registers')} registers" if cfg.get("num_registers") else "",
+                "layer scale" if cfg.get("layer_scale") else "",
+            )
+            if x
+        )
+        rows.append(
+            [
+                lb,
+                e.load_info.get("spec", e.name),
+                arch,
+                e.embed_dim,
+                extras,
+                e.load_info.get("used", ""),
+            ]
+        )
+    return "<h2>Encoders</h2>" + _table(
+        ["label", "spec", "ViT", "dim", "parts", "tensors loaded"], rows
+    )
 
 
 def section_straightness(res: dict, out: Path, plots: int) -> str:
     s = res["summary"]
     rows = [[lb, _f(r["mean"]), _f(r["ci95"]), r["n"]] for lb, r in s.items()]
     p = res["protocol"]
-    parts = ["<h2>Perceptual straightness</h2>",
-             f'<p class="note">Mean local curvature of the [CLS] trajectory (degrees; lower is straighter, random '
-             f'high-dimensional steps give about 90). First {p["frames"]} frames of videos with at least '
-             f'{p["min_frames"]}; {len(res["videos"])} videos used, {len(res["skipped"])} skipped. '
-             '"pixels" is the same curvature of the raw frames.</p>',
-             _table(["encoder", "curvature (deg)", "95% CI ±", "videos"], rows),
-             _img(out / res["figures"]["summary"], "mean curvature with 95% intervals")]
+    parts = [
+        "<h2>Perceptual straightness</h2>",
+        '<p class="note">Mean local curvature of the [CLS] trajectory (degrees; lower is '
+        "straighter, random "
+        f"high-dimensional steps give about 90). First {p['frames']} frames of videos with at "
+        "least "
+        f"{p['min_frames']}; {len(res['videos'])} videos used, {len(res['skipped'])} skipped. "
+        '"pixels" is the same curvature of the raw frames.</p>',
+        _table(["encoder", "curvature (deg)", "95% CI ±", "videos"], rows),
+        _img(out / res["figures"]["summary"], "mean curvature with 95% intervals"),
+    ]
     for key in [k for k in res["figures"] if k.startswith("pca/")][:plots]:
         parts.append(_img(out / res["figures"][key], f"PCA of the trajectory: {key[4:]}"))
     return "\n".join(parts)
@@ -79,20 +107,50 @@ def section_probe(res: dict, out: Path) -> str:
     rows = []
     for lb, m in res["results"].items():
         mo = m.get("motion", {})
-        rows.append([lb, _f(m["positions"]["r2"], ".3f"), _f(m["positions"]["error_px"], ".1f"),
-                     _f(m["positions"]["baseline_error_px"], ".1f"), _f(m["grid_color"]["accuracy"], ".1%"),
-                     _f(m["grid_color"]["baseline"], ".1%"), _f(m["grid_shape"]["accuracy"], ".1%"),
-                     _f(m["grid_shape"]["baseline"], ".1%"), _f(m["count"]["accuracy"], ".1%"),
-                     _f(m["count"]["baseline"], ".1%"), _f(mo.get("r2"), ".3f"), _f(mo.get("error_px"), ".1f"),
-                     _f(mo.get("baseline_error_px"), ".1f")])
-    head = ["encoder", "pos R²", "pos err px", "(mean guess)", "colour grid", "(majority)", "shape grid", "(majority)",
-            "count", "(majority)", "motion R²", "motion err px", "(no motion)"]
+        rows.append(
+            [
+                lb,
+                _f(m["positions"]["r2"], ".3f"),
+                _f(m["positions"]["error_px"], ".1f"),
+                _f(m["positions"]["baseline_error_px"], ".1f"),
+                _f(m["grid_color"]["accuracy"], ".1%"),
+                _f(m["grid_color"]["baseline"], ".1%"),
+                _f(m["grid_shape"]["accuracy"], ".1%"),
+                _f(m["grid_shape"]["baseline"], ".1%"),
+                _f(m["count"]["accuracy"], ".1%"),
+                _f(m["count"]["baseline"], ".1%"),
+                _f(mo.get("r2"), ".3f"),
+                _f(mo.get("error_px"), ".1f"),
+                _f(mo.get("baseline_error_px"), ".1f"),
+            ]
+        )
+    head = [
+        "encoder",
+        "pos R²",
+        "pos err px",
+        "(mean guess)",
+        "colour grid",
+        "(majority)",
+        "shape grid",
+        "(majority)",
+        "count",
+        "(majority)",
+        "motion R²",
+        "motion err px",
+        "(no motion)",
+    ]
     g = res["grid"]
-    parts = ["<h2>What is where (linear probes on CLEVR-style videos)</h2>",
-             f'<p class="note">Ridge probes on frozen [CLS] features; fitted on {len(res["videos"]["train"])} training '
-             f'videos, scored on {len(res["videos"]["test"])} held-out videos. Grid: {g}x{g} cells, each "none" or the '
-             f'colour / shape of its most visible object. Position and motion targets: {html.escape(res["slots"])}. '
-             "Bracketed columns: baselines that ignore the image.</p>", _table(head, rows)]
+    parts = [
+        "<h2>What is where (linear probes on CLEVR-style videos)</h2>",
+        '<p class="note">Ridge probes on frozen [CLS] features; fitted on '
+        f"{len(res['videos']['train'])} training "
+        f"videos, scored on {len(res['videos']['test'])} held-out videos. Grid: {g}x{g} cells, "
+        'each "none" or the '
+        "colour / shape of its most visible object. Position and motion targets: "
+        f"{html.escape(res['slots'])}. "
+        "Bracketed columns: baselines that ignore the image.</p>",
+        _table(head, rows),
+    ]
     parts += [_img(out / f, f"probe predictions: {k}") for k, f in res["figures"].items()]
     return "\n".join(parts)
 
@@ -103,12 +161,30 @@ def section_recon(results: dict[str, dict | str], out: Path) -> str:
         if isinstance(r, str):
             rows.append([lb, "n/a", r])
             continue
-        rows.append([lb, _f(r["masked_mse"]["mean"], ".4f"), f'mask {r["mask_ratio"]:.0%}, {len(r["samples"])} samples'])
-        figs.append(_img(out / "recon" / r["dir"] / r["figures"]["grid"], f"{lb}: reference | masked target | reconstruction | ground truth"))
-    return "\n".join(["<h2>Reconstructions from the reference [CLS]</h2>",
-                      '<p class="note">The training setup at inference: reference view [CLS] + masked target crop '
-                      "through the run's own decoder. Error: MSE on the removed patches, in the loss's target space.</p>",
-                      _table(["encoder", "masked-patch MSE", "notes"], rows), *figs])
+        rows.append(
+            [
+                lb,
+                _f(r["masked_mse"]["mean"], ".4f"),
+                f"mask {r['mask_ratio']:.0%}, {len(r['samples'])} samples",
+            ]
+        )
+        figs.append(
+            _img(
+                out / "recon" / r["dir"] / r["figures"]["grid"],
+                f"{lb}: reference | masked target | reconstruction | ground truth",
+            )
+        )
+    return "\n".join(
+        [
+            "<h2>Reconstructions from the reference [CLS]</h2>",
+            '<p class="note">The training setup at inference: reference view [CLS] + masked '
+            "target crop "
+            "through the run's own decoder. Error: MSE on the removed patches, in the loss's "
+            "target space.</p>",
+            _table(["encoder", "masked-patch MSE", "notes"], rows),
+            *figs,
+        ]
+    )
 
 
 def section_bc(folder: Path) -> str:
@@ -118,22 +194,37 @@ def section_bc(folder: Path) -> str:
         res = json.loads(path.read_text())
         tasks, table = res["tasks"], res["table"]
     except FileNotFoundError:
-        raise CroboError(f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`") from None
+        raise CroboError(
+            f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`"
+        ) from None
     except (json.JSONDecodeError, KeyError, TypeError) as err:
         raise CroboError(f"--bc {folder}: {path} is not a `crobo eval bc` summary ({err})") from err
     cols, rows = table_cells(table, tasks)
     metric = res.get("metric", "score")
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in res.get("notes", []))
-    figs = [_img(f, f"learning curve: {f.stem[len('curves_'):]}") for f in sorted(folder.glob("curves_*.png"))]
-    return "\n".join([f"<h2>Behavior cloning: {html.escape(folder.name)}</h2>",
-                      f'<p class="note">{html.escape(metric)}: peak over evaluations, mean ± 95% CI over runs.</p>',
-                      _table(["model", *cols], rows), f'<ul class="note">{notes}</ul>', *figs])
+    figs = [
+        _img(f, f"learning curve: {f.stem[len('curves_') :]}")
+        for f in sorted(folder.glob("curves_*.png"))
+    ]
+    return "\n".join(
+        [
+            f"<h2>Behavior cloning: {html.escape(folder.name)}</h2>",
+            f'<p class="note">{html.escape(metric)}: peak over evaluations, mean ± 95% CI over '
+            "runs.</p>",
+            _table(["model", *cols], rows),
+            f'<ul class="note">{notes}</ul>',
+            *figs,
+        ]
+    )
 
 
 def write_report(out: Path, title: str, sections: list[str], meta: dict) -> Path:
-    doc = (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style>"
-           f"</head><body><h1>{html.escape(title)}</h1><p class='note'>{html.escape(json.dumps(meta))}</p>"
-           + "\n".join(sections) + "</body></html>")
+    doc = (
+        "<!doctype html><html><head><meta "
+        f"charset='utf-8'><title>{html.escape(title)}</title><style>{CSS}</style>"
+        f"</head><body><h1>{html.escape(title)}</h1><p "
+        f"class='note'>{html.escape(json.dumps(meta))}</p>" + "\n".join(sections) + "</body></html>"
+    )
     path = out / "report.html"
     tmp = out / ".report.html.tmp"
     tmp.write_text(doc)
@@ -145,47 +236,93 @@ def parse_analyses(text: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
     bad = [n for n in names if n not in ANALYSES]
     if bad or not names:
-        raise CroboError(f"--analyses {text!r}: unknown {', '.join(bad) or '(none given)'}; valid: {', '.join(ANALYSES)}")
+        raise CroboError(
+            f"--analyses {text!r}: unknown {', '.join(bad) or '(none given)'}; valid: "
+            f"{', '.join(ANALYSES)}"
+        )
     return names
 
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="crobo compare", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--encoders", nargs="+", required=True, metavar="SPEC", help="encoder specs (as crobo eval takes)")
-    parser.add_argument("--out", required=True, help="output folder (report.html and one folder per analysis)")
-    parser.add_argument("--analyses", default="straightness,probe,recon",
-                        help=f"comma-separated, of {', '.join(ANALYSES)}; or none (e.g. only --bc results)")
-    parser.add_argument("--videos", nargs="+", metavar="PATH", help="videos for straightness (and recon without --images)")
+    parser.add_argument(
+        "--encoders",
+        nargs="+",
+        required=True,
+        metavar="SPEC",
+        help="encoder specs (as crobo eval takes)",
+    )
+    parser.add_argument(
+        "--out", required=True, help="output folder (report.html and one folder per analysis)"
+    )
+    parser.add_argument(
+        "--analyses",
+        default="straightness,probe,recon",
+        help=f"comma-separated, of {', '.join(ANALYSES)}; or none (e.g. only --bc results)",
+    )
+    parser.add_argument(
+        "--videos",
+        nargs="+",
+        metavar="PATH",
+        help="videos for straightness (and recon without --images)",
+    )
     parser.add_argument("--data", help="CLEVR-style set for the probe (`crobo data clevr` output)")
     parser.add_argument("--images", nargs="+", metavar="PATH", help="images for recon")
-    parser.add_argument("--frames", type=int, default=50, help="straightness: first frames per video")
-    parser.add_argument("--min-frames", type=int, default=None, help="straightness: skip shorter videos (default --frames)")
-    parser.add_argument("--max-videos", type=int, default=0, help="straightness and probe: at most N videos (0 = all)")
+    parser.add_argument(
+        "--frames", type=int, default=50, help="straightness: first frames per video"
+    )
+    parser.add_argument(
+        "--min-frames",
+        type=int,
+        default=None,
+        help="straightness: skip shorter videos (default --frames)",
+    )
+    parser.add_argument(
+        "--max-videos",
+        type=int,
+        default=0,
+        help="straightness and probe: at most N videos (0 = all)",
+    )
     parser.add_argument("--plots", type=int, default=4, help="PCA plots shown in the report")
     parser.add_argument("--stride", type=int, default=2, help="probe: every N-th frame")
     parser.add_argument("--gap", type=int, default=4, help="probe: frames between the motion pair")
     parser.add_argument("--grid", type=int, default=3, help="probe: grid cells per side")
     parser.add_argument("--samples", type=int, default=6, help="recon: view pairs per encoder")
-    parser.add_argument("--mask-ratio", type=float, default=0.9, help="recon: share of target patches removed")
+    parser.add_argument(
+        "--mask-ratio", type=float, default=0.9, help="recon: share of target patches removed"
+    )
     parser.add_argument("--seed", type=int, default=0, help="recon: sample seed")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    parser.add_argument(
+        "--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)"
+    )
     parser.add_argument("--force", action="store_true", help="replace an earlier report in --out")
-    parser.add_argument("--bc", nargs="+", default=[], metavar="DIR",
-                        help="`crobo eval bc` output folders to include (their tables and curves)")
+    parser.add_argument(
+        "--bc",
+        nargs="+",
+        default=[],
+        metavar="DIR",
+        help="`crobo eval bc` output folders to include (their tables and curves)",
+    )
     args = parser.parse_args(argv)
     analyses = [] if args.analyses == "none" else parse_analyses(args.analyses)
     for folder in args.bc:
         if not (Path(folder) / "summary.json").is_file():
-            raise CroboError(f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`")
+            raise CroboError(
+                f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`"
+            )
     needs = {"straightness": args.videos, "probe": args.data, "recon": args.videos or args.images}
     missing = [a for a in analyses if not needs[a]]
     if missing:
-        raise CroboError(f"analyses {', '.join(missing)} need inputs: straightness --videos, probe --data, "
-                         "recon --images or --videos")
+        raise CroboError(
+            f"analyses {', '.join(missing)} need inputs: straightness --videos, probe --data, "
+            "recon --images or --videos"
+        )
     out = Path(args.out)
     if (out / "report.html").exists() and not args.force:
-        raise CroboError(f"{out}/report.html exists; choose another --out or pass --force to replace it")
+        raise CroboError(
+            f"{out}/report.html exists; choose another --out or pass --force to replace it"
+        )
     out.mkdir(parents=True, exist_ok=True)
     start = time.time()
     encoders = straightness.load_encoders(args.encoders, args.device, args.threads)
@@ -194,13 +331,22 @@ def main(argv: list[str]) -> int:
     summary: dict = {"encoders": dict(zip(labels, args.encoders))}
     if "straightness" in analyses:
         print("== straightness")
-        res = straightness.run(encoders, args.videos, out / "straightness", args.frames, args.min_frames,
-                               max_videos=args.max_videos, plots=args.plots)
+        res = straightness.run(
+            encoders,
+            args.videos,
+            out / "straightness",
+            args.frames,
+            args.min_frames,
+            max_videos=args.max_videos,
+            plots=args.plots,
+        )
         sections.append(section_straightness(res, out / "straightness", args.plots))
         summary["straightness"] = {k: v["mean"] for k, v in res["summary"].items()}
     if "probe" in analyses:
         print("== probe")
-        res = probe.run(encoders, args.data, out / "probe", args.grid, args.stride, args.gap, args.max_videos)
+        res = probe.run(
+            encoders, args.data, out / "probe", args.grid, args.stride, args.gap, args.max_videos
+        )
         sections.append(section_probe(res, out / "probe"))
         summary["probe"] = {k: v["positions"]["r2"] for k, v in res["results"].items()}
     if "recon" in analyses:
@@ -216,13 +362,18 @@ def main(argv: list[str]) -> int:
                 continue
             sub.mkdir(parents=True, exist_ok=True)
             try:
-                recs[lb] = {**recon.run(spec, clips, sub, args.samples, args.seed, args.mask_ratio), "dir": sub.name}
+                recs[lb] = {
+                    **recon.run(spec, clips, sub, args.samples, args.seed, args.mask_ratio),
+                    "dir": sub.name,
+                }
             except CroboError as err:  # e.g. an MAE-style run without a source view
                 recs[lb] = str(err)
         sections.append(section_recon(recs, out))
     for folder in args.bc:
         sections.append(section_bc(Path(folder)))
-        summary.setdefault("bc", {})[str(folder)] = json.loads((Path(folder) / "summary.json").read_text())["table"]
+        summary.setdefault("bc", {})[str(folder)] = json.loads(
+            (Path(folder) / "summary.json").read_text()
+        )["table"]
     meta = {"analyses": analyses, "seconds": round(time.time() - start, 1), "crobo": "compare"}
     path = write_report(out, "crobo: encoders compared", sections, meta)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

@@ -1,9 +1,11 @@
 """`crobo eval straightness`: perceptual straightness of [CLS] trajectories (Hénaff et al. 2019).
 
-    crobo eval straightness --encoder runs/crobo --encoder random:small --videos DAVIS/ --out out/straight
+    crobo eval straightness --encoder runs/crobo --encoder random:small \
+        --videos DAVIS/ --out out/straight
 
 For each video the frames' [CLS] features z(t) form a trajectory; its local curvature is
-    v_t = z(t+1) - z(t),  u_t = v_t / (|v_t| + 1e-8),  c_t = arccos(clip(u_t . u_(t+1), -1, 1))  (degrees),
+    v_t = z(t+1) - z(t),  u_t = v_t / (|v_t| + 1e-8),  c_t = arccos(clip(u_t . u_(t+1), -1, 1)),
+in degrees,
 averaged over t per video, then over videos, with a 95% t-interval across videos. The paper's
 protocol (the default): videos with at least 50 frames, their first 50 (48 angles each). The same
 curvature of the raw frames (flattened pixels) is reported beside it as the pixel-space baseline.
@@ -31,7 +33,9 @@ EPS = 1e-8
 
 def curvature(z: np.ndarray | torch.Tensor) -> np.ndarray:
     """Trajectory (T, ...) -> (T-2,) local curvature angles in degrees."""
-    z = torch.as_tensor(np.asarray(z) if not isinstance(z, torch.Tensor) else z).double().flatten(1)  # (T, D)
+    z = (
+        torch.as_tensor(np.asarray(z) if not isinstance(z, torch.Tensor) else z).double().flatten(1)
+    )  # (T, D)
     v = z[1:] - z[:-1]  # (T-1, D)
     u = v / (v.norm(dim=1, keepdim=True) + EPS)
     cos = (u[:-1] * u[1:]).sum(dim=1).clamp(-1.0, 1.0)  # (T-2,)
@@ -54,7 +58,9 @@ class RunningCurvature:
                 v = x - self.prev
                 u = v / (v.norm() + EPS)
                 if self.prev_u is not None:
-                    self.angles.append(float(torch.rad2deg(torch.arccos((self.prev_u @ u).clamp(-1.0, 1.0)))))
+                    self.angles.append(
+                        float(torch.rad2deg(torch.arccos((self.prev_u @ u).clamp(-1.0, 1.0))))
+                    )
                 self.prev_u = u
             self.prev = x
 
@@ -69,11 +75,17 @@ def mean_ci(values: list[float] | np.ndarray, level: float = 0.95) -> dict:
     half = None
     if len(x) > 1:
         half = float(stats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
-    return {"mean": float(x.mean()), "ci95": half, "std": float(x.std(ddof=1)) if len(x) > 1 else 0.0, "n": int(len(x))}
+    return {
+        "mean": float(x.mean()),
+        "ci95": half,
+        "std": float(x.std(ddof=1)) if len(x) > 1 else 0.0,
+        "n": int(len(x)),
+    }
 
 
 def pca_2d(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(T, D) -> (T, 2) coordinates on the first two principal components, and their variance shares."""
+    """(T, D) -> (T, 2) coordinates on the first two principal components, and their variance
+    shares."""
     z = np.asarray(z, dtype=np.float64)
     zc = z - z.mean(axis=0, keepdims=True)
     _, s, vt = np.linalg.svd(zc, full_matrices=False)
@@ -99,12 +111,24 @@ class Trajectories:
 def labels_for(encoders: list[FrozenEncoder]) -> list[str]:
     """Unique report labels: the encoders' names, numbered where two share one."""
     names = [e.name for e in encoders]
-    return [n if names.count(n) == 1 else f"{n}#{names[:i].count(n) + 1}" for i, n in enumerate(names)]
+    return [
+        n if names.count(n) == 1 else f"{n}#{names[:i].count(n) + 1}" for i, n in enumerate(names)
+    ]
 
 
-def embed_clips(encoders: list[FrozenEncoder], clips: list[Clip], frames: int, min_frames: int, batch: int = 25,
-                pixels: bool = True, progress: bool = True, stride: int = 1, desc: str = "straightness") -> Trajectories:
-    """Decode (in a background thread), preprocess and encode the clips' first frames with every encoder.
+def embed_clips(
+    encoders: list[FrozenEncoder],
+    clips: list[Clip],
+    frames: int,
+    min_frames: int,
+    batch: int = 25,
+    pixels: bool = True,
+    progress: bool = True,
+    stride: int = 1,
+    desc: str = "straightness",
+) -> Trajectories:
+    """Decode (in a background thread), preprocess and encode the clips' first frames with every
+    encoder.
 
     Preprocessing happens in the loader thread once per distinct (crop, resize), so the main
     thread only runs the ViTs; the pixel curvature is accumulated there as well.
@@ -156,8 +180,11 @@ def embed_clips(encoders: list[FrozenEncoder], clips: list[Clip], frames: int, m
     return Trajectories(feats, pix, skipped, n_frames, time.perf_counter() - start)
 
 
-def plot_trajectories(traj: dict[str, np.ndarray], curv: dict[str, float], video: str, path: Path) -> Path:
-    """One panel per encoder: the 2-D PCA of the video's trajectory, coloured by time, points joined."""
+def plot_trajectories(
+    traj: dict[str, np.ndarray], curv: dict[str, float], video: str, path: Path
+) -> Path:
+    """One panel per encoder: the 2-D PCA of the video's trajectory, coloured by time, points
+    joined."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -189,7 +216,13 @@ def plot_summary(rows: dict[str, dict], path: Path) -> Path:
     means = [rows[n]["mean"] or 0.0 for n in names]
     errs = [rows[n]["ci95"] or 0.0 for n in names]
     fig, ax = plt.subplots(figsize=(1.1 * len(names) + 2, 3.2))
-    ax.bar(names, means, yerr=errs, capsize=4, color=["0.6" if n == "pixels" else "tab:blue" for n in names])
+    ax.bar(
+        names,
+        means,
+        yerr=errs,
+        capsize=4,
+        color=["0.6" if n == "pixels" else "tab:blue" for n in names],
+    )
     ax.axhline(90, color="k", lw=0.6, ls="--")
     ax.set_ylabel("mean curvature (degrees)")
     ax.set_title("perceptual straightness (lower = straighter; 90° = random steps)", fontsize=8)
@@ -209,8 +242,18 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def run(encoders: list[FrozenEncoder], videos: list[str], out: Path, frames: int = 50, min_frames: int | None = None,
-        batch: int = 25, max_videos: int = 0, plots: int = -1, davis_split: str = "val", progress: bool = True) -> dict:
+def run(
+    encoders: list[FrozenEncoder],
+    videos: list[str],
+    out: Path,
+    frames: int = 50,
+    min_frames: int | None = None,
+    batch: int = 25,
+    max_videos: int = 0,
+    plots: int = -1,
+    davis_split: str = "val",
+    progress: bool = True,
+) -> dict:
     """The whole analysis; writes results.json and figures under `out`, returns the results."""
     clips = find_clips(videos, davis_split)
     out.mkdir(parents=True, exist_ok=True)
@@ -221,31 +264,52 @@ def run(encoders: list[FrozenEncoder], videos: list[str], out: Path, frames: int
     used = list(next(iter(traj.features.values())).keys()) if traj.features else []
     if not used:
         reasons = "; ".join(f"{n}: {r}" for n, r in traj.skipped[:5])
-        raise DataError(f"no video had at least {min_frames} readable frames ({reasons}); lower --min-frames")
+        raise DataError(
+            f"no video had at least {min_frames} readable frames ({reasons}); lower --min-frames"
+        )
     labels = list(traj.features)
-    per_video = {label: {v: float(curvature(traj.features[label][v]).mean()) for v in used} for label in labels}
+    per_video = {
+        label: {v: float(curvature(traj.features[label][v]).mean()) for v in used}
+        for label in labels
+    }
     per_video["pixels"] = {v: float(traj.pixel_angles[v].mean()) for v in used}
     summary = {label: mean_ci(list(per_video[label].values())) for label in per_video}
-    figures = {"summary": str(plot_summary(summary, out / "straightness_summary.png").relative_to(out))}
+    figures = {
+        "summary": str(plot_summary(summary, out / "straightness_summary.png").relative_to(out))
+    }
     for i, v in enumerate(used):
         if plots >= 0 and i >= plots:
             break
         safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in v)
-        path = plot_trajectories({lb: traj.features[lb][v] for lb in labels}, {lb: per_video[lb][v] for lb in labels},
-                                 v, out / "trajectories" / f"{safe}.png")
+        path = plot_trajectories(
+            {lb: traj.features[lb][v] for lb in labels},
+            {lb: per_video[lb][v] for lb in labels},
+            v,
+            out / "trajectories" / f"{safe}.png",
+        )
         figures[f"pca/{v}"] = str(path.relative_to(out))
     results = {
         "analysis": "straightness",
-        "protocol": {"frames": frames, "min_frames": min_frames, "angles_per_video": frames - 2 if frames else None,
-                     "feature": "[CLS] after the final norm", "pixel_baseline": "raw decoded frames, flattened"},
-        "encoders": {lb: {"name": e.name, "spec": e.load_info.get("spec", e.name), "embed_dim": e.embed_dim}
-                     for lb, e in zip(labels, encoders)},
+        "protocol": {
+            "frames": frames,
+            "min_frames": min_frames,
+            "angles_per_video": frames - 2 if frames else None,
+            "feature": "[CLS] after the final norm",
+            "pixel_baseline": "raw decoded frames, flattened",
+        },
+        "encoders": {
+            lb: {"name": e.name, "spec": e.load_info.get("spec", e.name), "embed_dim": e.embed_dim}
+            for lb, e in zip(labels, encoders)
+        },
         "summary": summary,
         "per_video": per_video,
         "videos": used,
         "skipped": [{"video": n, "reason": r} for n, r in traj.skipped],
-        "throughput": {"frames": traj.frames, "seconds": traj.seconds,
-                       "frames_per_second": traj.frames / traj.seconds if traj.seconds else None},
+        "throughput": {
+            "frames": traj.frames,
+            "seconds": traj.seconds,
+            "frames_per_second": traj.frames / traj.seconds if traj.seconds else None,
+        },
         "figures": figures,
     }
     (out / "results.json").write_text(json.dumps(results, indent=1))
@@ -256,16 +320,26 @@ def prepare_out(out: str | Path, force: bool) -> Path:
     """The output folder; an earlier result there is only replaced with --force."""
     out = Path(out)
     if (out / "results.json").exists() and not force:
-        raise CroboError(f"{out}/results.json exists; choose another --out or pass --force to replace it")
+        raise CroboError(
+            f"{out}/results.json exists; choose another --out or pass --force to replace it"
+        )
     out.mkdir(parents=True, exist_ok=True)
     return out
 
 
 def add_encoder_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--encoder", action="append", required=True, metavar="SPEC",
-                        help="run folder, checkpoint, .safetensors, DINOv2/MAE file or random:<size>[:<seed>]; repeatable")
+    parser.add_argument(
+        "--encoder",
+        action="append",
+        required=True,
+        metavar="SPEC",
+        help="run folder, checkpoint, .safetensors, DINOv2/MAE file or random:<size>[:<seed>]; "
+        "repeatable",
+    )
     parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
-    parser.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    parser.add_argument(
+        "--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)"
+    )
 
 
 def load_encoders(specs: list[str], device: str, threads: int) -> list[FrozenEncoder]:
@@ -277,37 +351,79 @@ def load_encoders(specs: list[str], device: str, threads: int) -> list[FrozenEnc
         ignored = info.get("ignored") or []
         cfg = info.get("config") or {}
         if not cfg:
-            print(f"encoder {enc.name} ({info.get('spec')}): random init, seed {info.get('seed')}", file=sys.stderr)
+            print(
+                f"encoder {enc.name} ({info.get('spec')}): random init, seed {info.get('seed')}",
+                file=sys.stderr,
+            )
             continue
-        print(f"encoder {enc.name} ({info.get('spec')}): {info.get('used')} tensors as a {cfg['size']} "
-              f"ViT/{cfg['patch_size']} ({cfg['pos_embed']} positions, {cfg['num_registers']} registers, layer scale "
-              f"{cfg['layer_scale']}); ignored {len(ignored)}"
-              + (f" ({', '.join(ignored[:4])}{' ...' if len(ignored) > 4 else ''})" if ignored else ""), file=sys.stderr)
+        print(
+            f"encoder {enc.name} ({info.get('spec')}): {info.get('used')} tensors as a "
+            f"{cfg['size']} "
+            f"ViT/{cfg['patch_size']} ({cfg['pos_embed']} positions, {cfg['num_registers']} "
+            "registers, layer scale "
+            f"{cfg['layer_scale']}); ignored {len(ignored)}"
+            + (
+                f" ({', '.join(ignored[:4])}{' ...' if len(ignored) > 4 else ''})"
+                if ignored
+                else ""
+            ),
+            file=sys.stderr,
+        )
     return encoders
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="crobo eval straightness", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="crobo eval straightness", description=__doc__.split("\n\n")[0]
+    )
     add_encoder_args(parser)
-    parser.add_argument("--videos", nargs="+", required=True, metavar="PATH",
-                        help="video files, frame folders, folders of them, or a DAVIS root (ImageSets/2017/val.txt)")
+    parser.add_argument(
+        "--videos",
+        nargs="+",
+        required=True,
+        metavar="PATH",
+        help="video files, frame folders, folders of them, or a DAVIS root "
+        "(ImageSets/2017/val.txt)",
+    )
     parser.add_argument("--out", required=True, help="output folder (results.json, figures)")
-    parser.add_argument("--frames", type=int, default=50, help="first frames used per video (0 = all)")
-    parser.add_argument("--min-frames", type=int, default=None, help="skip shorter videos (default: --frames)")
+    parser.add_argument(
+        "--frames", type=int, default=50, help="first frames used per video (0 = all)"
+    )
+    parser.add_argument(
+        "--min-frames", type=int, default=None, help="skip shorter videos (default: --frames)"
+    )
     parser.add_argument("--davis-split", default="val", help="DAVIS ImageSets/2017/<split>.txt")
-    parser.add_argument("--max-videos", type=int, default=0, help="use at most this many videos (0 = all)")
-    parser.add_argument("--plots", type=int, default=-1, help="PCA plots for the first N videos (-1 = all)")
+    parser.add_argument(
+        "--max-videos", type=int, default=0, help="use at most this many videos (0 = all)"
+    )
+    parser.add_argument(
+        "--plots", type=int, default=-1, help="PCA plots for the first N videos (-1 = all)"
+    )
     parser.add_argument("--batch", type=int, default=25, help="frames per encoder batch")
-    parser.add_argument("--force", action="store_true", help="replace an earlier results.json in --out")
+    parser.add_argument(
+        "--force", action="store_true", help="replace an earlier results.json in --out"
+    )
     args = parser.parse_args(argv)
     if args.frames == 1 or args.frames < 0:
         raise CroboError("--frames must be 0 (all) or at least 3 for a curvature")
     out = prepare_out(args.out, args.force)
     encoders = load_encoders(args.encoder, args.device, args.threads)
-    res = run(encoders, args.videos, out, args.frames, args.min_frames, args.batch, args.max_videos, args.plots,
-              args.davis_split)
+    res = run(
+        encoders,
+        args.videos,
+        out,
+        args.frames,
+        args.min_frames,
+        args.batch,
+        args.max_videos,
+        args.plots,
+        args.davis_split,
+    )
     for label, row in res["summary"].items():
         ci = f" ± {row['ci95']:.2f}" if row["ci95"] is not None else ""
         print(f"{label:>24}: {row['mean']:.2f}°{ci} over {row['n']} videos")
-    print(f"wrote {out / 'results.json'} ({len(res['figures'])} figures, {len(res['skipped'])} videos skipped)")
+    print(
+        f"wrote {out / 'results.json'} ({len(res['figures'])} figures, {len(res['skipped'])} "
+        "videos skipped)"
+    )
     return 0

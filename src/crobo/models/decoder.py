@@ -23,7 +23,8 @@ CONTEXTS: tuple[str, ...] = ("none", "cls", "patches")
 
 
 class CrossBlock(nn.Module):
-    """Self-attention, cross-attention to a context, MLP; pre-norm residuals (SiamMAE's decoder block)."""
+    """Self-attention, cross-attention to a context, MLP; pre-norm residuals (SiamMAE's decoder
+    block)."""
 
     def __init__(self, dim: int, num_heads: int, mlp_ratio: float = 4.0):
         super().__init__()
@@ -73,18 +74,25 @@ class Decoder(nn.Module):
         self.grid = grid
         self.decoder_embed = nn.Linear(encoder_dim, dim)
         self.mask_token = nn.Parameter(torch.zeros(1, 1, dim))
-        self.register_buffer("decoder_pos_embed", sincos_2d(dim, grid, grid)[None], persistent=True)  # (1, 1+N, dim)
+        self.register_buffer(
+            "decoder_pos_embed", sincos_2d(dim, grid, grid)[None], persistent=True
+        )  # (1, 1+N, dim)
         if context == "patches" or cross_attention:
-            self.decoder_blocks = nn.ModuleList(CrossBlock(dim, num_heads, mlp_ratio) for _ in range(depth))
+            self.decoder_blocks = nn.ModuleList(
+                CrossBlock(dim, num_heads, mlp_ratio) for _ in range(depth)
+            )
         else:
-            self.decoder_blocks = nn.ModuleList(Block(dim, num_heads, mlp_ratio) for _ in range(depth))
+            self.decoder_blocks = nn.ModuleList(
+                Block(dim, num_heads, mlp_ratio) for _ in range(depth)
+            )
         self.decoder_norm = nn.LayerNorm(dim, eps=1e-6)
         self.decoder_pred = nn.Linear(dim, patch_pixels)
         self.apply(init_weights)
         nn.init.normal_(self.mask_token, std=0.02)
 
     def restore(self, target_tokens: torch.Tensor, ids_restore: torch.Tensor) -> torch.Tensor:
-        """Embedded visible target tokens (B, K, dim) -> full sequence with mask tokens (B, N, dim), + pos."""
+        """Embedded visible target tokens (B, K, dim) -> full sequence with mask tokens (B, N, dim),
+        + pos."""
         B, K, dim = target_tokens.shape
         N = ids_restore.shape[1]
         filler = self.mask_token.expand(B, N - K, dim)  # (B, N-K, dim)
@@ -110,7 +118,9 @@ class Decoder(nn.Module):
         if context == "cls":
             if source_tokens is None:
                 raise ValueError("decoder context 'cls' needs the source tokens")
-            head = self.decoder_embed(source_tokens[:, :1]) + pos_cls  # (B, 1, dim): source [CLS] only
+            head = (
+                self.decoder_embed(source_tokens[:, :1]) + pos_cls
+            )  # (B, 1, dim): source [CLS] only
         else:
             head = tgt[:, :1] + pos_cls  # (B, 1, dim): the target's own [CLS]
             if context == "patches":

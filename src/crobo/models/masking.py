@@ -26,7 +26,8 @@ def num_masked(num_patches: int, ratio: float) -> int:
 
 
 def random_masking(noise: torch.Tensor, ratio: float) -> Masking:
-    """noise (B, N) uniform -> which patches to keep: the K = N - floor(rN) with the smallest noise."""
+    """noise (B, N) uniform -> which patches to keep: the K = N - floor(rN) with the smallest
+    noise."""
     B, N = noise.shape
     K = N - num_masked(N, ratio)
     ids_shuffle = torch.argsort(noise, dim=1)  # (B, N) ascending: small noise is kept

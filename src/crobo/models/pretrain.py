@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
-from crobo.models.decoder import CONTEXTS, Context, Decoder
+from crobo.models.decoder import CONTEXTS, Decoder
 from crobo.models.masking import random_masking
-from crobo.models.vit import ViTConfig, VisionTransformer
+from crobo.models.vit import VisionTransformer, ViTConfig
 
 
 @dataclass(frozen=True)
@@ -47,17 +47,23 @@ class ModelConfig:
             raise ValueError(f"model.context '{self.context}' is not one of {', '.join(CONTEXTS)}")
         if not 0.0 <= self.mask_ratio < 1.0:
             raise ValueError(f"model.mask_ratio must be in [0, 1), got {self.mask_ratio}")
-        self.vit  # validates size, image size and patch size
+        _ = self.vit  # validates size, image size and patch size
         if self.aux_patches_loss and self.context == "none":
             raise ValueError("model.aux_patches_loss needs a source view (context cls or patches)")
 
     @property
     def vit(self) -> ViTConfig:
-        return ViTConfig(size=self.size, img_size=self.img_size, patch_size=self.patch_size, mlp_ratio=self.mlp_ratio)
+        return ViTConfig(
+            size=self.size,
+            img_size=self.img_size,
+            patch_size=self.patch_size,
+            mlp_ratio=self.mlp_ratio,
+        )
 
 
 def patchify(imgs: torch.Tensor, p: int) -> torch.Tensor:
-    """(B, 3, H, W) -> (B, N, p*p*3), patches row-major, pixels (row, col, channel) inside a patch."""
+    """(B, 3, H, W) -> (B, N, p*p*3), patches row-major, pixels (row, col, channel) inside a
+    patch."""
     B, C, H, W = imgs.shape
     h, w = H // p, W // p
     x = imgs.reshape(B, C, h, p, w, p)
@@ -84,7 +90,8 @@ def patch_targets(imgs: torch.Tensor, p: int, norm_pix: bool) -> torch.Tensor:
 
 
 def masked_mse(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean squared error over removed patches only. pred, target (B, N, P); mask (B, N), 1 = removed."""
+    """Mean squared error over removed patches only. pred, target (B, N, P); mask (B, N), 1 =
+    removed."""
     per_patch = ((pred.float() - target.float()) ** 2).mean(dim=-1)  # (B, N)
     return (per_patch * mask).sum() / mask.sum()
 
@@ -116,17 +123,22 @@ class PretrainModel(nn.Module):
     def forward(
         self, source: torch.Tensor, target: torch.Tensor, noise: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """source, target (B, 3, H, W) normalised images; noise (B, N) uniform per-sample mask noise.
+        """source, target (B, 3, H, W) normalised images; noise (B, N) uniform per-sample mask
+        noise.
 
         Returns (loss, pred (B, N, P), mask (B, N) with 1 = removed), like MAE, so figures reuse it.
         """
         m = random_masking(noise, self.cfg.mask_ratio)
         tgt_tokens = self.encoder.forward_features(target, m.ids_keep)  # (B, 1+K, D)
-        src_tokens = self.encoder.forward_features(source) if self.uses_source else None  # (B, 1+N, D)
+        src_tokens = (
+            self.encoder.forward_features(source) if self.uses_source else None
+        )  # (B, 1+N, D)
         pred = self.decoder(tgt_tokens, m.ids_restore, src_tokens)  # (B, N, P)
         targets = patch_targets(target, self.cfg.patch_size, self.cfg.norm_pix_loss)  # (B, N, P)
         loss = masked_mse(pred, targets, m.mask)
         if self.cfg.aux_patches_loss:
-            aux = self.decoder(tgt_tokens, m.ids_restore, src_tokens, context="patches")  # (B, N, P)
+            aux = self.decoder(
+                tgt_tokens, m.ids_restore, src_tokens, context="patches"
+            )  # (B, N, P)
             loss = loss + masked_mse(aux, targets, m.mask)
         return loss, pred, m.mask

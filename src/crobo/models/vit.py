@@ -15,9 +15,8 @@ checkpoints keep exactly the keys above:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn as nn
@@ -63,7 +62,9 @@ class ViTConfig:
         if self.size not in VIT_SIZES:
             raise ValueError(f"unknown ViT size '{self.size}'; valid: {', '.join(VIT_SIZES)}")
         if self.img_size % self.patch_size:
-            raise ValueError(f"img_size {self.img_size} is not divisible by patch_size {self.patch_size}")
+            raise ValueError(
+                f"img_size {self.img_size} is not divisible by patch_size {self.patch_size}"
+            )
         if self.pos_embed not in ("sincos", "learned"):
             raise ValueError(f"unknown pos_embed '{self.pos_embed}'; valid: sincos, learned")
         if self.num_registers < 0:
@@ -112,13 +113,16 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor
     if q.is_cuda or q.dtype == torch.float32:
         return F.scaled_dot_product_attention(q, k, v)
     scores = (q * q.shape[-1] ** -0.5) @ k.transpose(-2, -1)  # (B, H, L, M)
-    with torch.autocast("cpu", enabled=False):  # softmax in the scores' dtype; its kernel accumulates in fp32
+    with torch.autocast(
+        "cpu", enabled=False
+    ):  # softmax in the scores' dtype; its kernel accumulates in fp32
         probs = torch.softmax(scores, dim=-1)
     return probs @ v
 
 
 class Attention(nn.Module):
-    """Multi-head attention; `context` given = cross-attention (queries from x, keys/values from context)."""
+    """Multi-head attention; `context` given = cross-attention (queries from x, keys/values from
+    context)."""
 
     def __init__(self, dim: int, num_heads: int, cross: bool = False):
         super().__init__()
@@ -142,7 +146,9 @@ class Attention(nn.Module):
             kv = self.kv(context).reshape(B, context.shape[1], 2, H, D // H).permute(2, 0, 3, 1, 4)
             k, v = kv[0], kv[1]  # (B, H, M, D/H)
         else:
-            qkv = self.qkv(x).reshape(B, L, 3, H, D // H).permute(2, 0, 3, 1, 4)  # (3, B, H, L, D/H)
+            qkv = (
+                self.qkv(x).reshape(B, L, 3, H, D // H).permute(2, 0, 3, 1, 4)
+            )  # (3, B, H, L, D/H)
             q, k, v = qkv[0], qkv[1], qkv[2]
         out = attention(q, k, v)  # (B, H, L, D/H)
         return self.proj(out.transpose(1, 2).reshape(B, L, D))
@@ -190,8 +196,11 @@ class Block(nn.Module):
         return x + self.ls2(self.mlp(self.norm2(x)))
 
 
-def resize_pos_table(table: torch.Tensor, grid_h: int, grid_w: int, offset: float = 0.0, antialias: bool = False) -> torch.Tensor:
-    """Learned table (1, 1+M*M, D) -> (1, 1+grid_h*grid_w, D): bicubic over the patch rows, [CLS] row kept.
+def resize_pos_table(
+    table: torch.Tensor, grid_h: int, grid_w: int, offset: float = 0.0, antialias: bool = False
+) -> torch.Tensor:
+    """Learned table (1, 1+M*M, D) -> (1, 1+grid_h*grid_w, D): bicubic over the patch rows, [CLS]
+    row kept.
 
     With `offset` > 0 the resize is given as a scale factor (grid + offset) / M, DINOv2's way of
     avoiding floating-point rounding in the output size; with 0 it is given as the exact size.
@@ -208,7 +217,9 @@ def resize_pos_table(table: torch.Tensor, grid_h: int, grid_w: int, offset: floa
     else:
         grid = F.interpolate(grid, size=(grid_h, grid_w), mode="bicubic", antialias=antialias)
     if grid.shape[-2:] != (grid_h, grid_w):
-        raise ValueError(f"resizing the position table gave {tuple(grid.shape[-2:])}, not {(grid_h, grid_w)}")
+        raise ValueError(
+            f"resizing the position table gave {tuple(grid.shape[-2:])}, not {(grid_h, grid_w)}"
+        )
     grid = grid.permute(0, 2, 3, 1).reshape(1, grid_h * grid_w, D)  # (1, N, D)
     return torch.cat([table[:, :1].float(), grid], dim=1).to(table.dtype)
 
@@ -246,11 +257,15 @@ class VisionTransformer(nn.Module):
             self.register_buffer("pos_embed", table, persistent=True)
         if cfg.num_registers:
             self.register_tokens = nn.Parameter(torch.zeros(1, cfg.num_registers, D))
-        self.blocks = nn.ModuleList(Block(D, cfg.num_heads, cfg.mlp_ratio, cfg.layer_scale) for _ in range(cfg.depth))
+        self.blocks = nn.ModuleList(
+            Block(D, cfg.num_heads, cfg.mlp_ratio, cfg.layer_scale) for _ in range(cfg.depth)
+        )
         self.norm = nn.LayerNorm(D, eps=1e-6)
         self.apply(init_weights)
         w = self.patch_embed.proj.weight.data
-        nn.init.xavier_uniform_(w.view(w.shape[0], -1))  # like a linear layer over the flattened patch
+        nn.init.xavier_uniform_(
+            w.view(w.shape[0], -1)
+        )  # like a linear layer over the flattened patch
         nn.init.normal_(self.cls_token, std=0.02)
 
     def position_table(self, grid_h: int, grid_w: int) -> torch.Tensor:
@@ -259,11 +274,20 @@ class VisionTransformer(nn.Module):
         if grid_h == grid_w == self.cfg.grid:
             return self.pos_embed
         if self.cfg.pos_embed == "learned":
-            return resize_pos_table(self.pos_embed, grid_h, grid_w, self.cfg.pos_interp_offset, self.cfg.pos_interp_antialias)
+            return resize_pos_table(
+                self.pos_embed,
+                grid_h,
+                grid_w,
+                self.cfg.pos_interp_offset,
+                self.cfg.pos_interp_antialias,
+            )
         return sincos_2d(self.embed_dim, grid_h, grid_w)[None].to(self.pos_embed)
 
-    def forward_features(self, x: torch.Tensor, ids_keep: torch.Tensor | None = None) -> torch.Tensor:
-        """x (B, 3, H, W), ids_keep (B, K) or None -> tokens after the final norm (B, 1+K, D); [CLS] first
+    def forward_features(
+        self, x: torch.Tensor, ids_keep: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """x (B, 3, H, W), ids_keep (B, K) or None -> tokens after the final norm (B, 1+K, D); [CLS]
+        first
         (register tokens, if any, are left out of the output)."""
         B, _, Himg, Wimg = x.shape
         p = self.patch_size
@@ -277,7 +301,9 @@ class VisionTransformer(nn.Module):
         cls = (self.cls_token + pos[:, :1]).expand(B, -1, -1)  # (B, 1, D)
         R = self.cfg.num_registers
         if R:
-            h = torch.cat([cls, self.register_tokens.expand(B, -1, -1), tokens], dim=1)  # (B, 1+R+K, D), no position on registers
+            h = torch.cat(
+                [cls, self.register_tokens.expand(B, -1, -1), tokens], dim=1
+            )  # (B, 1+R+K, D), no position on registers
         else:
             h = torch.cat([cls, tokens], dim=1)  # (B, 1+K, D)
         for blk in self.blocks:

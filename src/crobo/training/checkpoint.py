@@ -15,7 +15,8 @@ VERSION = 1
 
 
 def save_atomic(obj: dict[str, Any], path: str | Path) -> Path:
-    """torch.save to a temporary name in the same folder, then rename: a crash never leaves half a file."""
+    """torch.save to a temporary name in the same folder, then rename: a crash never leaves half a
+    file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
@@ -34,13 +35,16 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
     if path.stat().st_size == 0:
-        raise CheckpointError(f"checkpoint {path} is empty (0 bytes); it was probably cut off while being written")
+        raise CheckpointError(
+            f"checkpoint {path} is empty (0 bytes); it was probably cut off while being written"
+        )
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many kinds for truncated or foreign files
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise CheckpointError(
-            f"{path} is not a readable torch checkpoint ({first}). It may be truncated or not a checkpoint; "
+            f"{path} is not a readable torch checkpoint ({first}). It may be truncated or not a "
+            "checkpoint; "
             "crobo reads checkpoints with weights_only=True, so pickled Python objects are refused"
         ) from None
     if not isinstance(obj, dict):
@@ -49,7 +53,11 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 def make_pretrain_checkpoint(
-    model_state: dict[str, torch.Tensor], optimizer_state: dict, step: int, config: dict, extra: dict | None = None
+    model_state: dict[str, torch.Tensor],
+    optimizer_state: dict,
+    step: int,
+    config: dict,
+    extra: dict | None = None,
 ) -> dict[str, Any]:
     return {
         "format": FORMAT,
@@ -67,10 +75,13 @@ def load_pretrain_checkpoint(path: str | Path) -> dict[str, Any]:
     ckpt = read_checkpoint(path)
     if ckpt.get("format") != FORMAT:
         raise CheckpointError(
-            f"{path} is not a crobo pre-training checkpoint (format {ckpt.get('format')!r}, expected '{FORMAT}')"
+            f"{path} is not a crobo pre-training checkpoint (format {ckpt.get('format')!r}, "
+            f"expected '{FORMAT}')"
         )
     if ckpt.get("version", 0) > VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {ckpt['version']}; this crobo reads up to {VERSION}")
+        raise CheckpointError(
+            f"{path} has checkpoint version {ckpt['version']}; this crobo reads up to {VERSION}"
+        )
     for key in ("model", "step", "config"):
         if key not in ckpt:
             raise CheckpointError(f"{path} lacks the '{key}' entry of a crobo checkpoint")

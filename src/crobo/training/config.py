@@ -29,7 +29,8 @@ class ViewConfig:
     """How the two views are cut (SPEC §1). Boxes are fractions of the frame / of the global crop.
 
     Args:
-        target: frame (MAE) | later_frame (SiamMAE, ToBo) | crop (CropMAE, CroBo) | later_crop (Time+Crop).
+        target: frame (MAE) | later_frame (SiamMAE, ToBo) | crop (CropMAE, CroBo) | later_crop
+        (Time+Crop).
         global_scale: area range of the source crop, as a share of the frame.
         local_scale: area range of the target crop, as a share of the global crop (crop targets).
         ratio: aspect-ratio range (w/h) of both crops.
@@ -51,11 +52,15 @@ class ViewConfig:
         if self.target not in TARGETS:
             raise ConfigError(f"views.target '{self.target}' is not one of {', '.join(TARGETS)}")
         if self.flip_mode not in ("shared", "independent"):
-            raise ConfigError(f"views.flip_mode '{self.flip_mode}' is not one of shared, independent")
+            raise ConfigError(
+                f"views.flip_mode '{self.flip_mode}' is not one of shared, independent"
+            )
         for name in ("global_scale", "local_scale", "ratio", "frame_gap"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
-                raise ConfigError(f"views.{name} must be an increasing positive range, got {[lo, hi]}")
+                raise ConfigError(
+                    f"views.{name} must be an increasing positive range, got {[lo, hi]}"
+                )
         if self.global_scale[1] > 1 or self.local_scale[1] > 1:
             raise ConfigError("views.global_scale and views.local_scale must lie in (0, 1]")
 
@@ -132,7 +137,10 @@ class OptimConfig:
         if self.global_batch < 1 or self.micro_batch < 1:
             raise ConfigError("optim.global_batch and optim.micro_batch must be positive")
         if self.epochs <= 0 or not 0 <= self.warmup_epochs <= self.epochs:
-            raise ConfigError(f"optim.warmup_epochs ({self.warmup_epochs}) must lie in [0, optim.epochs ({self.epochs})]")
+            raise ConfigError(
+                f"optim.warmup_epochs ({self.warmup_epochs}) must lie in [0, optim.epochs "
+                f"({self.epochs})]"
+            )
 
     @property
     def peak_lr(self) -> float:
@@ -142,7 +150,8 @@ class OptimConfig:
 @dataclass(frozen=True)
 class RunConfig:
     """Args:
-    out_dir: the run folder (config.yaml, metrics.jsonl, TensorBoard events, checkpoints/, previews/).
+    out_dir: the run folder (config.yaml, metrics.jsonl, TensorBoard events, checkpoints/,
+    previews/).
     seed: seeds the model init and every data draw.
     device: auto | cpu | cuda.
     precision: bf16 (autocast) | fp16 (autocast + loss scaler, GPU) | fp32.
@@ -176,7 +185,8 @@ class RunConfig:
 
 @dataclass(frozen=True)
 class PretrainConfig:
-    """A whole pre-training run. `method` is a label for reports (the settings define the method)."""
+    """A whole pre-training run. `method` is a label for reports (the settings define the
+    method)."""
 
     method: str = "crobo"
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -186,10 +196,17 @@ class PretrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self) -> None:
-        if self.data.gap_unit == "frames" and not all(float(g).is_integer() for g in self.views.frame_gap):
-            raise ConfigError(f"views.frame_gap {list(self.views.frame_gap)} must be whole frames (or set data.gap_unit=seconds)")
+        if self.data.gap_unit == "frames" and not all(
+            float(g).is_integer() for g in self.views.frame_gap
+        ):
+            raise ConfigError(
+                f"views.frame_gap {list(self.views.frame_gap)} must be whole frames (or set "
+                "data.gap_unit=seconds)"
+            )
         if self.model.context == "none" and self.views.target != "frame":
-            raise ConfigError("model.context 'none' uses no source view: set views.target to 'frame'")
+            raise ConfigError(
+                "model.context 'none' uses no source view: set views.target to 'frame'"
+            )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -289,7 +306,10 @@ def _read_yaml(name_or_path: str, seen: tuple[str, ...] = ()) -> dict:
     if not path.suffix:
         path = PRESET_DIR / f"{name_or_path}.yaml"
     if not path.is_file():
-        raise ConfigError(f"config '{name_or_path}' is neither a file nor a preset; presets: {', '.join(preset_names())}")
+        raise ConfigError(
+            f"config '{name_or_path}' is neither a file nor a preset; presets: "
+            f"{', '.join(preset_names())}"
+        )
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
@@ -308,7 +328,9 @@ def _read_yaml(name_or_path: str, seen: tuple[str, ...] = ()) -> dict:
 def parse_override(text: str) -> dict:
     """'optim.global_batch=256' -> {'optim': {'global_batch': 256}} (value parsed as YAML)."""
     if "=" not in text:
-        raise ConfigError(f"override '{text}' is not of the form key=value (e.g. optim.global_batch=256)")
+        raise ConfigError(
+            f"override '{text}' is not of the form key=value (e.g. optim.global_batch=256)"
+        )
     key, raw = text.split("=", 1)
     try:
         value = yaml.safe_load(raw) if raw != "" else ""
@@ -323,7 +345,9 @@ def parse_override(text: str) -> dict:
     return out
 
 
-def load_config(config: str | None, overrides: list[str] | tuple[str, ...] = (), base: dict | None = None) -> PretrainConfig:
+def load_config(
+    config: str | None, overrides: list[str] | tuple[str, ...] = (), base: dict | None = None
+) -> PretrainConfig:
     """Defaults <- `base` (e.g. a checkpoint's resolved config) <- YAML preset/file <- overrides."""
     data: dict = dict(base or {})
     if config:

@@ -39,8 +39,11 @@ class RunLog:
         if self.enabled:
             print(text, file=sys.stderr, flush=True)
 
-    def step(self, step: int, metrics: dict[str, float], pairs_per_step: int, print_line: bool) -> None:
-        """`step` = optimiser steps completed. Metrics go to disk every call; the line when asked."""
+    def step(
+        self, step: int, metrics: dict[str, float], pairs_per_step: int, print_line: bool
+    ) -> None:
+        """`step` = optimiser steps completed. Metrics go to disk every call; the line when
+        asked."""
         if not self.enabled:
             return
         now = time.perf_counter()
@@ -52,7 +55,12 @@ class RunLog:
         if self._last_step is None:  # rates count from the first finished step (start-up excluded)
             self._last_step, self._last_t = step, now
             if print_line:
-                print(f"step {step}/{self.total} | loss {metrics['loss']:.4f} | lr {metrics['lr']:.3e}", file=sys.stderr, flush=True)
+                print(
+                    f"step {step}/{self.total} | loss {metrics['loss']:.4f} | lr "
+                    f"{metrics['lr']:.3e}",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return
         if not print_line:
             return
@@ -62,7 +70,8 @@ class RunLog:
         eta = (self.total - step) * dt / done if done > 0 else 0.0
         extras = "".join(f" | {k} {v:.4g}" for k, v in metrics.items() if k not in ("loss", "lr"))
         print(
-            f"step {step}/{self.total} ({100 * step / self.total:.0f}%) | loss {metrics['loss']:.4f} | "
+            f"step {step}/{self.total} ({100 * step / self.total:.0f}%) | loss "
+            f"{metrics['loss']:.4f} | "
             f"lr {metrics['lr']:.3e} | {rate:.1f} pairs/s | ETA {format_duration(eta)}{extras}",
             file=sys.stderr,
             flush=True,

@@ -1,8 +1,8 @@
 """The pre-training loop, top to bottom: data, model, optimiser, then step / log / checkpoint.
 
-    crobo pretrain --config crobo_demo                            # one process (CPU or GPU)
-    torchrun --nproc_per_node=8 -m crobo pretrain --config crobo_vits16 data.path=/data/k400
-    crobo pretrain --resume runs/crobo                             # continue exactly
+crobo pretrain --config crobo_demo                            # one process (CPU or GPU)
+torchrun --nproc_per_node=8 -m crobo pretrain --config crobo_vits16 data.path=/data/k400
+crobo pretrain --resume runs/crobo                             # continue exactly
 """
 
 from __future__ import annotations
@@ -22,7 +22,11 @@ from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
 from crobo.training import distributed
-from crobo.training.checkpoint import load_pretrain_checkpoint, make_pretrain_checkpoint, save_atomic
+from crobo.training.checkpoint import (
+    load_pretrain_checkpoint,
+    make_pretrain_checkpoint,
+    save_atomic,
+)
 from crobo.training.config import PretrainConfig, dump_yaml, to_dict
 from crobo.training.logs import RunLog
 from crobo.training.optim import build_optimizer, lr_at
@@ -38,8 +42,13 @@ def build_source(cfg: PretrainConfig):
 
     d = cfg.data
     return _build(
-        d.source, d.path, annotations=d.annotations, split=d.split, manifest=d.manifest,
-        max_bad_fraction=d.max_bad_fraction, gap_unit=d.gap_unit,
+        d.source,
+        d.path,
+        annotations=d.annotations,
+        split=d.split,
+        manifest=d.manifest,
+        max_bad_fraction=d.max_bad_fraction,
+        gap_unit=d.gap_unit,
     )
 
 
@@ -59,10 +68,22 @@ def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> tuple[tor
 
 
 @torch.no_grad()
-def write_preview(model: PretrainModel, dataset: PretrainDataset, cfg: PretrainConfig, step: int, device, out: Path) -> Path:
+def write_preview(
+    model: PretrainModel,
+    dataset: PretrainDataset,
+    cfg: PretrainConfig,
+    step: int,
+    device,
+    out: Path,
+) -> Path:
     """Reconstructions of the first clips' first view pairs (the same samples every time)."""
     n = min(4, len(dataset))
-    batch = flatten_repeats({k: torch.stack([dataset[(0, i)][k][0:1] for i in range(n)]) for k in ("source", "target", "noise")})
+    batch = flatten_repeats(
+        {
+            k: torch.stack([dataset[(0, i)][k][0:1] for i in range(n)])
+            for k in ("source", "target", "noise")
+        }
+    )
     src, tgt, noise = to_device(batch, device)
     was_training = model.training
     model.eval()
@@ -70,8 +91,16 @@ def write_preview(model: PretrainModel, dataset: PretrainDataset, cfg: PretrainC
         _, pred, mask = model(src, tgt, noise)
     model.train(was_training)
     path = out / "previews" / f"step_{step:07d}.png"
-    save_reconstruction_figure(src, tgt, pred, mask, cfg.model.patch_size, cfg.model.norm_pix_loss, path,
-                               title=f"{cfg.method} step {step}")
+    save_reconstruction_figure(
+        src,
+        tgt,
+        pred,
+        mask,
+        cfg.model.patch_size,
+        cfg.model.norm_pix_loss,
+        path,
+        title=f"{cfg.method} step {step}",
+    )
     (out / "reconstruction.png").write_bytes(path.read_bytes())
     return path
 
@@ -89,12 +118,22 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     # ---- data
     source = build_source(cfg)
     views = ViewSampler(cfg.views, cfg.model.img_size)
-    dataset = PretrainDataset(source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed)
-    plan = BatchPlan(len(dataset), cfg.data.repeats, cfg.optim.global_batch, cfg.optim.micro_batch, dist.world_size)
+    dataset = PretrainDataset(
+        source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed
+    )
+    plan = BatchPlan(
+        len(dataset),
+        cfg.data.repeats,
+        cfg.optim.global_batch,
+        cfg.optim.micro_batch,
+        dist.world_size,
+    )
     total_steps = plan.steps_for(cfg.optim.epochs)
     warmup_steps = plan.steps_for(cfg.optim.warmup_epochs)
     if total_steps < 1:
-        raise CroboError(f"optim.epochs={cfg.optim.epochs} gives no optimiser step with {len(dataset)} clips")
+        raise CroboError(
+            f"optim.epochs={cfg.optim.epochs} gives no optimiser step with {len(dataset)} clips"
+        )
 
     # ---- model and optimiser (same init on every rank; DDP also broadcasts it)
     torch.manual_seed(cfg.run.seed)
@@ -105,15 +144,27 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         model.load_state_dict(resume["model"])
         optimizer.load_state_dict(resume["optimizer"])
         start_step = int(resume["step"])
-    net = DistributedDataParallel(model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None) if dist.distributed else model
+    net = (
+        DistributedDataParallel(
+            model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None
+        )
+        if dist.distributed
+        else model
+    )
     forward = torch.compile(net) if cfg.run.compile else net
-    scaler = torch.amp.GradScaler(enabled=cfg.run.precision == "fp16" and dist.device.type == "cuda")
+    scaler = torch.amp.GradScaler(
+        enabled=cfg.run.precision == "fp16" and dist.device.type == "cuda"
+    )
 
     sampler = MicroBatchSampler(plan, cfg.run.seed, dist.rank, start_step, total_steps)
     workers = cfg.data.num_workers
     loader = DataLoader(
-        dataset, batch_sampler=sampler, num_workers=workers, pin_memory=dist.device.type == "cuda",
-        persistent_workers=False, prefetch_factor=4 if workers else None,
+        dataset,
+        batch_sampler=sampler,
+        num_workers=workers,
+        pin_memory=dist.device.type == "cuda",
+        persistent_workers=False,
+        prefetch_factor=4 if workers else None,
     )
     batches = iter(loader)
 
@@ -121,8 +172,10 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     if dist.is_main:
         (out / "config.yaml").write_text(dump_yaml(cfg))
     log.info(
-        f"{cfg.method}: {len(dataset)} clips, {total_steps} steps ({plan.steps_per_pass}/pass, warm-up {warmup_steps}), "
-        f"global batch {plan.global_batch} = {dist.world_size} proc x {plan.micro_batch} x {plan.accum_steps} accum, "
+        f"{cfg.method}: {len(dataset)} clips, {total_steps} steps ({plan.steps_per_pass}/pass, "
+        f"warm-up {warmup_steps}), "
+        f"global batch {plan.global_batch} = {dist.world_size} proc x {plan.micro_batch} x "
+        f"{plan.accum_steps} accum, "
         f"peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, {cfg.run.precision}"
         + (f", resuming at step {start_step}" if start_step else "")
     )
@@ -131,8 +184,13 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     def save(step: int) -> None:
         if not dist.is_main:
             return
-        ckpt = make_pretrain_checkpoint(model.state_dict(), optimizer.state_dict(), step, to_dict(cfg),
-                                        {"total_steps": total_steps, "method": cfg.method})
+        ckpt = make_pretrain_checkpoint(
+            model.state_dict(),
+            optimizer.state_dict(),
+            step,
+            to_dict(cfg),
+            {"total_steps": total_steps, "method": cfg.method},
+        )
         save_atomic(ckpt, ckpt_path)
         if cfg.run.keep_every and step % cfg.run.keep_every == 0:
             save_atomic(ckpt, out / "checkpoints" / f"step_{step:07d}.pt")
@@ -147,13 +205,20 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         for micro in range(plan.accum_steps):
             src, tgt, noise = to_device(flatten_repeats(next(batches)), dist.device)
             sync = micro == plan.accum_steps - 1 or not dist.distributed
-            with (contextlib.nullcontext() if sync else net.no_sync()), autocast(dist.device, cfg.run.precision):
+            with (
+                contextlib.nullcontext() if sync else net.no_sync(),
+                autocast(dist.device, cfg.run.precision),
+            ):
                 loss, _, _ = forward(src, tgt, noise)
                 scaler.scale(loss / plan.accum_steps).backward()
             loss_sum += loss.detach().float() / plan.accum_steps
         loss_value = distributed.all_reduce_mean(loss_sum).item()
         if not math.isfinite(loss_value):
-            where = f"the last good checkpoint {ckpt_path} is intact" if ckpt_path.exists() else "no checkpoint was written yet"
+            where = (
+                f"the last good checkpoint {ckpt_path} is intact"
+                if ckpt_path.exists()
+                else "no checkpoint was written yet"
+            )
             raise TrainingDiverged(
                 f"loss became {loss_value} at step {step} (lr {lr:.3e}); {where}. "
                 "Lower optim.base_lr or try run.precision=fp32, then --resume."
@@ -166,10 +231,20 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         metrics = {"loss": loss_value, "lr": lr}
         if dist.device.type == "cuda":
             metrics["peak_mem_gb"] = torch.cuda.max_memory_allocated(dist.device) / 2**30
-        log.step(done, metrics, plan.global_batch, print_line=done % cfg.run.log_every == 0 or done == total_steps)
+        log.step(
+            done,
+            metrics,
+            plan.global_batch,
+            print_line=done % cfg.run.log_every == 0 or done == total_steps,
+        )
         if done % cfg.run.ckpt_every == 0 and done < total_steps:
             save(done)
-        if dist.is_main and cfg.run.preview_every and done % cfg.run.preview_every == 0 and done < total_steps:
+        if (
+            dist.is_main
+            and cfg.run.preview_every
+            and done % cfg.run.preview_every == 0
+            and done < total_steps
+        ):
             write_preview(model, dataset, cfg, done, dist.device, out)
 
     save(total_steps)

@@ -29,8 +29,11 @@ def build_optimizer(model: nn.Module, cfg: OptimConfig, fused: bool = False) -> 
     )
 
 
-def lr_at(step: int, peak: float, warmup_steps: int, total_steps: int, min_lr: float = 0.0) -> float:
-    """Linear warm-up from 0 over `warmup_steps`, then half-cosine down to `min_lr` at `total_steps`."""
+def lr_at(
+    step: int, peak: float, warmup_steps: int, total_steps: int, min_lr: float = 0.0
+) -> float:
+    """Linear warm-up from 0 over `warmup_steps`, then half-cosine down to `min_lr` at
+    `total_steps`."""
     if step < warmup_steps:
         return peak * step / warmup_steps
     span = max(1, total_steps - warmup_steps)

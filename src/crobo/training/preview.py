@@ -17,7 +17,8 @@ from crobo.models.pretrain import patchify, unpatchify
 def reconstruct(
     target: torch.Tensor, pred: torch.Tensor, mask: torch.Tensor, patch_size: int, norm_pix: bool
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """target (B,3,H,W) normalised, pred (B,N,P), mask (B,N) -> (masked target, reconstruction), both
+    """target (B,3,H,W) normalised, pred (B,N,P), mask (B,N) -> (masked target, reconstruction),
+    both
     (B,3,H,W) normalised. Predictions of normalised pixels are mapped back with each target patch's
     own mean and std; visible patches are pasted into the reconstruction, as MAE shows it."""
     p = patch_size
@@ -35,7 +36,9 @@ def reconstruct(
     return masked, recon
 
 
-def masked_patch_error(target: torch.Tensor, pred: torch.Tensor, mask: torch.Tensor, patch_size: int, norm_pix: bool) -> torch.Tensor:
+def masked_patch_error(
+    target: torch.Tensor, pred: torch.Tensor, mask: torch.Tensor, patch_size: int, norm_pix: bool
+) -> torch.Tensor:
     """Per-sample MSE on removed patches (B,), in the loss's own target space."""
     tgt = patchify(target, patch_size)
     if norm_pix:
@@ -55,7 +58,8 @@ def save_reconstruction_figure(
     title: str = "",
     errors: list[float] | None = None,
 ) -> Path:
-    """One row per sample: reference | masked target | reconstruction | ground truth. PNG at `path`."""
+    """One row per sample: reference | masked target | reconstruction | ground truth. PNG at
+    `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,9 +67,16 @@ def save_reconstruction_figure(
 
     masked, recon = reconstruct(target, pred, mask, patch_size, norm_pix)
     cols = [denormalize(source), denormalize(masked), denormalize(recon), denormalize(target)]
-    names = ["reference view", f"target, {int(mask[0].sum())}/{mask.shape[1]} masked", "reconstruction", "ground truth"]
+    names = [
+        "reference view",
+        f"target, {int(mask[0].sum())}/{mask.shape[1]} masked",
+        "reconstruction",
+        "ground truth",
+    ]
     if norm_pix:  # the model predicts normalised patches; their mean and std come from the truth
-        title = (title + "\n" if title else "") + "reconstruction shown with each patch's true mean/std (norm_pix_loss)"
+        title = (
+            title + "\n" if title else ""
+        ) + "reconstruction shown with each patch's true mean/std (norm_pix_loss)"
     B = source.shape[0]
     fig, axes = plt.subplots(B, 4, figsize=(8, 2.1 * B + 0.4), squeeze=False)
     for i in range(B):

@@ -1,4 +1,5 @@
-"""A tiny frozen encoder with the crobo encoder contract, for tests (the real one is crobo.load_encoder).
+"""A tiny frozen encoder with the crobo encoder contract, for tests (the real one is
+crobo.load_encoder).
 
 uint8 (B, H, W, 3) or (B, 3, H, W) -> (B, D) float32: average-pool to 4 x 4, then a fixed
 random projection. It counts its forward calls so tests can check the feature cache.
@@ -13,7 +14,7 @@ class StandInEncoder(nn.Module):
     def __init__(self, dim: int = 32, seed: int = 0) -> None:
         super().__init__()
         g = torch.Generator().manual_seed(seed)
-        self.register_buffer("proj", torch.randn(48, dim, generator=g) / 48 ** 0.5)
+        self.register_buffer("proj", torch.randn(48, dim, generator=g) / 48**0.5)
         self.embed_dim = dim
         self.name = f"standin-{dim}"
         self.cache_key = f"standin-{dim}-{seed}"

@@ -3,11 +3,10 @@ import os
 from pathlib import Path
 
 import pytest
-
 from conftest import run_cli
+
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.command import main
-from dmc_fixtures import reacher_demos  # noqa: F401  (fixture)
 
 HERE = Path(__file__).resolve().parent
 
@@ -15,13 +14,40 @@ HERE = Path(__file__).resolve().parent
 def test_tiny_end_to_end_run_through_the_cli(reacher_demos, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PYTHONPATH", str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = tmp_path / "bc"
-    args = ["--suite", "dmc", "--tasks", "reacher/easy", "--encoders", "py:standin_encoder:make",
-            "--demos", str(reacher_demos.parent), "--out", str(out), "--budget", "quick", "--max-demos", "2",
-            "--epochs", "4", "--eval-every", "2", "--rollouts", "2", "--seeds", "0", "--workers", "2"]
+    args = [
+        "--suite",
+        "dmc",
+        "--tasks",
+        "reacher/easy",
+        "--encoders",
+        "py:standin_encoder:make",
+        "--demos",
+        str(reacher_demos.parent),
+        "--out",
+        str(out),
+        "--budget",
+        "quick",
+        "--max-demos",
+        "2",
+        "--epochs",
+        "4",
+        "--eval-every",
+        "2",
+        "--rollouts",
+        "2",
+        "--seeds",
+        "0",
+        "--workers",
+        "2",
+    ]
     run_cli("eval", "bc", *args)
-    run = json.loads((out / "runs" / "reacher_easy" / "py_standin_encoder_make" / "seed0.json").read_text())
+    run = json.loads(
+        (out / "runs" / "reacher_easy" / "py_standin_encoder_make" / "seed0.json").read_text()
+    )
     assert [u for u, _ in run["curve"]] == [2, 4]
-    assert run["peak"] == max(s for _, s in run["curve"]) and run["normalized_peak"] == pytest.approx(run["peak"] / 10)
+    assert run["peak"] == max(s for _, s in run["curve"]) and run[
+        "normalized_peak"
+    ] == pytest.approx(run["peak"] / 10)
     assert run["feature_frames_encoded"] == 60 and run["rollout_frames_encoded"] == 2 * 2 * 30
     assert run["settings"]["env"]["size"] == 32 and run["extra"]["input_dim"] == 96
     assert (out / "curves_reacher_easy.png").stat().st_size > 1000
@@ -36,7 +62,16 @@ def test_tiny_end_to_end_run_through_the_cli(reacher_demos, tmp_path, monkeypatc
 
 def test_bad_inputs_give_clear_errors(reacher_demos, tmp_path):
     base = ["--encoders", "state", "--out", str(tmp_path / "o")]
-    proc = run_cli("eval", "bc", *base, "--tasks", "reacher/easy", "--demos", str(tmp_path / "none"), check=False)
+    proc = run_cli(
+        "eval",
+        "bc",
+        *base,
+        "--tasks",
+        "reacher/easy",
+        "--demos",
+        str(tmp_path / "none"),
+        check=False,
+    )
     assert proc.returncode == 1 and "no demonstrations of reacher/easy found" in proc.stderr
     with pytest.raises(DataError, match="holds demos of reacher/easy, not walker/stand"):
         main(base + ["--tasks", "walker/stand", "--demos", str(reacher_demos)])

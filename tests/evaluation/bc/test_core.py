@@ -1,9 +1,8 @@
-from dmc_fixtures import reacher_demos  # noqa: F401  (fixture)
 import numpy as np
 import pytest
 
 from crobo.errors import ConfigError, DataError
-from crobo.evaluation.bc.core import Evaluator, Schedule, training_data, train_and_evaluate
+from crobo.evaluation.bc.core import Evaluator, Schedule, train_and_evaluate, training_data
 from crobo.evaluation.bc.dmc import DMCSuite
 from crobo.evaluation.bc.features import load_featurizer
 from crobo.evaluation.bc.policy import PolicySpec
@@ -16,7 +15,9 @@ def test_eval_points_every_n_and_the_last():
         Schedule("minute", 1, 1, 1)
 
 
-@pytest.mark.parametrize("schedule", [Schedule("epoch", 30, 10, 64), Schedule("step", 600, 200, 32)])
+@pytest.mark.parametrize(
+    "schedule", [Schedule("epoch", 30, 10, 64), Schedule("step", 600, 200, 32)]
+)
 def test_training_fits_a_linear_map_and_evaluates_on_schedule(schedule):
     rng = np.random.default_rng(0)
     x = rng.normal(size=(512, 8)).astype(np.float32)
@@ -27,7 +28,9 @@ def test_training_fits_a_linear_map_and_evaluates_on_schedule(schedule):
         with torch.no_grad():
             return -float(((policy(torch.from_numpy(x)) - torch.from_numpy(y)) ** 2).mean())
 
-    curve = train_and_evaluate(x, y, PolicySpec(8, 2, (64, 64)), schedule, seed=0, evaluate=evaluate, log=lambda s: None)
+    curve = train_and_evaluate(
+        x, y, PolicySpec(8, 2, (64, 64)), schedule, seed=0, evaluate=evaluate, log=lambda s: None
+    )
     assert [u for u, _ in curve] == schedule.eval_points()
     assert curve[-1][1] > -0.05 and curve[-1][1] > curve[0][1] - 1e-6
 

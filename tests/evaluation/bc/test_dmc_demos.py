@@ -1,4 +1,3 @@
-from dmc_fixtures import reacher_demos  # noqa: F401  (fixture)
 import json
 import pickle
 
@@ -49,9 +48,15 @@ def test_missing_and_corrupt_demos_are_clear_errors(tmp_path, reacher_demos):
 
 def test_cortexbench_pickle_is_read(tmp_path):
     rng = np.random.default_rng(0)
-    paths = [{"images": rng.integers(0, 255, (7, 24, 24, 3), dtype=np.uint8),
-              "actions": rng.uniform(-1, 1, (7, 2)), "rewards": np.full(7, 0.5),
-              "env_infos": {"internal_state": rng.normal(size=(7, 4))}} for _ in range(2)]
+    paths = [
+        {
+            "images": rng.integers(0, 255, (7, 24, 24, 3), dtype=np.uint8),
+            "actions": rng.uniform(-1, 1, (7, 2)),
+            "rewards": np.full(7, 0.5),
+            "env_infos": {"internal_state": rng.normal(size=(7, 4))},
+        }
+        for _ in range(2)
+    ]
     path = tmp_path / "dmc_reacher_easy-v1.pickle"
     path.write_bytes(pickle.dumps(paths))
     refs = load_demos(path)
@@ -62,7 +67,12 @@ def test_cortexbench_pickle_is_read(tmp_path):
     demo_set = DMCSuite().open_demos("reacher/easy", tmp_path, 2)
     assert demo_set.env["size"] == 24 and demo_set.expert_return == pytest.approx(3.5)
     assert demo_set.env["action_repeat"] == 1
-    assert DMCSuite(pickle_action_repeat=2).open_demos("reacher/easy", tmp_path, 2).env["action_repeat"] == 2
+    assert (
+        DMCSuite(pickle_action_repeat=2)
+        .open_demos("reacher/easy", tmp_path, 2)
+        .env["action_repeat"]
+        == 2
+    )
     path.write_bytes(pickle.dumps({"not": "a list"}))
     with pytest.raises(DataError, match="list of path dicts"):
         load_demos(path)

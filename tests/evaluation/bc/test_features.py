@@ -1,11 +1,15 @@
-from dmc_fixtures import reacher_demos  # noqa: F401  (fixture)
 import numpy as np
 import pytest
+from standin_encoder import StandInEncoder, make_wide
 
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.dmc_demos import load_demos
-from crobo.evaluation.bc.features import ImageFeaturizer, cached_features, flare_fuse, load_featurizer
-from standin_encoder import StandInEncoder, make_wide
+from crobo.evaluation.bc.features import (
+    ImageFeaturizer,
+    cached_features,
+    flare_fuse,
+    load_featurizer,
+)
 
 
 def test_flare_fusion_of_a_known_history():

@@ -10,14 +10,23 @@ from conftest import run_cli
 from crobo.errors import DataError
 from crobo.evaluation.bc.kitchen_demos import load_demos, r3m_pickle_path, read_index
 
-pytest.importorskip("gymnasium_robotics")
-
 
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("kitchen_demos")
-    proc = run_cli("demos", "kitchen", "sdoor_open", "--camera", "right_cap2", "--episodes", "2",
-                   "--out", out, "--size", "32")
+    proc = run_cli(
+        "demos",
+        "kitchen",
+        "sdoor_open",
+        "--camera",
+        "right_cap2",
+        "--episodes",
+        "2",
+        "--out",
+        out,
+        "--size",
+        "32",
+    )
     assert "2 successful sdoor_open demos" in proc.stdout
     return out
 
@@ -41,8 +50,19 @@ def test_cli_records_successful_episodes(demo_dir):
 
 def test_cli_resumes_and_keeps_finished_episodes(demo_dir):
     before = {p.name: p.read_bytes() for p in demo_dir.glob("episode_*.npz")}
-    run_cli("demos", "kitchen", "sdoor_open", "--camera", "right_cap2", "--episodes", "3",
-            "--out", demo_dir, "--size", "32")
+    run_cli(
+        "demos",
+        "kitchen",
+        "sdoor_open",
+        "--camera",
+        "right_cap2",
+        "--episodes",
+        "3",
+        "--out",
+        demo_dir,
+        "--size",
+        "32",
+    )
     index = read_index(demo_dir)
     assert len(index["episodes"]) == 3
     for name, data in before.items():
@@ -51,8 +71,20 @@ def test_cli_resumes_and_keeps_finished_episodes(demo_dir):
 
 
 def test_cli_refuses_other_settings(demo_dir):
-    proc = run_cli("demos", "kitchen", "sdoor_open", "--camera", "left_cap2", "--episodes", "2",
-                   "--out", demo_dir, "--size", "32", check=False)
+    proc = run_cli(
+        "demos",
+        "kitchen",
+        "sdoor_open",
+        "--camera",
+        "left_cap2",
+        "--episodes",
+        "2",
+        "--out",
+        demo_dir,
+        "--size",
+        "32",
+        check=False,
+    )
     assert proc.returncode == 1 and "right_cap2" in proc.stderr
 
 
@@ -62,8 +94,12 @@ def test_cli_unknown_task_lists_names(tmp_path):
 
 
 def test_corrupt_or_missing_files_name_the_file(tmp_path):
-    index = {"format": "crobo-demos", "version": 1, "suite": "kitchen",
-             "episodes": [{"file": "episode_000000.npz", "seed": 0}]}
+    index = {
+        "format": "crobo-demos",
+        "version": 1,
+        "suite": "kitchen",
+        "episodes": [{"file": "episode_000000.npz", "seed": 0}],
+    }
     (tmp_path / "index.json").write_text(json.dumps(index))
     with pytest.raises(DataError, match="episode_000000.npz"):
         load_demos(tmp_path)
@@ -81,9 +117,15 @@ def test_corrupt_or_missing_files_name_the_file(tmp_path):
 
 def _r3m_paths(n: int, t: int = 6) -> list[dict]:
     rng = np.random.default_rng(0)
-    return [{"observations": rng.normal(size=(t, 39)), "actions": rng.uniform(-1, 1, (t, 9)),
-             "rewards": rng.normal(size=t), "images": rng.integers(0, 255, (t, 8, 8, 3), dtype=np.uint8)}
-            for _ in range(n)]
+    return [
+        {
+            "observations": rng.normal(size=(t, 39)),
+            "actions": rng.uniform(-1, 1, (t, 9)),
+            "rewards": rng.normal(size=t),
+            "images": rng.integers(0, 255, (t, 8, 8, 3), dtype=np.uint8),
+        }
+        for _ in range(n)
+    ]
 
 
 def test_r3m_pickles_load_from_file_and_release_root(tmp_path):
@@ -122,8 +164,20 @@ def test_bad_r3m_pickles_name_the_file(tmp_path):
 
 def test_cli_gives_up_when_the_expert_keeps_failing(tmp_path):
     # The left-door expert does not solve its task (docs/kitchen.md); one try is enough here.
-    proc = run_cli("demos", "kitchen", "ldoor_open", "--episodes", "1", "--out", tmp_path,
-                   "--size", "16", "--max-attempts", "1", check=False)
+    proc = run_cli(
+        "demos",
+        "kitchen",
+        "ldoor_open",
+        "--episodes",
+        "1",
+        "--out",
+        tmp_path,
+        "--size",
+        "16",
+        "--max-attempts",
+        "1",
+        check=False,
+    )
     assert proc.returncode == 1 and "failed too often" in proc.stderr
     index = read_index(tmp_path)
     assert index["episodes"] == [] and index["rejected_seeds"] == [0] and index["next_seed"] == 1
@@ -136,4 +190,7 @@ def test_recording_stops_early_when_no_seed_succeeds(tmp_path, monkeypatch):
     with pytest.raises(DataError, match="failed on all of the first 2 seeds"):
         kitchen_demos.record("ldoor_open", "left_cap2", 25, tmp_path, size=16, progress=False)
     index = read_index(tmp_path)
-    assert index["episodes"] == [] and index["rejected_seeds"] == [0, 1]  # 2 tries, not the 260 budget
+    assert index["episodes"] == [] and index["rejected_seeds"] == [
+        0,
+        1,
+    ]  # 2 tries, not the 260 budget

@@ -36,6 +36,8 @@ STRENGTH = np.array([1.0, 1.0, 1.0, 1.0, 0.14, 0.14, 0.14])
 def travel_steps(q_from: np.ndarray, q_to: np.ndarray) -> float:
     """Control steps the slowest joint needs to go from `q_from` to `q_to` (both (7,))."""
     return float(np.max(np.abs(q_to - q_from) / STEP_SPEED))
+
+
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
@@ -80,10 +82,22 @@ def tool_pose(model, data) -> tuple[np.ndarray, np.ndarray]:
     return pos + TOOL * rot[:, 2], rot
 
 
-def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarray, *,
-             align: str | None = None, iters: int = 60, rot_weight: float = 0.3,
-             damping: float = 0.03, step_cap: float = 0.3, posture: np.ndarray | None = None,
-             null_gain: float = 0.05, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+def solve_ik(
+    model,
+    scratch,
+    q_start: np.ndarray,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    *,
+    align: str | None = None,
+    iters: int = 60,
+    rot_weight: float = 0.3,
+    damping: float = 0.03,
+    step_cap: float = 0.3,
+    posture: np.ndarray | None = None,
+    null_gain: float = 0.05,
+    weights: np.ndarray | None = None,
+) -> tuple[np.ndarray, float]:
     """Arm joint positions that put the tool point and hand at (pos, rot), by damped least squares.
 
     Args:
@@ -106,7 +120,11 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
     lo, hi = model.jnt_range[:N_ARM, 0], model.jnt_range[:N_ARM, 1]
     q = np.clip(np.asarray(q_start, dtype=np.float64).copy(), lo, hi)
     ref = q.copy() if posture is None else np.asarray(posture, dtype=np.float64)
-    w = (STEP_SPEED / STEP_SPEED.max())**2 if weights is None else np.asarray(weights, dtype=np.float64)
+    w = (
+        (STEP_SPEED / STEP_SPEED.max()) ** 2
+        if weights is None
+        else np.asarray(weights, dtype=np.float64)
+    )
     sid = model.site(SITE).id
     bid = model.site(SITE).bodyid[0]
     jacp = np.zeros((3, model.nv))
@@ -125,10 +143,10 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
             break
         mujoco.mj_jac(model, scratch, jacp, jacr, tool, bid)
         jac = np.vstack([jacp[:, :N_ARM], rot_weight * jacr[:, :N_ARM]])  # (6, 7)
-        twist = np.concatenate([e_pos, rot_weight * e_rot])                # (6,)
+        twist = np.concatenate([e_pos, rot_weight * e_rot])  # (6,)
         # Weighted damped pseudo-inverse: minimises sum(dq^2 / w).
-        wjt = w[:, None] * jac.T                                             # (7, 6)
-        pinv = wjt @ np.linalg.inv(jac @ wjt + damping**2 * np.eye(6))      # (7, 6)
+        wjt = w[:, None] * jac.T  # (7, 6)
+        pinv = wjt @ np.linalg.inv(jac @ wjt + damping**2 * np.eye(6))  # (7, 6)
         # The posture pull leaks into the task through the damping; the last quarter of the
         # iterations go without it, so the pose error converges.
         pull = null_gain if k < 0.75 * iters else 0.0
@@ -140,10 +158,20 @@ def solve_ik(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarr
     return q, err
 
 
-def solve_ik_restarts(model, scratch, q_start: np.ndarray, pos: np.ndarray, rot: np.ndarray,
-                      rng: np.random.Generator, *, align: str | None = None, restarts: int = 24,
-                      tol: float = 0.005, iters: int = 150,
-                      then: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float, float]:
+def solve_ik_restarts(
+    model,
+    scratch,
+    q_start: np.ndarray,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    align: str | None = None,
+    restarts: int = 24,
+    tol: float = 0.005,
+    iters: int = 150,
+    then: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, float, float]:
     """`solve_ik` from `q_start` and from `restarts` perturbed starts (near `q_start` first,
     then anywhere in the joint ranges); returns the reachable solution with the best
     `motion_cost` (quick to reach along a joint-space line that keeps the hand near the
@@ -206,8 +234,16 @@ def motion_cost(model, scratch, q_from: np.ndarray, q_to: np.ndarray) -> float:
     return travel_steps(q_from, q_to) + DETOUR_COST * detour
 
 
-def joint_action(model, data, q_goal: np.ndarray, fingers: float, dt: float,
-                 action_scale: float, gain: float = 1.0, synchronized: bool = False) -> np.ndarray:
+def joint_action(
+    model,
+    data,
+    q_goal: np.ndarray,
+    fingers: float,
+    dt: float,
+    action_scale: float,
+    gain: float = 1.0,
+    synchronized: bool = False,
+) -> np.ndarray:
     """(9,) normalised action that drives the arm toward joint positions `q_goal` (7,) as fast
     as the servos allow (each joint clipped on its own), with gravity sag fed forward, and
     each finger toward opening `fingers` (m). `gain` > 1 asks for more than the remaining
@@ -216,12 +252,12 @@ def joint_action(model, data, q_goal: np.ndarray, fingers: float, dt: float,
     follows the straight joint-space line (whose hand path `motion_cost` checked) instead of
     swinging wide while the slowest joint catches up."""
     sag = data.qfrc_bias[:N_ARM] / model.actuator_gainprm[:N_ARM, 0]  # (7,) rad
-    move = gain * (q_goal - data.qpos[:N_ARM])                          # (7,) rad
+    move = gain * (q_goal - data.qpos[:N_ARM])  # (7,) rad
     steps = float(np.max(np.abs(move) / STEP_SPEED))
     if synchronized and steps > 1.0:
         # A full action moves joint j by about STEP_SPEED[j] per step: give each its share.
         arm = move / (steps * STEP_SPEED) + sag / (action_scale * dt)
     else:
         arm = (move + sag) / (action_scale * dt)
-    finger = (fingers - data.qpos[N_ARM:N_ARM + 2]) / (action_scale * dt)
+    finger = (fingers - data.qpos[N_ARM : N_ARM + 2]) / (action_scale * dt)
     return np.clip(np.concatenate([arm, finger]), -1.0, 1.0)

@@ -21,18 +21,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crobo.envs.gl import load_mujoco
 from crobo.envs.kitchen.model import build_model, check_camera, joint_ranges
 from crobo.envs.kitchen.tasks import OBJECT_JOINTS, KitchenTask, get_task
 from crobo.errors import CroboError
 
 HORIZON = 50
 FRAME_SKIP = 40
-ACTION_SCALE = 2.0             # normalised action -> joint velocity (rad/s), D4RL's act_amp
-SOLVED_FRACTION = 0.15         # solved: every object joint within 0.15 x its range of its goal
-SUCCESS_MIN_SOLVED_STEPS = 5   # success: solved on more than this many steps of an episode
-ROBOT_NOISE = 0.05             # reset noise: 0.05 * (U[0,1) - 0.5) * joint range
+ACTION_SCALE = 2.0  # normalised action -> joint velocity (rad/s), D4RL's act_amp
+SOLVED_FRACTION = 0.15  # solved: every object joint within 0.15 x its range of its goal
+SUCCESS_MIN_SOLVED_STEPS = 5  # success: solved on more than this many steps of an episode
+ROBOT_NOISE = 0.05  # reset noise: 0.05 * (U[0,1) - 0.5) * joint range
 DESK_POS = np.array([-0.1, 0.75, 0.0])
-DESK_SHIFT = 0.1               # desk moved by U(-0.1, 0.1) per axis
+DESK_SHIFT = 0.1  # desk moved by U(-0.1, 0.1) per axis
 MAX_RESET_DRAWS = 100
 N_ROBOT = 9
 
@@ -42,8 +43,8 @@ class StepResult:
     """What one control step returns."""
 
     proprio: np.ndarray  # (9,) joint positions after the step
-    solved: bool         # the task's solved test on this step
-    done: bool           # the 50-step horizon is reached
+    solved: bool  # the task's solved test on this step
+    done: bool  # the 50-step horizon is reached
 
 
 class KitchenEnv:
@@ -59,16 +60,19 @@ class KitchenEnv:
     horizon = HORIZON
     action_dim = N_ROBOT
 
-    def __init__(self, task: str | KitchenTask, seed: int | None = None,
-                 camera: str = "left_cap2", size: int = 256) -> None:
-        import mujoco
-
-        self._mj = mujoco
+    def __init__(
+        self,
+        task: str | KitchenTask,
+        seed: int | None = None,
+        camera: str = "left_cap2",
+        size: int = 256,
+    ) -> None:
+        self._mj = load_mujoco()
         self.task = task if isinstance(task, KitchenTask) else get_task(task)
         self.camera = check_camera(camera)
         self.size = int(size)
         self.model = build_model()
-        self.data = mujoco.MjData(self.model)
+        self.data = self._mj.MjData(self.model)
         m = self.model
         self._desk = m.body("desk").id
         kettle = m.joint("kettle")
@@ -109,8 +113,10 @@ class KitchenEnv:
             if self._place(shift, noise) <= self._nominal_contacts:
                 break
         else:
-            raise CroboError(f"kitchen reset: no contact-free start in {MAX_RESET_DRAWS} draws "
-                             f"(seed {seed}); the model file may have changed")
+            raise CroboError(
+                f"kitchen reset: no contact-free start in {MAX_RESET_DRAWS} draws "
+                f"(seed {seed}); the model file may have changed"
+            )
         self.goal = self.data.qpos[self._obj_adr].copy()
         self.goal[self._task_index] = self.task.goal
         self.t = 0
@@ -200,7 +206,7 @@ class KitchenEnv:
             self._renderer.close()
             self._renderer = None
 
-    def __enter__(self) -> "KitchenEnv":
+    def __enter__(self) -> KitchenEnv:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -39,21 +39,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crobo.envs.kitchen.control import (N_ARM, STRENGTH, joint_action, site_pose, solve_ik, solve_ik_restarts,
-                                        tool_pose)
+from crobo.envs.kitchen.control import (
+    N_ARM,
+    STRENGTH,
+    joint_action,
+    site_pose,
+    solve_ik,
+    solve_ik_restarts,
+    tool_pose,
+)
 from crobo.envs.kitchen.env import ACTION_SCALE, KitchenEnv
 
-OPEN = 0.04    # finger opening (m each) with the fingers apart
+OPEN = 0.04  # finger opening (m each) with the fingers apart
 CLOSED = 0.0
 GRIP_STEPS = 3  # control steps the fingers get to close on a handle
 APPROACH_TOL = 0.12  # rad: the approach hands over to the insert this close to the pre-contact pose
-INSERT_TOL = 0.012   # m: the insert is done this close to the contact point
+INSERT_TOL = 0.012  # m: the insert is done this close to the contact point
 
 # Hand frame columns (x, y, z) of the end-effector site: z points out of the fingers, the
 # fingers open along y. FACING_WALL points the hand at the kitchen (+y), fingers along world x.
-FACING_WALL = np.array([[0.0, 1.0, 0.0],
-                        [0.0, 0.0, 1.0],
-                        [1.0, 0.0, 0.0]])
+FACING_WALL = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 HALF_TURN = np.diag([-1.0, -1.0, 1.0])  # hand frame rolled half a turn about its pointing axis
 
 
@@ -157,10 +162,32 @@ PLANS: dict[str, tuple[Plan, ...]] = {
     # the hand keeping its orientation (as for the microwave). The handle leaves the arm's
     # reach at about -0.85 rad, short of the -1.01 rad the solved band needs (docs/kitchen.md).
     "ldoor_open": (
-        Plan(hand(0.0, 0.0), (0.0, 0.0, -0.1), 0.06, OPEN, True, -1.0, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
-        Plan(hand(0.0, 0.4), (0.0, 0.0, -0.09), 0.08, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.025, gain=1.0),
+        Plan(
+            hand(0.0, 0.0),
+            (0.0, 0.0, -0.1),
+            0.06,
+            OPEN,
+            True,
+            -1.0,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=1.0,
+        ),
+        Plan(
+            hand(0.0, 0.4),
+            (0.0, 0.0, -0.09),
+            0.08,
+            OPEN,
+            True,
+            -0.8,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.025,
+            gain=1.0,
+        ),
     ),
     # Fingers close around the upper part of the handle (the arm gets there ~3 steps sooner
     # than to its middle); the hand keeps its orientation while it follows the door's arc, so
@@ -170,22 +197,112 @@ PLANS: dict[str, tuple[Plan, ...]] = {
     # it, or with a short lead) keep it there. The handle is held by friction only (its
     # collision shape is ~1 cm proud of the door), so the rest is plan variety.
     "micro_open": (
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
-        Plan(hand(0.2, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.0),
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.0), 0.05, OPEN, True, -0.8, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.015, gain=1.0),
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=10.0, full_speed=True),
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.15, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=10.0, full_speed=True),
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.4, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=2.0),
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.05, OPEN, True, -0.25, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=3.0),
-        Plan(hand(0.1, -0.3), (0.0, 0.0, 0.05), 0.03, OPEN, True, -0.6, -1.5,
-             turn_hand=False, squeeze=0.03, depth=0.03, gain=1.5),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.05),
+            0.05,
+            OPEN,
+            True,
+            -0.8,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=1.0,
+        ),
+        Plan(
+            hand(0.2, -0.3),
+            (0.0, 0.0, 0.05),
+            0.05,
+            OPEN,
+            True,
+            -0.8,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=1.0,
+        ),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.0),
+            0.05,
+            OPEN,
+            True,
+            -0.8,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.015,
+            gain=1.0,
+        ),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.05),
+            0.05,
+            OPEN,
+            True,
+            -0.25,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=10.0,
+            full_speed=True,
+        ),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.05),
+            0.05,
+            OPEN,
+            True,
+            -0.15,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=10.0,
+            full_speed=True,
+        ),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.05),
+            0.05,
+            OPEN,
+            True,
+            -0.4,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=2.0,
+        ),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.05),
+            0.05,
+            OPEN,
+            True,
+            -0.25,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=3.0,
+        ),
+        Plan(
+            hand(0.1, -0.3),
+            (0.0, 0.0, 0.05),
+            0.03,
+            OPEN,
+            True,
+            -0.6,
+            -1.5,
+            turn_hand=False,
+            squeeze=0.03,
+            depth=0.03,
+            gain=1.5,
+        ),
     ),
 }
 
@@ -205,8 +322,9 @@ class ScriptedExpert:
         rehearse: rehearse the candidates; without it the first plan is always used.
     """
 
-    def __init__(self, env: KitchenEnv, plans: tuple[Plan, ...] | None = None,
-                 rehearse: bool = True) -> None:
+    def __init__(
+        self, env: KitchenEnv, plans: tuple[Plan, ...] | None = None, rehearse: bool = True
+    ) -> None:
         self.env = env
         self.plans = tuple(plans) if plans is not None else PLANS[env.task.name]
         self.rehearse = rehearse and len(self.plans) > 1
@@ -254,7 +372,9 @@ class ScriptedExpert:
             anchor, axis = d.xanchor[self._joint.id], d.xaxis[self._joint.id]
             radial = anchor - self._contact
             radial -= axis * float(radial @ axis)  # (3,) toward the hinge, across the axis
-            self._rel_pos = self._rel_pos + plan.squeeze * body_rot.T @ (radial / np.linalg.norm(radial))
+            self._rel_pos = self._rel_pos + plan.squeeze * body_rot.T @ (
+                radial / np.linalg.norm(radial)
+            )
         self._posture = d.qpos[:N_ARM].copy()
         self._scratch = env._mj.MjData(m)
         self._scratch.qpos[:] = d.qpos
@@ -266,14 +386,22 @@ class ScriptedExpert:
             self._rot, self._rel_rot = roll, body_rot.T @ roll
             rng = np.random.default_rng(env.episode_seed)
             then = self._end_pose() if plan.turn_hand and not self._slide else None
-            q, err, cost = solve_ik_restarts(m, self._scratch, self._posture, self._contact, roll,
-                                             rng, then=then)
+            q, err, cost = solve_ik_restarts(
+                m, self._scratch, self._posture, self._contact, roll, rng, then=then
+            )
             if cost < best_cost or roll is rot:
                 best_cost, chosen = cost, (roll, q, err)
         self._rot, self._q_contact, self.reach_error = chosen
         self._rel_rot = body_rot.T @ self._rot
-        self._q_pre, _ = solve_ik(m, self._scratch, self._q_contact, self._pre, self._rot,
-                                  iters=150, posture=self._q_contact)
+        self._q_pre, _ = solve_ik(
+            m,
+            self._scratch,
+            self._q_contact,
+            self._pre,
+            self._rot,
+            iters=150,
+            posture=self._q_contact,
+        )
         self.phase = "approach"
         self._phase_steps = 0
 
@@ -285,7 +413,9 @@ class ScriptedExpert:
         turn = _axis_rotation(axis, self.env.task.goal - q)
         body_pos, body_rot = d.xpos[self._body], d.xmat[self._body].reshape(3, 3)
         body_rot = turn @ body_rot
-        return anchor + turn @ (body_pos - anchor) + body_rot @ self._rel_pos, body_rot @ self._rel_rot
+        return anchor + turn @ (
+            body_pos - anchor
+        ) + body_rot @ self._rel_pos, body_rot @ self._rel_rot
 
     def _follow_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Contact pose if the object joint were `lead` further on (capped at `stop`)."""
@@ -336,14 +466,22 @@ class ScriptedExpert:
         if self.phase == "follow":
             target, rot = self._follow_pose()
             self._scratch.qpos[:] = d.qpos
-            goal, _ = solve_ik(m, self._scratch, q, target, rot, iters=20,
-                               posture=self._q_contact,
-                               weights=STRENGTH if plan.strong else None)
+            goal, _ = solve_ik(
+                m,
+                self._scratch,
+                q,
+                target,
+                rot,
+                iters=20,
+                posture=self._q_contact,
+                weights=STRENGTH if plan.strong else None,
+            )
             fingers = CLOSED if plan.grasp else plan.fingers_in
         gain = 2.0 if self.phase in ("approach", "insert") else plan.gain
         together = self.phase == "approach" or (self.phase == "follow" and plan.full_speed)
-        return joint_action(m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain,
-                            synchronized=together)
+        return joint_action(
+            m, d, goal, fingers, env.dt, ACTION_SCALE, gain=gain, synchronized=together
+        )
 
     def _next(self, phase: str) -> None:
         self.phase = phase

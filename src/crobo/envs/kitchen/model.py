@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crobo.envs.gl import load_mujoco
 from crobo.errors import ConfigError
 
 MODEL_RELPATH = "envs/assets/kitchen_franka/kitchen_assets/kitchen_env_model.xml"
@@ -38,7 +39,7 @@ CAMERAS: dict[str, CameraSpec] = {
 def model_path() -> Path:
     """Where the installed gymnasium-robotics keeps the kitchen model file."""
     try:
-        import gymnasium_robotics  # noqa: F401  (only to find its folder)
+        import gymnasium_robotics
     except ModuleNotFoundError as err:
         raise ConfigError(
             "Franka Kitchen needs gymnasium-robotics 1.4.2 (its wheel ships the model): "
@@ -62,7 +63,7 @@ def check_camera(name: str) -> str:
 
 @functools.lru_cache(maxsize=1)
 def _compiled():
-    import mujoco
+    mujoco = load_mujoco()
 
     spec = mujoco.MjSpec.from_file(str(model_path()))
     for name, cam in CAMERAS.items():

@@ -36,25 +36,37 @@ class KitchenTask:
 # constraints, so they are not separate degrees of freedom a task could ask for; the kettle
 # (a free joint without range) is left out of the solved test, see docs/kitchen.md.
 OBJECT_JOINTS: tuple[str, ...] = (
-    "knob_Joint_1",         # knob1_joint
-    "knob_Joint_2",         # knob2_joint
-    "knob_Joint_3",         # knob3_joint
-    "knob_Joint_4",         # knob4_joint
-    "light_switch",         # lightswitch_joint
-    "slide_cabinet",        # slidedoor_joint
-    "left_hinge_cabinet",   # leftdoorhinge
+    "knob_Joint_1",  # knob1_joint
+    "knob_Joint_2",  # knob2_joint
+    "knob_Joint_3",  # knob3_joint
+    "knob_Joint_4",  # knob4_joint
+    "light_switch",  # lightswitch_joint
+    "slide_cabinet",  # slidedoor_joint
+    "left_hinge_cabinet",  # leftdoorhinge
     "right_hinge_cabinet",  # rightdoorhinge
-    "microwave",            # micro0joint
+    "microwave",  # micro0joint
 )
 
 TASKS: dict[str, KitchenTask] = {
     t.name: t
     for t in (
-        KitchenTask("knob1_on", "knob_Joint_1", -1.57, "knob1_site", "turn the bottom-right stove knob"),
+        KitchenTask(
+            "knob1_on", "knob_Joint_1", -1.57, "knob1_site", "turn the bottom-right stove knob"
+        ),
         KitchenTask("light_on", "light_switch", -0.7, "light_site", "flick the light switch"),
-        KitchenTask("sdoor_open", "slide_cabinet", 0.44, "slide_site", "slide the cabinet door open"),
-        KitchenTask("ldoor_open", "left_hinge_cabinet", -1.25, "hinge_site1", "swing the left hinge door open"),
-        KitchenTask("micro_open", "microwave", -1.25, "microhandle_site", "open the microwave door"),
+        KitchenTask(
+            "sdoor_open", "slide_cabinet", 0.44, "slide_site", "slide the cabinet door open"
+        ),
+        KitchenTask(
+            "ldoor_open",
+            "left_hinge_cabinet",
+            -1.25,
+            "hinge_site1",
+            "swing the left hinge door open",
+        ),
+        KitchenTask(
+            "micro_open", "microwave", -1.25, "microhandle_site", "open the microwave door"
+        ),
     )
 }
 

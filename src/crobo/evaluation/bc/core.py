@@ -96,13 +96,19 @@ class Suite(Protocol):
     report_name: str  # what normalize() gives, e.g. "normalized score"
 
     def budget(self, name: str) -> Budget: ...
-    def variants(self, task: str) -> tuple[str, ...]: ...  # runs per seed, pooled in the score ("" = one)
-    def open_demos(self, task: str, root: Path | None, count: int, variant: str = "") -> DemoSet: ...
+    def variants(
+        self, task: str
+    ) -> tuple[str, ...]: ...  # runs per seed, pooled in the score ("" = one)
+    def open_demos(
+        self, task: str, root: Path | None, count: int, variant: str = ""
+    ) -> DemoSet: ...
     def action_dim(self, task: str) -> int: ...
     def policy_inputs(self, feats: np.ndarray, demo: DemoRef) -> np.ndarray: ...  # (T, D) -> (T, I)
     def policy_spec(self, in_dim: int, act_dim: int) -> PolicySpec: ...
     def eval_seeds(self, run_seed: int, eval_index: int, count: int) -> list[int]: ...
-    def run_episode(self, task: str, seed: int, featurizer, policy: nn.Module, env: dict) -> float: ...
+    def run_episode(
+        self, task: str, seed: int, featurizer, policy: nn.Module, env: dict
+    ) -> float: ...
     def aggregate(self, episode_scores: list[float]) -> float: ...  # one evaluation's score
     def normalize(self, score: float) -> float: ...  # the reported number (DMC: /1000 x 100)
 
@@ -128,21 +134,27 @@ class RunResult:
         return asdict(self)
 
 
-def training_data(suite: Suite, task: str, featurizer, demos: DemoSet, cache: Path | None) -> tuple[np.ndarray, np.ndarray]:
+def training_data(
+    suite: Suite, task: str, featurizer, demos: DemoSet, cache: Path | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Policy inputs (N, I) and target actions (N, A) of all demos, features from the cache."""
     act_dim = suite.action_dim(task)
     actions = []
     for ref in demos.refs:  # checked before any encoding, so a wrong folder fails in seconds
         a = ref.read("actions")["actions"].astype(np.float32)  # (T, A)
         if a.ndim != 2 or a.shape[1] != act_dim:
-            raise DataError(f"{ref.source}: actions have shape {a.shape}, {task} takes {act_dim} values per "
-                            "step; these demos belong to another task")
+            raise DataError(
+                f"{ref.source}: actions have shape {a.shape}, {task} takes {act_dim} values per "
+                "step; these demos belong to another task"
+            )
         actions.append(a)
     feats = demo_features(featurizer, demos.refs, cache)
     xs = []
     for f, a, ref in zip(feats, actions, demos.refs):
         if len(a) != len(f):
-            raise DataError(f"{ref.source}: {len(f)} features but {len(a)} actions; delete its cache entry")
+            raise DataError(
+                f"{ref.source}: {len(f)} features but {len(a)} actions; delete its cache entry"
+            )
         xs.append(suite.policy_inputs(f, ref))
     return np.concatenate(xs), np.concatenate(actions)
 
@@ -178,7 +190,9 @@ class Evaluator:
         self.pool = None
         self.frames_encoded = 0  # online frames through the encoder, all evaluations
 
-    def evaluate(self, task: str, env: dict, policy: nn.Module, spec: PolicySpec, seeds: list[int]) -> list[float]:
+    def evaluate(
+        self, task: str, env: dict, policy: nn.Module, spec: PolicySpec, seeds: list[int]
+    ) -> list[float]:
         """One score per seed (episode return or success)."""
         state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
         jobs = [(self.suite, task, s, spec, state, env) for s in seeds]
@@ -187,7 +201,9 @@ class Evaluator:
             results = [_episode_job(j) for j in jobs]
         else:
             if self.pool is None:
-                self.pool = mp.get_context("spawn").Pool(self.workers, _init_worker, (self.featurizer.spec, 1))
+                self.pool = mp.get_context("spawn").Pool(
+                    self.workers, _init_worker, (self.featurizer.spec, 1)
+                )
             results = self.pool.map(_episode_job, jobs)
         self.frames_encoded += sum(n for _, n in results)
         return [s for s, _ in results]
@@ -198,15 +214,22 @@ class Evaluator:
             self.pool.join()
             self.pool = None
 
-    def __enter__(self) -> "Evaluator":
+    def __enter__(self) -> Evaluator:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
 
-def train_and_evaluate(x: np.ndarray, y: np.ndarray, spec: PolicySpec, schedule: Schedule, seed: int,
-                       evaluate, log=print) -> list[tuple[int, float]]:
+def train_and_evaluate(
+    x: np.ndarray,
+    y: np.ndarray,
+    spec: PolicySpec,
+    schedule: Schedule,
+    seed: int,
+    evaluate,
+    log=print,
+) -> list[tuple[int, float]]:
     """Train a BN-MLP on (x (N, I), y (N, A)); call evaluate(policy) at the schedule's points."""
     if len(x) < 2:
         raise DataError(f"only {len(x)} training samples; BatchNorm needs at least 2")
@@ -234,13 +257,26 @@ def train_and_evaluate(x: np.ndarray, y: np.ndarray, spec: PolicySpec, schedule:
             score = evaluate(policy)
             curve.append((unit, score))
             rate = unit / (time.time() - t0)
-            log(f"  {schedule.unit} {unit}/{schedule.total}  loss {loss.item():.4f}  score {score:.1f}  "
-                f"({rate:.2f} {schedule.unit}s/s incl. evaluation, ETA {(schedule.total - unit) / rate / 60:.1f} min)")
+            log(
+                f"  {schedule.unit} {unit}/{schedule.total}  loss {loss.item():.4f}  score "
+                f"{score:.1f}  "
+                f"({rate:.2f} {schedule.unit}s/s incl. evaluation, ETA "
+                f"{(schedule.total - unit) / rate / 60:.1f} min)"
+            )
     return curve
 
 
-def run_bc(suite: Suite, task: str, featurizer, demos: DemoSet, budget: Budget, seed: int,
-           cache: Path | None, evaluator: Evaluator, log=print) -> RunResult:
+def run_bc(
+    suite: Suite,
+    task: str,
+    featurizer,
+    demos: DemoSet,
+    budget: Budget,
+    seed: int,
+    cache: Path | None,
+    evaluator: Evaluator,
+    log=print,
+) -> RunResult:
     """One full BC run; see the module docstring. `evaluator` must hold the same featurizer."""
     t0 = time.time()
     online_before = evaluator.frames_encoded
@@ -256,15 +292,42 @@ def run_bc(suite: Suite, task: str, featurizer, demos: DemoSet, budget: Budget, 
 
     curve = train_and_evaluate(x, y, spec, budget.schedule, seed, evaluate, log)
     best = peak([s for _, s in curve])
-    return RunResult(suite.name, task, featurizer.name, seed, budget.name, curve, best, suite.normalize(best),
-                     time.time() - t0, feature_frames, evaluator.frames_encoded - online_before,
-                     {"samples": int(len(x)), "input_dim": int(x.shape[1]), "demos": len(demos.refs),
-                      "demo_source": demos.source, "expert_return": demos.expert_return, "env": demos.env,
-                      "schedule": asdict(budget.schedule), "rollouts": budget.rollouts})
+    return RunResult(
+        suite.name,
+        task,
+        featurizer.name,
+        seed,
+        budget.name,
+        curve,
+        best,
+        suite.normalize(best),
+        time.time() - t0,
+        feature_frames,
+        evaluator.frames_encoded - online_before,
+        {
+            "samples": int(len(x)),
+            "input_dim": int(x.shape[1]),
+            "demos": len(demos.refs),
+            "demo_source": demos.source,
+            "expert_return": demos.expert_return,
+            "env": demos.env,
+            "schedule": asdict(budget.schedule),
+            "rollouts": budget.rollouts,
+        },
+    )
 
 
-def run_once(suite: Suite, task: str, spec: str, demos: DemoSet, budget: Budget, seed: int, cache: Path | None,
-             workers: int, log=print) -> RunResult:
+def run_once(
+    suite: Suite,
+    task: str,
+    spec: str,
+    demos: DemoSet,
+    budget: Budget,
+    seed: int,
+    cache: Path | None,
+    workers: int,
+    log=print,
+) -> RunResult:
     """One BC run with its own featurizer and rollout pool (benchmarks, scripts); `crobo eval bc`
     keeps one pool per encoder across runs instead."""
     featurizer = load_featurizer(spec)

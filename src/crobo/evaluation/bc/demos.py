@@ -2,8 +2,10 @@
 
 A demo folder holds one `episode_XXXX.npz` per episode and an `index.json`:
 
-    index.json   {"format": "crobo-demos", "version": 1, "suite": "dmc", "task": ..., "settings": {...},
-                  "episodes": [{"file": "episode_0000.npz", "seed": 0, "return": 971.2, "steps": 1000}, ...]}
+    index.json   {"format": "crobo-demos", "version": 1, "suite": "dmc", "task": ...,
+                  "settings": {...},
+                  "episodes": [{"file": "episode_0000.npz", "seed": 0, "return": 971.2,
+                                "steps": 1000}, ...]}
     episode_XXXX.npz
         frames   (T, H, W, 3) uint8   the observation before action t
         actions  (T, A) float32
@@ -11,7 +13,8 @@ A demo folder holds one `episode_XXXX.npz` per episode and an `index.json`:
         states   (T, S) float32      the expert's state observation (optional)
         physics  (T, Q) float64      the simulator state, enough to replay the scene (optional)
         proprio  (T, P) float32      robot proprioception (optional; Franka Kitchen)
-        solved   (T,) bool           the task's solved test after action t (optional; Franka Kitchen)
+        solved   (T,) bool           the task's solved test after action t (optional;
+                                     Franka Kitchen)
 
 `DemoRef` is a lazy handle: the feature cache encodes one episode at a time, so a set of
 100 x 1,000 frames never has to sit in memory.
@@ -49,7 +52,9 @@ class Episode:
     states: np.ndarray | None = None  # (T, S) privileged state (the "state" ceiling)
     physics: np.ndarray | None = None  # (T, Q) simulator state (DMC)
     proprio: np.ndarray | None = None  # (T, P) robot proprioception (Franka Kitchen)
-    solved: np.ndarray | None = None  # (T,) bool, the task's solved test after action t (Franka Kitchen)
+    solved: np.ndarray | None = (
+        None  # (T,) bool, the task's solved test after action t (Franka Kitchen)
+    )
     source: str = ""  # file (and position) it came from
     seed: int | None = None  # the recorder's episode seed, where known
     success: bool | None = None  # the suite's success rule, where known
@@ -59,10 +64,15 @@ class Episode:
     def __post_init__(self) -> None:
         where = f"{self.source}: " if self.source else ""
         if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
-            raise DataError(f"{where}frames must be (T, H, W, 3) uint8, got {self.frames.shape} {self.frames.dtype}")
+            raise DataError(
+                f"{where}frames must be (T, H, W, 3) uint8, got {self.frames.shape} "
+                f"{self.frames.dtype}"
+            )
         t = len(self.frames)
         if self.actions.ndim != 2 or len(self.actions) != t:
-            raise DataError(f"{where}actions must be (T, A) with T = {t} frames, got {self.actions.shape}")
+            raise DataError(
+                f"{where}actions must be (T, A) with T = {t} frames, got {self.actions.shape}"
+            )
         for name in self.ARRAYS[2:]:
             value = getattr(self, name)
             if value is not None and len(value) != t:
@@ -81,7 +91,9 @@ class DemoRef(Protocol):
 
     def load(self) -> Episode: ...
 
-    def read(self, *names: str) -> dict[str, np.ndarray]: ...  # only these arrays, no frames decoded
+    def read(
+        self, *names: str
+    ) -> dict[str, np.ndarray]: ...  # only these arrays, no frames decoded
 
 
 def file_digest(path: Path) -> str:
@@ -99,9 +111,11 @@ class NpzDemo:
     source: str
 
     @classmethod
-    def open(cls, path: Path) -> "NpzDemo":
+    def open(cls, path: Path) -> NpzDemo:
         if not path.is_file():
-            raise DataError(f"demonstration file {path} is missing; record it again with `crobo demos ...`")
+            raise DataError(
+                f"demonstration file {path} is missing; record it again with `crobo demos ...`"
+            )
         return cls(path, file_digest(path), str(path))
 
     def read(self, *names: str) -> dict[str, np.ndarray]:
@@ -110,19 +124,32 @@ class NpzDemo:
             with np.load(self.path) as z:
                 missing = [n for n in names if n not in z.files]
                 if missing:
-                    raise DataError(f"demonstration {self.path} has no {missing} array (has {sorted(z.files)})")
+                    raise DataError(
+                        f"demonstration {self.path} has no {missing} array (has {sorted(z.files)})"
+                    )
                 return {k: z[k] for k in (names or z.files)}
         except (OSError, ValueError, zipfile.BadZipFile, zlib.error, EOFError) as err:
-            raise DataError(f"cannot read demonstration {self.path} ({err}); delete it and record it again") from err
+            raise DataError(
+                f"cannot read demonstration {self.path} ({err}); delete it and record it again"
+            ) from err
 
     def load(self) -> Episode:
         arrays = self.read()
         for name in ("frames", "actions"):
             if name not in arrays:
-                raise DataError(f"demonstration {self.path} has no '{name}' array (has {sorted(arrays)})")
-        return Episode(arrays["frames"], arrays["actions"].astype(np.float32), arrays.get("rewards"),
-                       arrays.get("states"), arrays.get("physics"), arrays.get("proprio"),
-                       arrays.get("solved"), str(self.path))
+                raise DataError(
+                    f"demonstration {self.path} has no '{name}' array (has {sorted(arrays)})"
+                )
+        return Episode(
+            arrays["frames"],
+            arrays["actions"].astype(np.float32),
+            arrays.get("rewards"),
+            arrays.get("states"),
+            arrays.get("physics"),
+            arrays.get("proprio"),
+            arrays.get("solved"),
+            str(self.path),
+        )
 
 
 def save_episode(path: Path, episode: Episode) -> None:
@@ -137,13 +164,18 @@ def read_index(folder: Path) -> dict:
     """Parse a demo folder's index.json; missing or corrupt gives a DataError naming the file."""
     path = folder / INDEX
     if not path.is_file():
-        raise DataError(f"{folder} has no {INDEX}: not a crobo demo folder (record one with `crobo demos ...`)")
+        raise DataError(
+            f"{folder} has no {INDEX}: not a crobo demo folder (record one with `crobo demos ...`)"
+        )
     try:
         index = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DataError(f"{path} is not valid JSON ({err}); record the demos again") from err
     if not isinstance(index, dict) or index.get("format") != FORMAT or "episodes" not in index:
-        raise DataError(f"{path} is not a crobo demo index (format {index.get('format') if isinstance(index, dict) else None!r})")
+        raise DataError(
+            f"{path} is not a crobo demo index (format "
+            f"{index.get('format') if isinstance(index, dict) else None!r})"
+        )
     return index
 
 
@@ -165,6 +197,8 @@ def first_entries(index: dict, folder: Path, count: int | None) -> list[dict]:
     if count is None:
         return entries
     if len(entries) < count:
-        raise DataError(f"{folder} holds {len(entries)} demonstrations, {count} are needed; "
-                        f"record more with `crobo demos ... --episodes {count}` (finished ones are kept)")
+        raise DataError(
+            f"{folder} holds {len(entries)} demonstrations, {count} are needed; "
+            f"record more with `crobo demos ... --episodes {count}` (finished ones are kept)"
+        )
     return entries[:count]

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from crobo.envs.dmc import TASKS, get_task
+from crobo.envs.gl import use_headless_gl
 from crobo.errors import DataError
 from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
 from crobo.evaluation.bc.demos import INDEX, read_index
@@ -27,9 +28,17 @@ from crobo.evaluation.bc.features import flare_fuse
 from crobo.evaluation.bc.policy import PolicySpec
 
 BUDGETS = {
-    "paper": Budget("paper", demos=100, schedule=Schedule("epoch", 100, 5, 256), rollouts=10, seeds=tuple(range(10))),
+    "paper": Budget(
+        "paper",
+        demos=100,
+        schedule=Schedule("epoch", 100, 5, 256),
+        rollouts=10,
+        seeds=tuple(range(10)),
+    ),
     # Same code path, smaller numbers: for a CPU or a first look.
-    "quick": Budget("quick", demos=10, schedule=Schedule("epoch", 20, 10, 256), rollouts=3, seeds=(0, 1)),
+    "quick": Budget(
+        "quick", demos=10, schedule=Schedule("epoch", 20, 10, 256), rollouts=3, seeds=(0, 1)
+    ),
 }
 EVAL_SEED_BASE = 1_000  # rollout seeds 1000.. (demos use 0..99, expert scoring 10000..)
 
@@ -39,8 +48,9 @@ def task_folder(task: str) -> str:
     return task.replace("/", "_")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _action_dim(task: str) -> int:
+    use_headless_gl()  # dm_control picks its GL back-end when first imported
     from dm_control import suite
 
     spec = get_task(task)
@@ -69,12 +79,15 @@ class DMCSuite:
         return ("",)  # one camera, so one run per seed
 
     def open_demos(self, task: str, root: Path | None, count: int, variant: str = "") -> DemoSet:
-        """Demos of `task` under root: <root>/<domain>_<task>/ (crobo), <root>/dmc_<domain>_<task>-v1.pickle
+        """Demos of `task` under root: <root>/<domain>_<task>/ (crobo),
+        <root>/dmc_<domain>_<task>-v1.pickle
         (CortexBench), or root itself when it is that task's crobo folder or pickle."""
         get_task(task)
         if root is None:
-            raise DataError(f"no demonstrations given for {task}: record them with "
-                            f"`crobo demos dmc {task} --out demos/{task_folder(task)}` and pass --demos demos")
+            raise DataError(
+                f"no demonstrations given for {task}: record them with "
+                f"`crobo demos dmc {task} --out demos/{task_folder(task)}` and pass --demos demos"
+            )
         root = Path(root)
         folder, pickled = root / task_folder(task), root / cortexbench_name(task)
         if (root / INDEX).is_file():
@@ -91,8 +104,12 @@ class DMCSuite:
             refs = load_demos(pickled, count)
             first = refs[0].read("frames")["frames"]
             returns = [float(r.read("rewards")["rewards"].sum()) for r in refs]
-            env = {"size": int(first.shape[1]), "action_repeat": self.pickle_action_repeat, "max_steps": None,
-                   "camera": 0}
+            env = {
+                "size": int(first.shape[1]),
+                "action_repeat": self.pickle_action_repeat,
+                "max_steps": None,
+                "camera": 0,
+            }
             return DemoSet(refs, str(pickled), env, float(np.mean(returns)))
         raise DataError(f"no demonstrations of {task} found: looked for {folder} and {pickled}")
 
@@ -110,16 +127,28 @@ class DMCSuite:
 
     @torch.no_grad()
     def run_episode(self, task: str, seed: int, featurizer, policy: nn.Module, env: dict) -> float:
-        """One rollout: embed each frame, fuse the last 3 embeddings, act; returns the episode return."""
+        """One rollout: embed each frame, fuse the last 3 embeddings, act; returns the episode
+        return."""
         from crobo.envs.dmc import DMCEnv
 
         total = 0.0
-        with DMCEnv(task, size=int(env["size"]), action_repeat=int(env["action_repeat"]), seed=seed,
-                    render=featurizer.uses_frames) as sim:
+        with DMCEnv(
+            task,
+            size=int(env["size"]),
+            action_repeat=int(env["action_repeat"]),
+            seed=seed,
+            render=featurizer.uses_frames,
+        ) as sim:
             step = sim.reset(seed=seed)
-            horizon = sim.max_steps if env.get("max_steps") is None else min(int(env["max_steps"]), sim.max_steps)
+            horizon = (
+                sim.max_steps
+                if env.get("max_steps") is None
+                else min(int(env["max_steps"]), sim.max_steps)
+            )
             first = featurizer.step(step.frame, step.state)  # (D,)
-            history = deque([first] * self.history, maxlen=self.history)  # at reset: the first embedding
+            history = deque(
+                [first] * self.history, maxlen=self.history
+            )  # at reset: the first embedding
             for t in range(horizon):
                 x = flare_fuse(np.stack(history), self.history)[-1]  # (3D,)
                 action = policy(torch.from_numpy(x)[None])[0].numpy()  # (A,)

@@ -21,11 +21,23 @@ import numpy as np
 from tqdm import tqdm
 
 from crobo.errors import ConfigError, DataError
-from crobo.evaluation.bc.demos import FORMAT, INDEX, DemoRef, Episode, NpzDemo, file_digest, open_folder, \
-    read_index, save_episode, write_index
+from crobo.evaluation.bc.demos import (
+    FORMAT,
+    INDEX,
+    DemoRef,
+    Episode,
+    NpzDemo,
+    file_digest,
+    open_folder,
+    read_index,
+    save_episode,
+    write_index,
+)
 
 
-def record_episode(task: str, seed: int, size: int, action_repeat: int, max_steps: int | None) -> tuple[Episode, float]:
+def record_episode(
+    task: str, seed: int, size: int, action_repeat: int, max_steps: int | None
+) -> tuple[Episode, float]:
     """Roll out the task's expert once; frames[t] is the view before actions[t]."""
     from crobo.envs.dmc import DMCEnv
     from crobo.envs.dmc_experts import load_expert
@@ -45,8 +57,13 @@ def record_episode(task: str, seed: int, size: int, action_repeat: int, max_step
             rewards.append(step.reward)
             if step.last:
                 break
-    episode = Episode(np.stack(frames), np.stack(actions).astype(np.float32), np.asarray(rewards, np.float32),
-                      np.stack(states).astype(np.float32), np.stack(physics))
+    episode = Episode(
+        np.stack(frames),
+        np.stack(actions).astype(np.float32),
+        np.asarray(rewards, np.float32),
+        np.stack(states).astype(np.float32),
+        np.stack(physics),
+    )
     return episode, float(np.sum(rewards))
 
 
@@ -59,24 +76,45 @@ def _record_job(job: tuple) -> dict:
     return {"file": name, "seed": seed, "return": total, "steps": int(len(episode.actions))}
 
 
-def record(task: str, episodes: int, out: Path, size: int = 256, action_repeat: int = 1, seed: int = 0,
-           workers: int = 1, max_steps: int | None = None) -> dict:
+def record(
+    task: str,
+    episodes: int,
+    out: Path,
+    size: int = 256,
+    action_repeat: int = 1,
+    seed: int = 0,
+    workers: int = 1,
+    max_steps: int | None = None,
+) -> dict:
     """Record missing episodes into `out` (parallel processes) and write the index; returns it."""
     from crobo.envs.dmc import get_task
     from crobo.envs.dmc_experts import load_expert
 
     get_task(task)
     load_expert(task)  # fail before any work if the expert is missing
-    settings = {"size": size, "action_repeat": action_repeat, "seed": seed, "max_steps": max_steps, "camera": 0}
+    settings = {
+        "size": size,
+        "action_repeat": action_repeat,
+        "seed": seed,
+        "max_steps": max_steps,
+        "camera": 0,
+    }
     out.mkdir(parents=True, exist_ok=True)
     done: dict[int, dict] = {}
     if (out / INDEX).is_file():
         old = read_index(out)
         if old.get("task") != task or old.get("settings") != settings:
-            raise ConfigError(f"{out} already holds demos of {old.get('task')} with settings {old.get('settings')}; "
-                              f"asked for {task} with {settings}. Use another --out folder.")
+            raise ConfigError(
+                f"{out} already holds demos of {old.get('task')} with settings "
+                f"{old.get('settings')}; "
+                f"asked for {task} with {settings}. Use another --out folder."
+            )
         done = {int(e["file"][8:12]): e for e in old["episodes"] if (out / e["file"]).is_file()}
-    todo = [(task, i, seed + i, size, action_repeat, max_steps, str(out)) for i in range(episodes) if i not in done]
+    todo = [
+        (task, i, seed + i, size, action_repeat, max_steps, str(out))
+        for i in range(episodes)
+        if i not in done
+    ]
     bar = tqdm(total=episodes, initial=episodes - len(todo), desc=f"demos {task}", unit="ep")
     if workers <= 1:
         results = map(_record_job, todo)
@@ -93,9 +131,16 @@ def record(task: str, episodes: int, out: Path, size: int = 256, action_repeat: 
         if workers > 1:
             pool.terminate()
         entries = [done[i] for i in sorted(done)]
-        index = {"format": FORMAT, "version": 1, "suite": "dmc", "task": task, "settings": settings,
-                 "expert": load_expert(task).name, "episodes": entries,
-                 "mean_return": float(np.mean([e["return"] for e in entries])) if entries else None}
+        index = {
+            "format": FORMAT,
+            "version": 1,
+            "suite": "dmc",
+            "task": task,
+            "settings": settings,
+            "expert": load_expert(task).name,
+            "episodes": entries,
+            "mean_return": float(np.mean([e["return"] for e in entries])) if entries else None,
+        }
         write_index(out, index)  # also after a kill: what finished is listed
     return index
 
@@ -115,12 +160,15 @@ class PickleDemo:
         return paths[self.position]
 
     def read(self, *names: str) -> dict[str, np.ndarray]:
-        """Arrays under crobo's names: frames (images), actions, rewards, physics (internal_state)."""
+        """Arrays under crobo's names: frames (images), actions, rewards, physics
+        (internal_state)."""
         episode = self.load()
         arrays = episode.arrays()
         missing = [n for n in names if n not in arrays]
         if missing:
-            raise DataError(f"{self.source} has no {missing} (CortexBench paths hold images, actions, rewards)")
+            raise DataError(
+                f"{self.source} has no {missing} (CortexBench paths hold images, actions, rewards)"
+            )
         return {k: arrays[k] for k in (names or arrays)}
 
     def load(self) -> Episode:
@@ -132,8 +180,13 @@ class PickleDemo:
             physics = item.get("env_infos", {}).get("internal_state")
         except (KeyError, TypeError, AttributeError) as err:
             raise DataError(f"{self.source}: a path needs 'images' and 'actions' ({err})") from err
-        return Episode(frames, actions, rewards, physics=None if physics is None else np.asarray(physics),
-                       source=self.source)
+        return Episode(
+            frames,
+            actions,
+            rewards,
+            physics=None if physics is None else np.asarray(physics),
+            source=self.source,
+        )
 
 
 def read_pickle(path: Path) -> list:
@@ -144,7 +197,10 @@ def read_pickle(path: Path) -> list:
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as err:
         raise DataError(f"cannot read demonstration pickle {path} ({err})") from err
     if not isinstance(paths, list) or not all(isinstance(p, dict) for p in paths):
-        raise DataError(f"{path} should hold a list of path dicts (CortexBench layout), got {type(paths).__name__}")
+        raise DataError(
+            f"{path} should hold a list of path dicts (CortexBench layout), got "
+            f"{type(paths).__name__}"
+        )
     return paths
 
 
@@ -152,7 +208,10 @@ def load_demos(path: Path, count: int | None = None) -> list[DemoRef]:
     """Demos from a crobo folder (index.json + npz) or a CortexBench `.pickle`; first `count`."""
     path = Path(path)
     if not path.exists():
-        raise DataError(f"demonstrations not found at {path}; record them with `crobo demos dmc TASK --out {path}`")
+        raise DataError(
+            f"demonstrations not found at {path}; record them with `crobo demos dmc TASK --out "
+            f"{path}`"
+        )
     if path.is_dir():
         return list(open_folder(path, count)[1])
     if path.suffix in (".pickle", ".pkl"):
@@ -172,7 +231,9 @@ def cortexbench_name(task: str) -> str:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="crobo demos dmc", description="Record expert demonstrations on a DMC task.")
+    p = argparse.ArgumentParser(
+        prog="crobo demos dmc", description="Record expert demonstrations on a DMC task."
+    )
     p.add_argument("task", help="walker/stand, walker/walk, reacher/easy or finger/spin")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--out", type=Path, required=True)
@@ -180,15 +241,39 @@ def main(argv: list[str]) -> int:
     p.add_argument("--action-repeat", type=int, default=1)
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
-    p.add_argument("--max-steps", type=int, default=None, help="cap episode length (default: the task's 1,000 steps)")
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="cap episode length (default: the task's 1,000 steps)",
+    )
     args = p.parse_args(argv)
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
-    index = record(args.task, args.episodes, args.out, args.size, args.action_repeat, args.seed, args.workers,
-                   args.max_steps)
-    print(f"{len(index['episodes'])} episodes of {args.task} in {args.out} "
-          f"(expert {index['expert']}, mean return {index['mean_return']:.1f}, action repeat {args.action_repeat})")
+    index = record(
+        args.task,
+        args.episodes,
+        args.out,
+        args.size,
+        args.action_repeat,
+        args.seed,
+        args.workers,
+        args.max_steps,
+    )
+    print(
+        f"{len(index['episodes'])} episodes of {args.task} in {args.out} "
+        f"(expert {index['expert']}, mean return {index['mean_return']:.1f}, action repeat "
+        f"{args.action_repeat})"
+    )
     return 0
 
 
-__all__ = ["record", "load_demos", "read_pickle", "cortexbench_name", "NpzDemo", "PickleDemo", "main"]
+__all__ = [
+    "record",
+    "load_demos",
+    "read_pickle",
+    "cortexbench_name",
+    "NpzDemo",
+    "PickleDemo",
+    "main",
+]

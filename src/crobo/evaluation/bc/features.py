@@ -34,7 +34,10 @@ class ImageFeaturizer:
     def __init__(self, encoder: torch.nn.Module, spec: str, batch_size: int = 64) -> None:
         for attr in ("embed_dim", "cache_key"):
             if not hasattr(encoder, attr):
-                raise ConfigError(f"encoder '{spec}' has no '{attr}' attribute; see the encoder contract in docs/DESIGN.md")
+                raise ConfigError(
+                    f"encoder '{spec}' has no '{attr}' attribute; see the encoder contract in "
+                    "docs/DESIGN.md"
+                )
         self.encoder = encoder.eval()
         self.spec = spec
         self.name = str(getattr(encoder, "name", spec))
@@ -48,7 +51,7 @@ class ImageFeaturizer:
         """(T, H, W, 3) uint8 -> (T, D) float32."""
         out = []
         for start in range(0, len(frames), self.batch_size):
-            chunk = frames[start:start + self.batch_size]
+            chunk = frames[start : start + self.batch_size]
             feats = self.encoder(torch.from_numpy(np.ascontiguousarray(chunk)))  # (B, D)
             out.append(feats.float().cpu().numpy())
             self.frames_encoded += len(chunk)
@@ -74,7 +77,10 @@ class StateFeaturizer:
 
     def episode(self, episode: Episode) -> np.ndarray:
         if episode.states is None:
-            raise DataError("these demonstrations hold no 'states'; the 'state' encoder needs demos recorded by crobo")
+            raise DataError(
+                "these demonstrations hold no 'states'; the 'state' encoder needs demos recorded "
+                "by crobo"
+            )
         return episode.states.astype(np.float32)
 
     def step(self, frame: np.ndarray | None, state: np.ndarray) -> np.ndarray:
@@ -110,21 +116,32 @@ def cached_features(featurizer, demo: DemoRef, cache_root: Path | None) -> np.nd
         try:
             feats = np.load(path)
         except (OSError, ValueError) as err:
-            raise DataError(f"feature cache file {path} is unreadable ({err}); delete it to recompute") from err
+            raise DataError(
+                f"feature cache file {path} is unreadable ({err}); delete it to recompute"
+            ) from err
         if feats.ndim != 2 or feats.shape[1] != featurizer.dim:
-            raise DataError(f"feature cache {path} holds {feats.shape[-1]}-d features but encoder "
-                            f"'{featurizer.name}' gives {featurizer.dim}-d; its cache_key collides with another "
-                            f"encoder's. Use another --cache folder (the existing cache was left as it is)")
+            raise DataError(
+                f"feature cache {path} holds {feats.shape[-1]}-d features but encoder "
+                f"'{featurizer.name}' gives {featurizer.dim}-d; its cache_key collides with "
+                "another "
+                f"encoder's. Use another --cache folder (the existing cache was left as it is)"
+            )
         return feats
     folder.mkdir(parents=True, exist_ok=True)
     meta = folder / "meta.json"
     if meta.is_file():
         dim = json.loads(meta.read_text()).get("dim")
         if dim != featurizer.dim:
-            raise DataError(f"feature cache {folder} was written for {dim}-d features, encoder '{featurizer.name}' "
-                            f"gives {featurizer.dim}-d. Use another --cache folder (the cache was left as it is)")
+            raise DataError(
+                f"feature cache {folder} was written for {dim}-d features, encoder "
+                f"'{featurizer.name}' "
+                f"gives {featurizer.dim}-d. Use another --cache folder (the cache was left as it "
+                "is)"
+            )
     else:
-        meta.write_text(json.dumps({"encoder": featurizer.name, "spec": featurizer.spec, "dim": featurizer.dim}))
+        meta.write_text(
+            json.dumps({"encoder": featurizer.name, "spec": featurizer.spec, "dim": featurizer.dim})
+        )
     feats = featurizer.episode(demo.load()).astype(np.float32)  # (T, D)
     tmp = path.with_name(path.stem + ".tmp.npy")
     np.save(tmp, feats)
@@ -134,8 +151,10 @@ def cached_features(featurizer, demo: DemoRef, cache_root: Path | None) -> np.nd
 
 def demo_features(featurizer, demos: list[DemoRef], cache_root: Path | None) -> list[np.ndarray]:
     """Features of every demo, with a progress bar over demos."""
-    return [cached_features(featurizer, d, cache_root)
-            for d in tqdm(demos, desc=f"features {featurizer.name}", unit="demo", leave=False)]
+    return [
+        cached_features(featurizer, d, cache_root)
+        for d in tqdm(demos, desc=f"features {featurizer.name}", unit="demo", leave=False)
+    ]
 
 
 def flare_fuse(feats: np.ndarray, history: int = 3) -> np.ndarray:
@@ -149,6 +168,10 @@ def flare_fuse(feats: np.ndarray, history: int = 3) -> np.ndarray:
         raise ConfigError(f"history must be >= 1, got {history}")
     T = len(feats)
     padded = np.concatenate([np.repeat(feats[:1], history - 1, axis=0), feats])  # (T + h - 1, D)
-    window = np.stack([padded[i:i + T] for i in range(history)], axis=1)  # (T, h, D), oldest first
+    window = np.stack(
+        [padded[i : i + T] for i in range(history)], axis=1
+    )  # (T, h, D), oldest first
     diffs = window[:, 1:] - window[:, :-1]  # (T, h - 1, D)
-    return np.concatenate([diffs.reshape(T, -1), window[:, -1]], axis=1).astype(np.float32)  # (T, h * D)
+    return np.concatenate([diffs.reshape(T, -1), window[:, -1]], axis=1).astype(
+        np.float32
+    )  # (T, h * D)

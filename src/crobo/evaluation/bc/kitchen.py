@@ -31,10 +31,17 @@ from crobo.evaluation.bc.kitchen_demos import R3M_FOLDER, r3m_pickle_path, read_
 from crobo.evaluation.bc.policy import PolicySpec
 
 BUDGETS = {
-    "paper": Budget("paper", demos=25, schedule=Schedule("step", 20_000, 1_000, 32), rollouts=50,
-                    seeds=tuple(range(5))),
+    "paper": Budget(
+        "paper",
+        demos=25,
+        schedule=Schedule("step", 20_000, 1_000, 32),
+        rollouts=50,
+        seeds=tuple(range(5)),
+    ),
     # Same code path, smaller numbers: for a CPU or a first look.
-    "quick": Budget("quick", demos=5, schedule=Schedule("step", 1_000, 500, 32), rollouts=4, seeds=(0,)),
+    "quick": Budget(
+        "quick", demos=5, schedule=Schedule("step", 1_000, 500, 32), rollouts=4, seeds=(0,)
+    ),
 }
 EVAL_SEED_BASE = 100_000  # rollout seeds; demos are recorded from seed 0 upward
 N_PROPRIO = 9
@@ -61,7 +68,9 @@ class R3MDemo:
         arrays = self.load().arrays()
         missing = [n for n in names if n not in arrays]
         if missing:
-            raise DataError(f"{self.source} has no {missing} (R3M paths hold images, actions, observations)")
+            raise DataError(
+                f"{self.source} has no {missing} (R3M paths hold images, actions, observations)"
+            )
         return {k: arrays[k] for k in (names or arrays)}
 
 
@@ -84,17 +93,23 @@ class KitchenSuite:
         get_task(task)
         camera = variant or "left_cap2"
         if camera not in CAMERAS:
-            raise ConfigError(f"unknown kitchen camera '{camera}'. Valid cameras: {', '.join(CAMERAS)}")
+            raise ConfigError(
+                f"unknown kitchen camera '{camera}'. Valid cameras: {', '.join(CAMERAS)}"
+            )
         if root is None:
-            raise DataError(f"no demonstrations given for {task}: record them with `crobo demos kitchen {task} "
-                            f"--camera {camera} --out demos/{task_folder(task, camera)}` and pass --demos demos")
+            raise DataError(
+                f"no demonstrations given for {task}: record them with `crobo demos kitchen {task} "
+                f"--camera {camera} --out demos/{task_folder(task, camera)}` and pass --demos demos"
+            )
         root = Path(root)
         folder = root if (root / INDEX).is_file() else root / task_folder(task, camera)
         if folder.is_dir():
             index = read_index(folder)
             if (index.get("task"), index.get("camera")) != (task, camera):
-                raise DataError(f"{folder} holds demos of {index.get('task')} from {index.get('camera')}, "
-                                f"not {task} from {camera}")
+                raise DataError(
+                    f"{folder} holds demos of {index.get('task')} from {index.get('camera')}, "
+                    f"not {task} from {camera}"
+                )
             refs = open_folder(folder, count)[1]
             env = {"size": int(index["settings"]["size"]), "camera": camera}
             return DemoSet(refs, str(folder), env, None)
@@ -105,8 +120,10 @@ class KitchenSuite:
             refs = [R3MDemo(paths, i, f"{digest}-{i}", f"{pickled}[{i}]") for i in range(count)]
             env = {"size": int(paths[0].frames.shape[1]), "camera": camera}
             return DemoSet(refs, str(pickled), env, None)
-        raise DataError(f"no demonstrations of {task} from {camera}: looked for {folder} and "
-                        f"{root / R3M_FOLDER / camera}")
+        raise DataError(
+            f"no demonstrations of {task} from {camera}: looked for {folder} and "
+            f"{root / R3M_FOLDER / camera}"
+        )
 
     def action_dim(self, task: str) -> int:
         return 9
@@ -114,11 +131,15 @@ class KitchenSuite:
     def policy_inputs(self, feats: np.ndarray, demo) -> np.ndarray:
         proprio = demo.read("proprio")["proprio"].astype(np.float32)  # (T, 9)
         if len(proprio) != len(feats):
-            raise DataError(f"{demo.source}: {len(feats)} features but {len(proprio)} proprioception rows")
+            raise DataError(
+                f"{demo.source}: {len(feats)} features but {len(proprio)} proprioception rows"
+            )
         return np.concatenate([feats, proprio], axis=1)  # (T, D) ++ (T, 9) -> (T, D + 9)
 
     def policy_spec(self, in_dim: int, act_dim: int) -> PolicySpec:
-        return PolicySpec(in_dim, act_dim, hidden=(256, 256), activation="tanh", last_layer_scale=1e-2)
+        return PolicySpec(
+            in_dim, act_dim, hidden=(256, 256), activation="tanh", last_layer_scale=1e-2
+        )
 
     def eval_seeds(self, run_seed: int, eval_index: int, count: int) -> list[int]:
         return [EVAL_SEED_BASE + run_seed + eval_index + k for k in range(count)]  # R3M's seeding

@@ -29,9 +29,12 @@ class PolicySpec:
 
 
 def build_policy(spec: PolicySpec) -> nn.Sequential:
-    """(B, I) -> (B, A): BatchNorm1d on the input, hidden Linear + activation layers, a linear head."""
+    """(B, I) -> (B, A): BatchNorm1d on the input, hidden Linear + activation layers, a linear
+    head."""
     if spec.activation not in ACTIVATIONS:
-        raise ConfigError(f"unknown policy activation '{spec.activation}'. Valid: {', '.join(ACTIVATIONS)}")
+        raise ConfigError(
+            f"unknown policy activation '{spec.activation}'. Valid: {', '.join(ACTIVATIONS)}"
+        )
     layers: list[nn.Module] = [nn.BatchNorm1d(spec.in_dim)]
     width = spec.in_dim
     for h in spec.hidden:

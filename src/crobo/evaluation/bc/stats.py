@@ -1,4 +1,5 @@
-"""The numbers a BC report states: peak score of a run, mean and 95% confidence interval over runs."""
+"""The numbers a BC report states: peak score of a run, mean and 95% confidence interval over
+runs."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import numpy as np
 
 
 def peak(curve: list[float]) -> float:
-    """Best score of one run's evaluations (the reference harnesses report the peak, not the last)."""
+    """Best score of one run's evaluations (the reference harnesses report the peak, not the
+    last)."""
     if not curve:
         raise ValueError("a run with no evaluations has no peak")
     return float(np.max(curve))

@@ -10,9 +10,11 @@ import numpy as np
 from crobo.evaluation.bc.stats import mean_ci
 
 
-def plot_curves(task: str, runs_by_encoder: dict[str, list[dict]], path: Path, unit: str, normalize,
-                ylabel: str) -> None:
-    """Score vs epoch/step: a line per encoder (mean over seeds) and a band (min..max over seeds)."""
+def plot_curves(
+    task: str, runs_by_encoder: dict[str, list[dict]], path: Path, unit: str, normalize, ylabel: str
+) -> None:
+    """Score vs epoch/step: a line per encoder (mean over seeds) and a band (min..max over
+    seeds)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -21,7 +23,9 @@ def plot_curves(task: str, runs_by_encoder: dict[str, list[dict]], path: Path, u
     fig, ax = plt.subplots(figsize=(6, 4))
     for encoder, runs in runs_by_encoder.items():
         xs = [u for u, _ in runs[0]["curve"]]
-        scores = np.array([[normalize(s) for _, s in r["curve"]] for r in runs if len(r["curve"]) == len(xs)])
+        scores = np.array(
+            [[normalize(s) for _, s in r["curve"]] for r in runs if len(r["curve"]) == len(xs)]
+        )
         ax.plot(xs, scores.mean(0), marker="o", ms=3, label=f"{encoder} (n={len(scores)})")
         if len(scores) > 1:
             ax.fill_between(xs, scores.min(0), scores.max(0), alpha=0.2)
@@ -38,12 +42,15 @@ def plot_curves(task: str, runs_by_encoder: dict[str, list[dict]], path: Path, u
 
 
 def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
-    """Per (encoder, task): mean and 95% CI of the normalized peak over seeds; plus the task mean."""
+    """Per (encoder, task): mean and 95% CI of the normalized peak over seeds; plus the task
+    mean."""
     table: dict = {}
     for enc in encoders:
         row = {}
         for task in tasks:
-            peaks = [r["normalized_peak"] for r in runs if r["encoder_spec"] == enc and r["task"] == task]
+            peaks = [
+                r["normalized_peak"] for r in runs if r["encoder_spec"] == enc and r["task"] == task
+            ]
             if peaks:
                 ci = mean_ci(peaks)
                 row[task] = {"mean": ci.mean, "ci95": ci.half_width, "n": ci.n, "peaks": peaks}
@@ -54,7 +61,8 @@ def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
 
 
 def table_cells(table: dict, tasks: list[str]) -> tuple[list[str], list[list[str]]]:
-    """Columns (tasks, + mean when several) and one row of cell texts per encoder: mean ± 95% CI (n)."""
+    """Columns (tasks, + mean when several) and one row of cell texts per encoder: mean ± 95% CI
+    (n)."""
     cols = tasks + (["mean"] if len(tasks) > 1 else [])
     rows = []
     for enc, row in table.items():
@@ -66,19 +74,27 @@ def table_cells(table: dict, tasks: list[str]) -> tuple[list[str], list[list[str
             elif c == "mean":
                 cells.append(f"{cell['mean']:.1f}")
             else:
-                cells.append(f"{cell['mean']:.1f} ± {cell['ci95']:.1f} (n={cell['n']})" if cell["n"] > 1
-                             else f"{cell['mean']:.1f} (n=1)")
+                cells.append(
+                    f"{cell['mean']:.1f} ± {cell['ci95']:.1f} (n={cell['n']})"
+                    if cell["n"] > 1
+                    else f"{cell['mean']:.1f} (n=1)"
+                )
         rows.append([enc, *cells])
     return cols, rows
 
 
 def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], metric: str) -> None:
     """summary.json and summary.md: rows = encoders, columns = tasks (+ mean), cells = mean ± CI."""
-    (out / "summary.json").write_text(json.dumps({"tasks": tasks, "table": table, "notes": notes, "metric": metric},
-                                                      indent=1) + "\n")
+    (out / "summary.json").write_text(
+        json.dumps({"tasks": tasks, "table": table, "notes": notes, "metric": metric}, indent=1)
+        + "\n"
+    )
     cols, rows = table_cells(table, tasks)
     lines = ["| model | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
-    text = f"{metric[:1].upper()}{metric[1:]} (peak over evaluations, mean ± 95% CI over seeds)\n\n" + "\n".join(lines)
+    text = (
+        f"{metric[:1].upper()}{metric[1:]} (peak over evaluations, mean ± 95% CI over seeds)\n\n"
+        + "\n".join(lines)
+    )
     text += "\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
     (out / "summary.md").write_text(text)
