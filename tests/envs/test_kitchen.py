@@ -1,11 +1,14 @@
 """Franka Kitchen single-task environments (R3M protocol) and their scripted experts."""
 
+import mujoco
 import numpy as np
 import pytest
 
 from crobo.envs.kitchen import CAMERAS, OBJECT_JOINTS, TASKS, make
 from crobo.envs.kitchen.env import HORIZON
-from crobo.envs.kitchen.experts import HALF_TURN, PLANS, ScriptedExpert, hand, run_episode
+from crobo.envs.kitchen.experts import ScriptedExpert, run_episode
+from crobo.envs.kitchen.plans import HALF_TURN, PLANS, hand
+from crobo.envs.kitchen.r3m import MAX_START_CONTACTS, START_QPOS, quat_to_xyz_angles
 from crobo.errors import ConfigError, CroboError
 
 
@@ -93,6 +96,72 @@ def test_success_needs_more_than_five_solved_steps(envs):
         assert env.step(np.zeros(9)).solved
         assert env.success == (step + 1 > 5)
     assert env.solved_steps == 6
+
+
+def test_start_pose_is_r3m_key_1_with_fingers_open(envs):
+    env = envs["light_on"]
+    proprio = env.reset(seed=3)
+    np.testing.assert_allclose(proprio, START_QPOS, atol=0.05 * 0.5 * 5.8)  # noise bound
+    assert np.all(proprio[7:] > 0.035)  # fingers open (R3M's key 1: 0.04)
+
+
+def test_kettle_stays_in_the_world_when_the_desk_moves(envs):
+    env = envs["light_on"]
+    kettle = env.model.joint("kettle").qposadr[0]
+    for seed in (0, 1, 2):
+        env.reset(seed=seed)
+        assert np.any(env.desk_shift != 0)
+        np.testing.assert_allclose(env.data.qpos[kettle : kettle + 3], env.model.key_qpos[0][23:26])
+
+
+def test_desk_redraw_keeps_only_starts_with_at_most_four_contacts(envs):
+    env = envs["light_on"]
+    redrawn = 0
+    for seed in range(12):
+        env.reset(seed=seed)
+        assert env.data.ncon <= MAX_START_CONTACTS
+        redrawn += env.start_draws > 1
+        # A desk raised by 1 cm pushes the stove into the kettle: the rule rejects it.
+        assert env.desk_shift[2] < 0.01
+    assert redrawn > 0  # the rule fires (about half the draws raise the desk)
+
+
+def test_solved_test_counts_the_kettle(envs):
+    env = envs["sdoor_open"]
+    env.reset(seed=0)
+    solved = env.object_qpos()
+    solved[OBJECT_JOINTS.index("slide_cabinet")] = 0.44
+    env.set_object_qpos(solved)
+    assert env.is_solved()
+    kettle = env.model.joint("kettle").qposadr[0]
+    env.data.qpos[kettle + 3 : kettle + 7] = [np.cos(0.6), np.sin(0.6), 0.0, 0.0]  # tipped 1.2 rad
+    mujoco.mj_forward(env.model, env.data)
+    assert not env.is_solved()  # beyond 0.15 x 6.28 rad of R3M's kettle hinge
+
+
+def test_kettle_angles_match_three_hinges_about_x_y_z():
+    angles = np.array([0.3, -0.4, 1.1])
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    for axis, angle in enumerate(angles):  # Rx(a) Ry(b) Rz(c): each hinge turns the next
+        q = np.zeros(4)
+        vec = np.zeros(3)
+        vec[axis] = 1.0
+        mujoco.mju_axisAngle2Quat(q, vec, angle)
+        out = np.zeros(4)
+        mujoco.mju_mulQuat(out, quat, q)
+        quat = out
+    np.testing.assert_allclose(quat_to_xyz_angles(quat), angles, atol=1e-9)
+
+
+def test_action_is_a_velocity_of_two_pi_per_unit(envs):
+    env = envs["knob1_on"]
+    env.reset(seed=0)
+    before = env.proprio
+    action = np.zeros(9)
+    action[0] = 0.1
+    env.step(action)
+    expected = before[0] + 0.1 * 2 * np.pi * env.dt  # R3M's vel_range +-4 pi / 2
+    assert env.data.ctrl[0] == pytest.approx(expected)
 
 
 def test_reset_is_seeded_and_randomised(envs):

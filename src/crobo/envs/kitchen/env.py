@@ -6,13 +6,14 @@
     result = env.step(np.zeros(9))           # StepResult(proprio, solved, done)
     env.success                              # solved on more than 5 of the 50 steps
 
-Actions are the 9 robot joint velocities (7 arm joints, 2 fingers) normalised to [-1, 1],
-interpreted as D4RL's / RoboHive's kitchen does (`act_mode="vel"`, `act_amp=2`): the action
-is clipped to [-1, 1], scaled by 2 to rad/s (m/s for the fingers), integrated over one
-control step (frame_skip 40 x 2 ms = 0.08 s) from the current joint positions, clipped to
-the actuator limits, and handed to the model's position servos as their target. So an action
-of 1 asks a joint to move 0.16 rad in the step. Unlike D4RL we integrate from the true joint
-positions, not from noise-corrupted observations.
+Everything follows R3M's kitchen (mj_envs v0.0.5 `KitchenFrankaRandomDesk`; the numbers are in
+`crobo.envs.kitchen.r3m`): actions are the 9 robot joint velocities (7 arm joints, 2 fingers)
+normalised to [-1, 1]; an action is clipped to [-1, 1], scaled by 2 pi to rad/s (m/s for the
+fingers), integrated over one control step (frame_skip 40 x 2 ms = 0.08 s) from the current
+joint positions, clipped to the position limits, and handed to the model's position servos as
+their target. So an action of 1 asks a joint to move 0.5 rad in the step (the servos' force
+limits allow ~0.06-0.09). Episodes start from R3M's model key 1 (fingers open) with joint
+noise; the desk moves, the kettle stays where it is in the world.
 """
 
 from __future__ import annotations
@@ -23,19 +24,28 @@ import numpy as np
 
 from crobo.envs.gl import load_mujoco
 from crobo.envs.kitchen.model import build_model, check_camera, joint_ranges
+from crobo.envs.kitchen.r3m import (
+    ACTION_SCALE,
+    KETTLE_SPAN,
+    MAX_START_CONTACTS,
+    POS_RANGE,
+    START_QPOS,
+    START_QVEL,
+    quat_to_xyz_angles,
+)
 from crobo.envs.kitchen.tasks import OBJECT_JOINTS, KitchenTask, get_task
 from crobo.errors import CroboError
 
 HORIZON = 50
 FRAME_SKIP = 40
-ACTION_SCALE = 2.0  # normalised action -> joint velocity (rad/s), D4RL's act_amp
 SOLVED_FRACTION = 0.15  # solved: every object joint within 0.15 x its range of its goal
 SUCCESS_MIN_SOLVED_STEPS = 5  # success: solved on more than this many steps of an episode
 ROBOT_NOISE = 0.05  # reset noise: 0.05 * (U[0,1) - 0.5) * joint range
 DESK_POS = np.array([-0.1, 0.75, 0.0])
 DESK_SHIFT = 0.1  # desk moved by U(-0.1, 0.1) per axis
-MAX_RESET_DRAWS = 100
+MAX_RESET_DRAWS = 1000  # desk redraws before a reset gives up (the rule accepts ~1 in 2)
 N_ROBOT = 9
+N_OBJECT = len(OBJECT_JOINTS) + len(KETTLE_SPAN)  # the 15 coordinates of the solved test
 
 
 @dataclass
@@ -45,6 +55,17 @@ class StepResult:
     proprio: np.ndarray  # (9,) joint positions after the step
     solved: bool  # the task's solved test on this step
     done: bool  # the 50-step horizon is reached
+
+
+def apply_action(model, data, action: np.ndarray, dt: float) -> None:
+    """R3M's velocity action on a simulator state, physics only: clip `action` (9,) to [-1, 1],
+    velocity 2 pi x action, servo targets = joint positions + velocity x dt within R3M's
+    position limits, then 40 physics steps. `KitchenEnv.step` and planners share it."""
+    mujoco = load_mujoco()
+    velocity = ACTION_SCALE * np.clip(action, -1.0, 1.0)
+    target = data.qpos[:N_ROBOT] + velocity * dt
+    data.ctrl[:] = np.clip(target, POS_RANGE[:, 0], POS_RANGE[:, 1])
+    mujoco.mj_step(model, data, nstep=FRAME_SKIP)
 
 
 class KitchenEnv:
@@ -76,19 +97,29 @@ class KitchenEnv:
         m = self.model
         self._desk = m.body("desk").id
         kettle = m.joint("kettle")
-        self._kettle_pos = slice(kettle.qposadr[0], kettle.qposadr[0] + 3)
+        self._kettle = slice(kettle.qposadr[0], kettle.qposadr[0] + 7)  # (x, y, z, quaternion)
+        # The furniture and the kettle start where the model's key 0 has them (resting); the
+        # robot starts in R3M's pose.
         self._init_qpos = m.key_qpos[0].copy()
+        self._init_qpos[:N_ROBOT] = START_QPOS
+        self._init_qvel = np.zeros(m.nv)
+        self._init_qvel[:N_ROBOT] = START_QVEL
         self._robot_range = joint_ranges(m, tuple(m.joint(i).name for i in range(N_ROBOT)))
-        self._ctrl_range = m.actuator_ctrlrange[:N_ROBOT].copy()
         self._obj_adr = np.array([m.joint(n).qposadr[0] for n in OBJECT_JOINTS])
         obj_range = joint_ranges(m, OBJECT_JOINTS)
-        self._obj_tol = SOLVED_FRACTION * (obj_range[:, 1] - obj_range[:, 0])
+        span = np.concatenate([obj_range[:, 1] - obj_range[:, 0], KETTLE_SPAN])  # (15,)
+        self._obj_tol = SOLVED_FRACTION * span
+        # R3M's goal for the objects a task does not name is their state when the env is built:
+        # the furniture closed and off, the kettle resting on its burner (key 0 here; R3M's
+        # model default has the same kettle pose).
+        self._default_goal = self._objects(self._init_qpos)
         self._task_index = OBJECT_JOINTS.index(self.task.joint)
         self.dt = FRAME_SKIP * m.opt.timestep
         self._rng = np.random.default_rng(seed)
         self._renderer = None
-        self._nominal_contacts = self._place(np.zeros(3), np.zeros(N_ROBOT))
-        self.goal = np.zeros(len(OBJECT_JOINTS))
+        self.goal = self._default_goal.copy()
+        self.goal[self._task_index] = self.task.goal
+        self.start_draws = 0
         self.t = 0
         self.solved_steps = 0
         self.episode_seed: int | None = None
@@ -98,27 +129,30 @@ class KitchenEnv:
     def reset(self, seed: int | None = None) -> np.ndarray:
         """Start an episode (seeded if `seed` is given) and return the (9,) joint positions.
 
-        Robot joints get 0.05 * (U[0,1) - 0.5) * range noise; the desk (the whole kitchen)
-        moves by U(-0.1, 0.1)^3, the kettle with it, redrawn while the scene has more contacts
-        than the unperturbed scene (the robot would start inside the furniture).
+        Robot joints get 0.05 * (U[0,1) - 0.5) * range noise; the desk (the whole kitchen but
+        the kettle) moves to [-0.1, 0.75, 0] + U(-0.1, 0.1)^3, redrawn while the start scene
+        has more than 4 contacts (R3M's `while ncon > 4`). The kettle stays where it is in the
+        world: a desk moved up would push the stove into it (many contacts, so redrawn), one
+        moved down leaves it to drop onto the stove in the first steps.
         """
         if seed is None:
             seed = int(self._rng.integers(2**31 - 1))
         self.episode_seed = int(seed)
         rng = np.random.default_rng(self.episode_seed)
         span = self._robot_range[:, 1] - self._robot_range[:, 0]
-        for _ in range(MAX_RESET_DRAWS):
-            noise = ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * span
+        noise = ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * span
+        self.start_draws = 0  # desk shifts drawn for this start (1 when the first is kept)
+        while self.start_draws < MAX_RESET_DRAWS:
+            self.start_draws += 1
             shift = rng.uniform(-DESK_SHIFT, DESK_SHIFT, size=3)
-            if self._place(shift, noise) <= self._nominal_contacts:
+            if self._place(shift, noise) <= MAX_START_CONTACTS:
                 break
         else:
             raise CroboError(
-                f"kitchen reset: no contact-free start in {MAX_RESET_DRAWS} draws "
-                f"(seed {seed}); the model file may have changed"
+                f"kitchen reset: every one of {MAX_RESET_DRAWS} desk shifts left the start scene "
+                f"with more than {MAX_START_CONTACTS} contacts (seed {seed}); the model file may "
+                "have changed"
             )
-        self.goal = self.data.qpos[self._obj_adr].copy()
-        self.goal[self._task_index] = self.task.goal
         self.t = 0
         self.solved_steps = 0
         return self.proprio
@@ -129,10 +163,10 @@ class KitchenEnv:
         self._mj.mj_resetData(m, d)
         m.body_pos[self._desk] = DESK_POS + shift
         qpos = self._init_qpos.copy()
-        qpos[:N_ROBOT] += noise
-        qpos[self._kettle_pos] += shift
+        qpos[:N_ROBOT] = np.clip(qpos[:N_ROBOT] + noise, POS_RANGE[:, 0], POS_RANGE[:, 1])
         d.qpos[:] = qpos
-        d.ctrl[:] = np.clip(qpos[:N_ROBOT], self._ctrl_range[:, 0], self._ctrl_range[:, 1])
+        d.qvel[:] = self._init_qvel
+        d.ctrl[:] = qpos[:N_ROBOT]
         self._mj.mj_forward(m, d)
         return int(d.ncon)
 
@@ -143,10 +177,7 @@ class KitchenEnv:
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (N_ROBOT,):
             raise CroboError(f"kitchen action must have {N_ROBOT} values, got shape {action.shape}")
-        velocity = ACTION_SCALE * np.clip(action, -1.0, 1.0)
-        target = self.data.qpos[:N_ROBOT] + velocity * self.dt
-        self.data.ctrl[:] = np.clip(target, self._ctrl_range[:, 0], self._ctrl_range[:, 1])
-        self._mj.mj_step(self.model, self.data, nstep=FRAME_SKIP)
+        apply_action(self.model, self.data, action, self.dt)
         self.t += 1
         solved = self.is_solved()
         self.solved_steps += int(solved)
@@ -158,16 +189,30 @@ class KitchenEnv:
         """(9,) robot joint positions (7 arm joints, 2 fingers)."""
         return self.data.qpos[:N_ROBOT].copy()
 
+    @property
+    def desk_shift(self) -> np.ndarray:
+        """(3,) the desk's shift from its nominal place in this episode."""
+        return self.model.body_pos[self._desk] - DESK_POS
+
     def state(self) -> np.ndarray:
         """(21,) a privileged state for BC ceilings: the 9 robot and the 9 object joint positions
         and the desk's shift (3,) from its nominal place; without the shift a policy on joints
         alone cannot know where the handles are."""
-        shift = self.model.body_pos[self._desk] - DESK_POS
-        return np.concatenate([self.proprio, self.object_qpos(), shift])
+        return np.concatenate([self.proprio, self.object_qpos(), self.desk_shift])
 
     def object_qpos(self) -> np.ndarray:
         """(9,) object joint positions, in `OBJECT_JOINTS` order."""
         return self.data.qpos[self._obj_adr].copy()
+
+    def _objects(self, qpos: np.ndarray) -> np.ndarray:
+        """(15,) the solved test's coordinates: the 9 object joints, then the kettle's position
+        and x-y-z angles (R3M's six kettle joints)."""
+        kettle = qpos[self._kettle]
+        return np.concatenate([qpos[self._obj_adr], kettle[:3], quat_to_xyz_angles(kettle[3:])])
+
+    def object_values(self) -> np.ndarray:
+        """(15,) what the solved test compares with the goal (see `_objects`)."""
+        return self._objects(self.data.qpos)
 
     def set_object_qpos(self, values: np.ndarray) -> None:
         """Put the object joints at `values` (for tests and demonstrations of the rule)."""
@@ -175,8 +220,9 @@ class KitchenEnv:
         self._mj.mj_forward(self.model, self.data)
 
     def is_solved(self) -> bool:
-        """Every object joint within 0.15 x its range of its goal (others: their start value)."""
-        return bool(np.all(np.abs(self.object_qpos() - self.goal) < self._obj_tol))
+        """All 15 object coordinates within 0.15 x their range of the goal: the task's joint
+        at the task's goal, every other closed, off or resting as the model builds it."""
+        return bool(np.all(np.abs(self.object_values() - self.goal) < self._obj_tol))
 
     def task_progress(self) -> float:
         """The task joint's value now (for experts and logs)."""
