@@ -44,6 +44,40 @@ def step_rate(steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def desk_draws(draws: int, seed: int = 0) -> None:
+    """Which desk shifts R3M's redraw rule (`while ncon > 4`) accepts: `draws` shifts from
+    U(-0.1, 0.1)^3 with robot joint noise, the start scene's contact count for each; prints the
+    acceptance and the accepted shifts per axis."""
+    from crobo.envs.kitchen import make
+    from crobo.envs.kitchen.env import DESK_SHIFT, N_ROBOT, ROBOT_NOISE
+    from crobo.envs.kitchen.r3m import MAX_START_CONTACTS
+
+    env = make("light_on", seed=0, size=16)
+    rng = np.random.default_rng(seed)
+    span = env._robot_range[:, 1] - env._robot_range[:, 0]
+    shifts = rng.uniform(-DESK_SHIFT, DESK_SHIFT, size=(draws, 3))
+    contacts = np.array(
+        [env._place(s, ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * span) for s in shifts]
+    )
+    kept = contacts <= MAX_START_CONTACTS
+    print(
+        f"desk redraw rule over {draws} draws (seed {seed}): {kept.sum()} accepted "
+        f"({100 * kept.mean():.1f}%); contact counts {np.bincount(contacts).tolist()}"
+    )
+    for axis, name in enumerate("xyz"):
+        acc = shifts[kept, axis]
+        print(
+            f"  accepted {name}: mean {acc.mean():+.3f}, min {acc.min():+.3f}, max "
+            f"{acc.max():+.3f} (drawn mean {shifts[:, axis].mean():+.3f})"
+        )
+    edges = np.linspace(-DESK_SHIFT, DESK_SHIFT, 11)
+    rates = [
+        f"{kept[(shifts[:, 2] >= a) & (shifts[:, 2] < b)].mean():.2f}"
+        for a, b in zip(edges[:-1], edges[1:])
+    ]
+    print(f"  acceptance by z in 10 bins from -0.1 to 0.1: {' '.join(rates)}")
+
+
 def expert_rate(task: str, episodes: int, rehearse: bool, first_seed: int = 0) -> tuple[int, float]:
     from crobo.envs.kitchen import make
     from crobo.envs.kitchen.experts import ScriptedExpert, run_episode
@@ -70,7 +104,13 @@ def main() -> None:
     p.add_argument("--tasks", default=",".join(TASKS))
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--frames", type=int, default=200)
+    p.add_argument(
+        "--desk-draws", type=int, default=0, help="only measure the desk redraw rule (N draws)"
+    )
     args = p.parse_args()
+    if args.desk_draws:
+        desk_draws(args.desk_draws)
+        return
     import os
 
     # Shared machines: the load says how much of the CPU this run had.

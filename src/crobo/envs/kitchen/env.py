@@ -43,7 +43,7 @@ SUCCESS_MIN_SOLVED_STEPS = 5  # success: solved on more than this many steps of 
 ROBOT_NOISE = 0.05  # reset noise: 0.05 * (U[0,1) - 0.5) * joint range
 DESK_POS = np.array([-0.1, 0.75, 0.0])
 DESK_SHIFT = 0.1  # desk moved by U(-0.1, 0.1) per axis
-MAX_RESET_DRAWS = 1000  # desk redraws before a reset gives up (the rule accepts ~1 in 2)
+MAX_RESET_DRAWS = 1000  # desk redraws before a reset gives up (the rule keeps 55% of draws)
 N_ROBOT = 9
 N_OBJECT = len(OBJECT_JOINTS) + len(KETTLE_SPAN)  # the 15 coordinates of the solved test
 
