@@ -54,7 +54,7 @@ def render_rate(task: str, camera: str, size: int, frames: int) -> float:
 
 
 def expert_success(task: str, seeds: list[int]) -> float:
-    """Scripted expert success (%) on the given episode seeds."""
+    """The task expert's success (%) on the given episode seeds (planned experts plan each)."""
     from crobo.envs.kitchen import make
     from crobo.envs.kitchen.experts import run_episode
 

@@ -1,11 +1,15 @@
-"""Franka Kitchen figures: rendered frames/s per camera, simulation steps/s, and the scripted
-expert's success rate per task (single plan and rehearsed) with episodes/s.
+"""Franka Kitchen figures: rendered frames/s per camera, simulation steps/s, the experts' success
+rate per task (scripted with its first plan, scripted rehearsed, the task's own expert, which
+plans for the doors) with episodes/s, and which desk shifts the redraw rule keeps.
 
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --episodes 50
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py \
         --episodes 5 --tasks light_on,micro_open
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py \
         --episodes 50 --first-seed 50 --tasks micro_open
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --desk-draws 1000
+
+`crobo demos kitchen TASK --score --seeds A-B` scores one expert (with a plan cache, resumable).
 
 Episode seeds are first-seed .. first-seed + episodes - 1 (the reset randomisation: robot joint
 noise + desk shift); seeds the experts' plans were not chosen on give an unbiased rate.
@@ -78,9 +82,13 @@ def desk_draws(draws: int, seed: int = 0) -> None:
     print(f"  acceptance by z in 10 bins from -0.1 to 0.1: {' '.join(rates)}")
 
 
-def expert_rate(task: str, episodes: int, rehearse: bool, first_seed: int = 0) -> tuple[int, float]:
+def expert_rate(task: str, episodes: int, kind: str, first_seed: int = 0) -> tuple[int, float]:
+    """(successes, episodes/s) of an expert on seeds first_seed...: kind "first plan" (scripted,
+    no rehearsal), "rehearsed" (scripted) or "expert" (the task's own: planned for the doors;
+    planned every episode, no cache)."""
     from crobo.envs.kitchen import make
-    from crobo.envs.kitchen.experts import ScriptedExpert, run_episode
+    from crobo.envs.kitchen.experts import make_expert, run_episode
+    from crobo.envs.kitchen.scripted import ScriptedExpert
 
     env = make(task, seed=0, size=16)
     expert = None
@@ -88,7 +96,11 @@ def expert_rate(task: str, episodes: int, rehearse: bool, first_seed: int = 0) -
     start = time.perf_counter()
     for seed in range(first_seed, first_seed + episodes):
         env.reset(seed=seed)
-        expert = expert or ScriptedExpert(env, rehearse=rehearse)
+        if expert is None:
+            if kind == "expert":
+                expert = make_expert(env)
+            else:
+                expert = ScriptedExpert(env, rehearse=kind == "rehearsed")
         wins += run_episode(env, seed, expert)
     return wins, episodes / (time.perf_counter() - start)
 
@@ -102,6 +114,11 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument(
+        "--kinds",
+        default="first plan,rehearsed,expert",
+        help="experts to measure: 'first plan', 'rehearsed' (scripted), 'expert' (the task's)",
+    )
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--frames", type=int, default=200)
     p.add_argument(
@@ -129,9 +146,8 @@ def main() -> None:
         f"simulation (frame skip 40, no render): {step_rate(500):.0f} control steps/s", flush=True
     )
     for task in args.tasks.split(","):
-        for rehearse in (False, True):
-            wins, rate = expert_rate(task, args.episodes, rehearse, args.first_seed)
-            label = "rehearsed" if rehearse else "first plan"
+        for label in args.kinds.split(","):
+            wins, rate = expert_rate(task, args.episodes, label, args.first_seed)
             print(
                 f"expert {task:<11} {label:<10}: {wins}/{args.episodes} = "
                 f"{100 * wins / args.episodes:.0f}% "

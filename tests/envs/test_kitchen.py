@@ -6,9 +6,10 @@ import pytest
 
 from crobo.envs.kitchen import CAMERAS, OBJECT_JOINTS, TASKS, make
 from crobo.envs.kitchen.env import HORIZON
-from crobo.envs.kitchen.experts import ScriptedExpert, run_episode
+from crobo.envs.kitchen.experts import run_episode
 from crobo.envs.kitchen.plans import HALF_TURN, PLANS, hand
 from crobo.envs.kitchen.r3m import MAX_START_CONTACTS, START_QPOS, quat_to_xyz_angles
+from crobo.envs.kitchen.scripted import ScriptedExpert
 from crobo.errors import ConfigError, CroboError
 
 
@@ -207,9 +208,9 @@ def test_expert_opens_the_sliding_door(envs):
         assert env.task_progress() > 0.374
 
 
-# Seeds on which the (rehearsed) expert succeeded when docs/kitchen.md was measured: a
-# regression test of the expert, not a rate (the rates over seeds 0-19 are in the docs).
-# About 22 s in all on the loaded 2-core machine.
+# Seeds on which the (rehearsed) scripted expert succeeded when docs/kitchen.md was measured: a
+# regression test of the expert, not a rate (the rates are in the docs). The microwave's
+# scripted expert is the warm start of its planned one. About 22 s in all.
 @pytest.mark.parametrize(
     "task, seeds",
     [
@@ -217,18 +218,9 @@ def test_expert_opens_the_sliding_door(envs):
         ("light_on", (1, 2, 3)),
         ("sdoor_open", (0, 1, 2)),
         ("micro_open", (3, 6, 12)),  # 12: a full-speed plan, found in rehearsal
-        pytest.param(
-            "ldoor_open",
-            (0,),
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="not solvable in 50 steps with this arm: the handle leaves the arm's reach "
-                "at -0.7..-0.86 rad, the band needs -1.01 (docs/kitchen.md)",
-            ),
-        ),
     ],
 )
-def test_expert_solves_each_task(task, seeds):
+def test_scripted_expert_solves_each_task(task, seeds):
     with make(task, seed=0, size=16) as env:
         expert = None
         for seed in seeds:

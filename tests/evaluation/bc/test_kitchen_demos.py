@@ -8,7 +8,8 @@ import pytest
 from conftest import run_cli
 
 from crobo.errors import DataError
-from crobo.evaluation.bc.kitchen_demos import load_demos, r3m_pickle_path, read_index
+from crobo.evaluation.bc.demos import read_index
+from crobo.evaluation.bc.kitchen_files import load_demos, r3m_pickle_path
 
 
 @pytest.fixture(scope="module")
@@ -162,35 +163,81 @@ def test_bad_r3m_pickles_name_the_file(tmp_path):
         load_demos(tmp_path, task="light_on", camera="left_cap2")
 
 
-def test_cli_gives_up_when_the_expert_keeps_failing(tmp_path):
-    # The left-door expert does not solve its task (docs/kitchen.md); one try is enough here.
-    proc = run_cli(
-        "demos",
-        "kitchen",
-        "ldoor_open",
-        "--episodes",
-        "1",
-        "--out",
-        tmp_path,
-        "--size",
-        "16",
-        "--max-attempts",
-        "1",
-        check=False,
-    )
-    assert proc.returncode == 1 and "failed too often" in proc.stderr
+class _IdleExpert:
+    """Never moves: every episode fails (stands in for an expert that cannot do its task)."""
+
+    def __init__(self, env):
+        self.env = env
+
+    def reset(self):
+        pass
+
+    def act(self):
+        return np.zeros(9)
+
+
+@pytest.fixture
+def idle_expert(monkeypatch):
+    from crobo.envs.kitchen import experts
+
+    monkeypatch.setattr(experts, "make_expert", lambda env, cache=None: _IdleExpert(env))
+    monkeypatch.setattr(experts, "expert_name", lambda expert: "idle")
+
+
+def test_recording_gives_up_when_the_expert_keeps_failing(tmp_path, idle_expert):
+    from crobo.evaluation.bc import kitchen_demos
+
+    with pytest.raises(DataError, match="failed too often"):
+        kitchen_demos.record("light_on", "left_cap2", 1, tmp_path, size=16, max_attempts=1)
     index = read_index(tmp_path)
     assert index["episodes"] == [] and index["rejected_seeds"] == [0] and index["next_seed"] == 1
 
 
-def test_recording_stops_early_when_no_seed_succeeds(tmp_path, monkeypatch):
+def test_recording_stops_early_when_no_seed_succeeds(tmp_path, monkeypatch, idle_expert):
     from crobo.evaluation.bc import kitchen_demos
 
     monkeypatch.setattr(kitchen_demos, "NO_SUCCESS_LIMIT", 2)
     with pytest.raises(DataError, match="failed on all of the first 2 seeds"):
-        kitchen_demos.record("ldoor_open", "left_cap2", 25, tmp_path, size=16, progress=False)
+        kitchen_demos.record("light_on", "left_cap2", 25, tmp_path, size=16, progress=False)
     index = read_index(tmp_path)
-    assert index["episodes"] == [] and index["rejected_seeds"] == [
-        0,
-        1,
-    ]  # 2 tries, not the 260 budget
+    assert index["rejected_seeds"] == [0, 1]  # 2 tries, not the 260 budget
+    assert index["episodes"] == [] and index["expert"] == "idle"
+
+
+def test_score_prints_the_expert_success_and_writes_nothing(tmp_path):
+    proc = run_cli(
+        "demos",
+        "kitchen",
+        "sdoor_open",
+        "--score",
+        "--seeds",
+        "0-1",
+        "--no-plan-cache",
+        cwd=tmp_path,
+    )
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert {k: result[k] for k in ("task", "episodes", "success")} == {
+        "task": "sdoor_open",
+        "episodes": 2,
+        "success": 2,
+    }
+    assert result["seeds"] == "0-1" and "ScriptedExpert" in result["expert"]
+    assert "seed 1: success (2/2" in proc.stderr  # a progress line per episode
+    assert list(tmp_path.iterdir()) == []  # no demonstrations written
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--score"], "--seeds"),
+        (["--score", "--seeds", "5-2"], "A <= B"),
+        (["--score", "--seeds", "a-b"], "A-B"),
+        (["--score", "--seeds", "0-1", "--out", "x"], "no --out"),
+        (["--seeds", "0-1", "--out", "x"], "for --score"),
+        ([], "--out"),
+    ],
+)
+def test_score_and_record_arguments_are_checked(tmp_path, args, message):
+    proc = run_cli("demos", "kitchen", "light_on", *args, check=False, cwd=tmp_path)
+    assert proc.returncode == 1 and message in proc.stderr
+    assert list(tmp_path.iterdir()) == []

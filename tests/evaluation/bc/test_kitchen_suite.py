@@ -5,11 +5,13 @@ import pickle
 import numpy as np
 import pytest
 
+from crobo.envs.kitchen.env import ENV_VERSION
 from crobo.errors import DataError
 from crobo.evaluation.bc.core import Budget, Evaluator, Schedule, run_bc, training_data
 from crobo.evaluation.bc.features import load_featurizer
 from crobo.evaluation.bc.kitchen import EVAL_SEED_BASE, KitchenSuite, task_folder
-from crobo.evaluation.bc.kitchen_demos import r3m_pickle_path, record
+from crobo.evaluation.bc.kitchen_demos import record
+from crobo.evaluation.bc.kitchen_files import r3m_pickle_path
 from crobo.evaluation.bc.policy import build_policy
 
 
@@ -47,7 +49,7 @@ def test_policy_is_r3m_shaped():
 def test_inputs_are_features_and_joint_positions(demo_root):
     suite = KitchenSuite()
     demos = suite.open_demos("sdoor_open", demo_root, 1, "left_cap2")
-    assert demos.env == {"size": 32, "camera": "left_cap2"}
+    assert demos.env == {"size": 32, "camera": "left_cap2", "env": ENV_VERSION}
     x, y = training_data(
         suite, "sdoor_open", load_featurizer("py:standin_encoder:make"), demos, None
     )
@@ -86,8 +88,22 @@ def test_r3m_pickles_are_demos(tmp_path):
     file.parent.mkdir(parents=True)
     file.write_bytes(pickle.dumps(paths))
     demos = KitchenSuite().open_demos("light_on", tmp_path, 2, "right_cap2")
-    assert demos.env == {"size": 16, "camera": "right_cap2"} and len(demos.refs) == 2
+    assert demos.env == {"size": 16, "camera": "right_cap2", "env": ENV_VERSION}
+    assert len(demos.refs) == 2
     np.testing.assert_allclose(
         demos.refs[1].read("proprio")["proprio"], paths[1]["observations"][:, :9], rtol=1e-6
     )
     assert demos.refs[0].key != demos.refs[1].key
+
+
+def test_demos_of_an_older_kitchen_are_refused(demo_root, tmp_path):
+    import json
+    import shutil
+
+    folder = tmp_path / task_folder("sdoor_open", "left_cap2")
+    shutil.copytree(demo_root / task_folder("sdoor_open", "left_cap2"), folder)
+    index = json.loads((folder / "index.json").read_text())
+    del index["settings"]["env"]  # as recorded before the R3M action scale and start pose
+    (folder / "index.json").write_text(json.dumps(index))
+    with pytest.raises(DataError, match="record it again"):
+        KitchenSuite().open_demos("sdoor_open", tmp_path, 1, "left_cap2")

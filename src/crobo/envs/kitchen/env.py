@@ -36,6 +36,9 @@ from crobo.envs.kitchen.r3m import (
 from crobo.envs.kitchen.tasks import OBJECT_JOINTS, KitchenTask, get_task
 from crobo.errors import CroboError
 
+# Bumped whenever the dynamics, start or success rule change, so stored plans and demos made
+# for an older environment are not mistaken for this one's.
+ENV_VERSION = "r3m-mj_envs-v0.0.5/1"
 HORIZON = 50
 FRAME_SKIP = 40
 SOLVED_FRACTION = 0.15  # solved: every object joint within 0.15 x its range of its goal

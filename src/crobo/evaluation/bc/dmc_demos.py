@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from crobo.evaluation.bc.demos import (
     save_episode,
     write_index,
 )
+from crobo.evaluation.bc.pickles import load_paths
 
 
 def record_episode(
@@ -190,18 +190,9 @@ class PickleDemo:
 
 
 def read_pickle(path: Path) -> list:
-    """The list of paths in a CortexBench pickle (only open pickles you trust: pickle runs code)."""
-    try:
-        with open(path, "rb") as f:
-            paths = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as err:
-        raise DataError(f"cannot read demonstration pickle {path} ({err})") from err
-    if not isinstance(paths, list) or not all(isinstance(p, dict) for p in paths):
-        raise DataError(
-            f"{path} should hold a list of path dicts (CortexBench layout), got "
-            f"{type(paths).__name__}"
-        )
-    return paths
+    """The list of paths in a CortexBench pickle (read with `pickles.load_paths`: only arrays
+    and plain containers, so the file cannot run code)."""
+    return load_paths(path, "demonstration pickle", "CortexBench")
 
 
 def load_demos(path: Path, count: int | None = None) -> list[DemoRef]:

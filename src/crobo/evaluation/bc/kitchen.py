@@ -24,10 +24,11 @@ import torch
 from torch import nn
 
 from crobo.envs.kitchen import CAMERAS, TASKS, get_task
+from crobo.envs.kitchen.env import ENV_VERSION
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
 from crobo.evaluation.bc.demos import INDEX, Episode, file_digest, open_folder, read_index
-from crobo.evaluation.bc.kitchen_demos import R3M_FOLDER, r3m_pickle_path, read_r3m_pickle
+from crobo.evaluation.bc.kitchen_files import R3M_FOLDER, r3m_pickle_path, read_r3m_pickle
 from crobo.evaluation.bc.policy import PolicySpec
 
 BUDGETS = {
@@ -110,15 +111,23 @@ class KitchenSuite:
                     f"{folder} holds demos of {index.get('task')} from {index.get('camera')}, "
                     f"not {task} from {camera}"
                 )
+            recorded = index["settings"].get("env")
+            if recorded != ENV_VERSION:
+                raise DataError(
+                    f"{folder} was recorded in kitchen {recorded or 'before versions were kept'}, "
+                    f"not the current {ENV_VERSION} (action scale, start pose or success rule "
+                    f"differ); record it again with `crobo demos kitchen {task} --camera {camera}`"
+                )
             refs = open_folder(folder, count)[1]
-            env = {"size": int(index["settings"]["size"]), "camera": camera}
+            env = {"size": int(index["settings"]["size"]), "camera": camera, "env": ENV_VERSION}
             return DemoSet(refs, str(folder), env, None)
         pickled = root if root.is_file() else r3m_pickle_path(root, task, camera)
         if pickled.is_file():
             paths = read_r3m_pickle(pickled, count)
             digest = file_digest(pickled)
             refs = [R3MDemo(paths, i, f"{digest}-{i}", f"{pickled}[{i}]") for i in range(count)]
-            env = {"size": int(paths[0].frames.shape[1]), "camera": camera}
+            # R3M's actions are in R3M's scale (2 pi rad/s per unit), the env's own.
+            env = {"size": int(paths[0].frames.shape[1]), "camera": camera, "env": ENV_VERSION}
             return DemoSet(refs, str(pickled), env, None)
         raise DataError(
             f"no demonstrations of {task} from {camera}: looked for {folder} and "

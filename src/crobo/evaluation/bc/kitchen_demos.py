@@ -1,8 +1,14 @@
-"""`crobo demos kitchen`: record scripted-expert demonstrations in Franka Kitchen; read them
-(and R3M's original demonstration pickles).
+"""`crobo demos kitchen`: record expert demonstrations in Franka Kitchen, or score the expert
+(reading them: `kitchen_files`).
 
     crobo demos kitchen micro_open --camera left_cap2 --episodes 25 --out demos/micro_left
     crobo demos kitchen light_on --camera right_cap2 --episodes 2 --out /tmp/d --size 64
+    crobo demos kitchen ldoor_open --score --seeds 1000-1049  # {"task", "episodes", "success"}
+
+Each task's expert is `crobo.envs.kitchen.experts.make_expert` (scripted, or planned on the
+simulator's state for the left door and the microwave). Planned episodes are kept in a plan
+cache (`--plan-cache`, default ~/.cache/crobo/kitchen-plans), so the second camera, a resumed
+call and a re-score replay them instead of planning again.
 
 Only successful expert episodes are kept: seeds are tried in order from `--seed`, a failed
 one is listed under `rejected_seeds` in the index and the next seed is drawn. A folder can
@@ -27,7 +33,8 @@ Folder layout (the open format shared with `crobo demos dmc`):
 from __future__ import annotations
 
 import argparse
-import pickle
+import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,16 +46,12 @@ from crobo.evaluation.bc.demos import (
     FORMAT,
     INDEX,
     Episode,
-    NpzDemo,
-    first_entries,
     read_index,
     save_episode,
     write_index,
 )
 
 VERSION = 1
-R3M_FOLDER = "final_paths_multiview_rb_200"
-N_PROPRIO = 9
 NO_SUCCESS_LIMIT = 20  # give up at once when this many seeds in a row fail before any success
 
 
@@ -88,6 +91,7 @@ def record(
     size: int = 256,
     max_attempts: int | None = None,
     progress: bool = True,
+    cache=None,
 ) -> dict:
     """Record `episodes` successful expert demonstrations into `out` (resumable); return the index.
 
@@ -96,11 +100,11 @@ def record(
         CroboError: the expert failed too often (the index keeps what was recorded).
     """
     from crobo.envs.kitchen import make
-    from crobo.envs.kitchen.experts import ScriptedExpert
+    from crobo.envs.kitchen.experts import expert_name, make_expert
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    settings = {"size": size, "horizon": 50, "frame_skip": 40, "seed": seed}
+    settings = kitchen_settings(size, seed)
     if (out / INDEX).exists():
         index = read_index(out)
         mine = {"suite": "kitchen", "task": task, "camera": camera, "settings": settings}
@@ -120,14 +124,16 @@ def record(
             "camera": camera,
             "settings": settings,
             "crobo_version": __version__,
-            "expert": "crobo.envs.kitchen.experts.ScriptedExpert (rehearsed plans)",
+            "expert": None,
             "kept": "successful expert episodes only; failed seeds are in rejected_seeds",
             "episodes": [],
             "rejected_seeds": [],
             "next_seed": seed,
         }
     env = make(task, seed=seed, camera=camera, size=size)
-    expert = ScriptedExpert(env)
+    env.reset(seed=int(index["next_seed"]))
+    expert = make_expert(env, cache)
+    index["expert"] = expert_name(expert)
     needed = episodes - len(index["episodes"])
     budget = max_attempts if max_attempts is not None else 10 * max(needed, 0) + 10
     bar = tqdm(
@@ -184,96 +190,70 @@ def record(
     return index
 
 
-# ---- loading ----------------------------------------------------------------------------
+def kitchen_settings(size: int, seed: int) -> dict:
+    """What a kitchen demo folder's frames and actions depend on (checked when resuming and when
+    the BC suite opens the folder)."""
+    from crobo.envs.kitchen.env import ENV_VERSION, FRAME_SKIP, HORIZON
+    from crobo.envs.kitchen.r3m import ACTION_SCALE
+
+    return {
+        "size": size,
+        "horizon": HORIZON,
+        "frame_skip": FRAME_SKIP,
+        "seed": seed,
+        "action_scale": round(ACTION_SCALE, 6),
+        "env": ENV_VERSION,
+    }
 
 
-def _load_npz(path: Path, entry: dict) -> Episode:
-    """A crobo kitchen episode file with its index entry's seed and success flag."""
-    episode = NpzDemo.open(path).load()
-    if episode.proprio is None or episode.proprio.shape[1:] != (N_PROPRIO,):
-        got = None if episode.proprio is None else episode.proprio.shape
-        raise DataError(
-            f"demonstration {path} needs proprio (T, {N_PROPRIO}), got {got}; record it with "
-            "`crobo demos kitchen`"
-        )
-    episode.seed, episode.success = entry.get("seed"), entry.get("success")
-    return episode
+def score(task: str, seeds: range, cache=None, log=None) -> dict:
+    """Run the task's expert on `seeds` without rendering or writing demonstrations; returns
+    {"task", "episodes", "success", ...}. `log` gets a progress line per episode."""
+    import time
 
+    from crobo.envs.kitchen import make
+    from crobo.envs.kitchen.experts import expert_name, make_expert
 
-def r3m_pickle_path(root: Path, task: str, camera: str) -> Path:
-    """Where R3M's demo release keeps a task's demos for a camera."""
-    return Path(root) / R3M_FOLDER / camera / f"kitchen_{task}-v3.pickle"
-
-
-def read_r3m_pickle(path: Path, count: int | None = None) -> list[Episode]:
-    """Episodes from an R3M demo pickle: a list of dicts with `observations` (first 9 = the
-    robot joint positions), `actions`, `rewards`, `images`. Only open files you trust:
-    unpickling runs code."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            paths = pickle.load(f)
-    except FileNotFoundError:
-        raise DataError(f"R3M demonstration file {path} is missing") from None
-    except (
-        OSError,
-        pickle.UnpicklingError,
-        EOFError,
-        AttributeError,
-        ValueError,
-        ImportError,
-    ) as err:
-        raise DataError(f"cannot read R3M demonstration pickle {path} ({err})") from err
-    if not isinstance(paths, list) or not all(isinstance(p, dict) for p in paths):
-        raise DataError(
-            f"{path} should hold a list of path dicts (R3M layout), got {type(paths).__name__}"
-        )
-    if count is not None:
-        if len(paths) < count:
-            raise DataError(f"{path} holds {len(paths)} demonstrations, {count} are needed")
-        paths = paths[:count]
-    episodes = []
-    for i, item in enumerate(paths):
-        source = f"{path}[{i}]"
-        try:
-            obs = np.asarray(item["observations"], dtype=np.float32)
-            episodes.append(
-                Episode(
-                    np.asarray(item["images"], dtype=np.uint8),
-                    np.asarray(item["actions"], dtype=np.float32),
-                    proprio=obs[:, :N_PROPRIO],
-                    source=source,
-                )
+    env = make(task, seed=seeds[0], size=16)
+    expert, wins, start = None, 0, time.time()
+    for done, s in enumerate(seeds, 1):
+        env.reset(seed=s)
+        if expert is None:
+            expert = make_expert(env, cache)  # prepares for this episode
+        else:
+            expert.reset()
+        for _ in range(env.horizon):
+            env.step(expert.act())
+        wins += env.success
+        if log is not None:
+            per = (time.time() - start) / done
+            log(
+                f"{task} seed {s}: {'success' if env.success else 'failure'} "
+                f"({wins}/{done}; {per:.1f} s/episode, "
+                f"ETA {per * (len(seeds) - done) / 60:.1f} min)"
             )
-        except (KeyError, TypeError, IndexError, ValueError) as err:
-            raise DataError(
-                f"{source}: an R3M path needs 'observations', 'actions' and 'images' ({err!r})"
-            ) from err
-    return episodes
+    env.close()
+    return {
+        "task": task,
+        "episodes": len(seeds),
+        "success": wins,
+        "seeds": f"{seeds[0]}-{seeds[-1]}",
+        "expert": expert_name(expert),
+    }
 
 
-def load_demos(
-    path: Path, count: int | None = None, task: str | None = None, camera: str | None = None
-) -> list[Episode]:
-    """Demonstrations from a crobo demo folder, an R3M pickle file, or an R3M release root
-    (then `task` and `camera` pick
-    `<root>/final_paths_multiview_rb_200/<camera>/kitchen_<task>-v3.pickle`).
-    `count` takes the first ones (R3M's protocol uses 25)."""
-    path = Path(path)
-    if path.is_file():
-        return read_r3m_pickle(path, count)
-    if (path / INDEX).exists():
-        return [
-            _load_npz(path / e["file"], e) for e in first_entries(read_index(path), path, count)
-        ]
-    if path.is_dir() and (path / R3M_FOLDER).is_dir():
-        if task is None or camera is None:
-            raise DataError(f"{path} is an R3M demo release: say which task and camera to read")
-        return read_r3m_pickle(r3m_pickle_path(path, task, camera), count)
-    raise DataError(
-        f"no demonstrations at {path}: expected a crobo demo folder ({INDEX}), an R3M "
-        f".pickle, or an R3M release root with {R3M_FOLDER}/"
-    )
+def parse_seeds(text: str) -> range:
+    """'A-B' (inclusive) or 'A' -> a range of seeds; anything else is a ConfigError."""
+    first, _, last = text.partition("-")
+    try:
+        lo, hi = int(first), int(last or first)
+    except ValueError:
+        raise ConfigError(
+            f"--seeds must be A-B (e.g. 1000-1049) or one seed, got {text!r}"
+        ) from None
+    if lo < 0 or hi < lo:
+        raise ConfigError(f"--seeds {text!r}: need 0 <= A <= B")
+    return range(lo, hi + 1)
 
 
 # ---- command ----------------------------------------------------------------------------
@@ -285,12 +265,12 @@ def main(argv: list[str]) -> int:
 
     p = argparse.ArgumentParser(
         prog="crobo demos kitchen",
-        description="Record scripted-expert demonstrations in Franka Kitchen.",
+        description="Record expert demonstrations in Franka Kitchen, or score the expert.",
     )
     p.add_argument("task", help=", ".join(TASKS))
     p.add_argument("--camera", default="left_cap2", help=", ".join(CAMERAS))
     p.add_argument("--episodes", type=int, default=25)
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--out", type=Path, default=None, help="demo folder (not with --score)")
     p.add_argument(
         "--seed", type=int, default=0, help="first seed to try; later seeds follow in order"
     )
@@ -302,15 +282,50 @@ def main(argv: list[str]) -> int:
         help="expert episodes to try in this call before giving up (default 10 per missing demo + "
         "10)",
     )
+    p.add_argument(
+        "--score",
+        action="store_true",
+        help="only run the expert on --seeds and print its success as JSON (writes no demos)",
+    )
+    p.add_argument("--seeds", default=None, help="with --score: seeds A-B (inclusive)")
+    p.add_argument(
+        "--plan-cache",
+        type=Path,
+        default=None,
+        help="where planned episodes are kept (default ~/.cache/crobo/kitchen-plans)",
+    )
+    p.add_argument("--no-plan-cache", action="store_true", help="plan every episode afresh")
     args = p.parse_args(argv)
     get_task(args.task)
     check_camera(args.camera)
+    cache = None
+    if not args.no_plan_cache:
+        from crobo.envs.kitchen.plan_cache import PlanCache, default_root
+
+        cache = PlanCache(args.plan_cache or default_root())
+    if args.score:
+        if args.seeds is None or args.out is not None:
+            raise ConfigError("--score takes --seeds A-B and no --out (it writes no demos)")
+        result = score(args.task, parse_seeds(args.seeds), cache, log=_stderr)
+        print(json.dumps(result))
+        return 0
+    if args.out is None or args.seeds is not None:
+        raise ConfigError(
+            "recording takes --out DIR (and --seed for the first seed); --seeds is for --score"
+        )
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be >= 1, got {args.episodes}")
     if args.size < 8:
         raise ConfigError(f"--size must be >= 8 pixels, got {args.size}")
     index = record(
-        args.task, args.camera, args.episodes, args.out, args.seed, args.size, args.max_attempts
+        args.task,
+        args.camera,
+        args.episodes,
+        args.out,
+        args.seed,
+        args.size,
+        args.max_attempts,
+        cache=cache,
     )
     print(
         f"{len(index['episodes'])} successful {args.task} demos from {args.camera} in {args.out} "
@@ -319,13 +334,8 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-__all__ = [
-    "Episode",
-    "record",
-    "record_episode",
-    "load_demos",
-    "read_r3m_pickle",
-    "r3m_pickle_path",
-    "read_index",
-    "main",
-]
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+__all__ = ["record", "record_episode", "score", "kitchen_settings", "main"]
