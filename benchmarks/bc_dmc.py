@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT
 from crobo.evaluation.bc.core import run_once
 from crobo.evaluation.bc.dmc import DMCSuite
 from crobo.evaluation.bc.dmc_demos import record
@@ -47,18 +48,22 @@ def main(argv: list[str]) -> int:
         "--max-steps", type=int, default=None, help="demo and rollout horizon (default: full 1,000)"
     )
     p.add_argument("--size", type=int, default=256)
+    p.add_argument("--action-repeat", type=int, default=DEFAULT_ACTION_REPEAT)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--work", type=Path, default=Path("runs/bench_bc_dmc"))
     args = p.parse_args(argv)
     torch.set_num_threads(1)
 
-    demo_dir = args.work / f"demos_{args.size}px_{args.max_steps or 'full'}"
+    demo_dir = (
+        args.work / f"demos_{args.size}px_{args.max_steps or 'full'}_repeat{args.action_repeat}"
+    )
     t0 = time.time()
     index = record(
         TASK,
         args.episodes,
         demo_dir,
         size=args.size,
+        action_repeat=args.action_repeat,
         max_steps=args.max_steps,
         workers=args.workers,
     )
@@ -77,7 +82,8 @@ def main(argv: list[str]) -> int:
     print(
         f"quick budget: {budget.demos} demos, {sched.total} epochs (eval every "
         f"{sched.eval_every}), "
-        f"{budget.rollouts} rollouts per evaluation, seed {budget.seeds[0]}, action repeat 1, "
+        f"{budget.rollouts} rollouts per evaluation, seed {budget.seeds[0]}, action repeat "
+        f"{demos.env['action_repeat']}, "
         f"{args.workers} rollout workers"
     )
 

@@ -1,13 +1,16 @@
 """Score the shipped DMC experts on held-out seeds and record the result in their JSON.
 
     MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --episodes 100
+    MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --action-repeat 2
 
 The training script keeps the best checkpoint by its mean return on 10 fixed evaluation seeds,
 so that figure is chosen on those seeds and flatters the expert. This scores each expert on
-seeds no training run looks at (20000 upward by default) and writes them under "held_out" in
+seeds no training run looks at (20000 upward by default), acting every `--action-repeat`
+control steps (the demos' setting: 2 by default, as CortexBench's), and writes them under
+"held_out" (action repeat 1) or "held_out_action_repeat_<n>" in
 `src/crobo/assets/experts/<domain>_<task>.json` (temp file + rename), beside the reference
-experts' mean demo returns (EVAL-PROTOCOLS.md). A task without a shipped expert is reported
-and skipped.
+experts' mean demo returns (CortexBench's DMC pickles). A task without a shipped expert is
+reported and skipped.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import time
 
 import numpy as np
 
-from crobo.envs.dmc import TASKS
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS
 from crobo.envs.dmc_experts import evaluate_expert, expert_path, load_expert, write_expert_info
 from crobo.errors import CheckpointError
 
@@ -32,9 +35,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--tasks", nargs="+", default=list(TASKS))
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--first-seed", type=int, default=20_000)
+    p.add_argument("--action-repeat", type=int, default=DEFAULT_ACTION_REPEAT)
     p.add_argument("--no-write", action="store_true", help="print only")
     args = p.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    print(f"action repeat {args.action_repeat}, seeds {seeds[0]}-{seeds[-1]}")
     print(
         f"{'task':<14}{'held-out mean':>14}{'std':>7}{'min':>7}{'target':>8}{'reference':>10}  "
         "seconds"
@@ -46,7 +51,7 @@ def main(argv: list[str]) -> int:
             print(f"{task:<14} no expert: {err}")
             continue
         start = time.time()
-        returns = [float(r) for r in evaluate_expert(expert, task, seeds)]
+        returns = [float(r) for r in evaluate_expert(expert, task, seeds, args.action_repeat)]
         mean = float(np.mean(returns))
         print(
             f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}{TARGET[task]:8d}"
@@ -56,7 +61,17 @@ def main(argv: list[str]) -> int:
         if args.no_write or not path.is_file():
             continue
         info = json.loads(path.read_text())
-        info["held_out"] = {"mean_return": mean, "returns": returns, "seeds": seeds}
+        key = (
+            "held_out"
+            if args.action_repeat == 1
+            else f"held_out_action_repeat_{args.action_repeat}"
+        )
+        info[key] = {
+            "mean_return": mean,
+            "returns": returns,
+            "seeds": seeds,
+            "action_repeat": args.action_repeat,
+        }
         write_expert_info(task, info)
     return 0
 

@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from crobo.envs.dmc import DMCEnv, get_task
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, DMCEnv, get_task
 from crobo.envs.dmc_experts import (
     EXPERT_DIR,
     MLPExpert,
@@ -116,7 +116,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument(
         "--steps", type=int, default=500_000, help="total environment steps (agent decisions)"
     )
-    p.add_argument("--action-repeat", type=int, default=1)
+    p.add_argument("--action-repeat", type=int, default=DEFAULT_ACTION_REPEAT)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--work-dir",

@@ -21,6 +21,10 @@ import numpy as np
 from crobo.envs.gl import use_headless_gl
 from crobo.errors import ConfigError
 
+# CortexBench's DMC demonstrations act every 2nd control step: its pickles hold ~500 frames per
+# 1,000-step episode (~9.2 GiB for 100 demos of 256 x 256 x 3 frames); see docs/bc_dmc.md.
+DEFAULT_ACTION_REPEAT = 2
+
 
 @dataclass(frozen=True)
 class DMCTask:

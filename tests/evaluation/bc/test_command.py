@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 from conftest import run_cli
 
-from crobo.errors import ConfigError, DataError
+from crobo.errors import ConfigError, CroboError, DataError
 from crobo.evaluation.bc.command import main
 
 HERE = Path(__file__).resolve().parent
@@ -44,7 +44,7 @@ def test_tiny_end_to_end_run_through_the_cli(reacher_demos, tmp_path, monkeypatc
     run = json.loads(
         (out / "runs" / "reacher_easy" / "py_standin_encoder_make" / "seed0.json").read_text()
     )
-    assert [u for u, _ in run["curve"]] == [2, 4]
+    assert [u for u, _ in run["curve"]] == [3, 4]  # CortexBench: after 0-based epoch 2, the last
     assert run["peak"] == max(s for _, s in run["curve"]) and run[
         "normalized_peak"
     ] == pytest.approx(run["peak"] / 10)
@@ -81,3 +81,12 @@ def test_bad_inputs_give_clear_errors(reacher_demos, tmp_path):
         main(base + ["--suite", "atari", "--tasks", "pong"])
     with pytest.raises(ConfigError, match="applies to the dmc suite"):
         main(base + ["--suite", "kitchen", "--tasks", "light_on", "--pickle-action-repeat", "2"])
+    assert not (tmp_path / "o").exists()  # every refusal above left no --out folder behind
+
+
+def test_a_refused_encoder_leaves_no_out_folder(reacher_demos, tmp_path):
+    out = tmp_path / "o"
+    args = ["--tasks", "reacher/easy", "--demos", str(reacher_demos), "--out", str(out)]
+    with pytest.raises(CroboError):
+        main(args + ["--encoders", "state", "runs/does-not-exist"])
+    assert not out.exists()

@@ -11,6 +11,9 @@ from crobo.evaluation.bc.policy import PolicySpec
 def test_eval_points_every_n_and_the_last():
     assert Schedule("epoch", 100, 5, 256).eval_points() == list(range(5, 101, 5))
     assert Schedule("step", 7, 3, 32).eval_points() == [3, 6, 7]
+    # CortexBench: 0-based epoch index 5, 10, ..., 95 and the last = after 6, 11, ..., 96, 100.
+    cortexbench = Schedule("epoch", 100, 5, 256, eval_offset=1).eval_points()
+    assert cortexbench == [*range(6, 97, 5), 100] and len(cortexbench) == 20
     with pytest.raises(ConfigError):
         Schedule("minute", 1, 1, 1)
 
@@ -55,3 +58,15 @@ def test_in_process_rollouts_are_seeded(reacher_demos):
         a = ev.evaluate("reacher/easy", demos.env, policy, spec, [1000, 1001])
         b = ev.evaluate("reacher/easy", demos.env, policy, spec, [1000, 1001])
         assert a == b and ev.frames_encoded == 2 * 2 * 30
+
+
+def test_dmc_suite_follows_cortexbench():
+    from crobo.envs.dmc import DEFAULT_ACTION_REPEAT
+    from crobo.evaluation.bc.policy import build_policy
+
+    suite = DMCSuite()
+    assert suite.budget("paper").schedule.eval_points()[:2] == [6, 11]
+    assert suite.normalize(1000.0) == 100.0 and suite.normalize(431.0) == pytest.approx(43.1)
+    head = build_policy(suite.policy_spec(1152, 6))[-1]
+    assert head.weight.abs().max() < 0.01  # mjrl's BatchNormMLP: last layer x 1e-2 at init
+    assert DEFAULT_ACTION_REPEAT == 2 and suite.pickle_action_repeat == 2

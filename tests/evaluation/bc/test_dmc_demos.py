@@ -66,12 +66,12 @@ def test_cortexbench_pickle_is_read(tmp_path):
     assert ep.actions.dtype == np.float32 and ep.physics.shape == (7, 4)
     demo_set = DMCSuite().open_demos("reacher/easy", tmp_path, 2)
     assert demo_set.env["size"] == 24 and demo_set.expert_return == pytest.approx(3.5)
-    assert demo_set.env["action_repeat"] == 1
+    assert demo_set.env["action_repeat"] == 2  # CortexBench's, by default
     assert (
-        DMCSuite(pickle_action_repeat=2)
+        DMCSuite(pickle_action_repeat=1)
         .open_demos("reacher/easy", tmp_path, 2)
         .env["action_repeat"]
-        == 2
+        == 1
     )
     path.write_bytes(pickle.dumps({"not": "a list"}))
     with pytest.raises(DataError, match="list of path dicts"):

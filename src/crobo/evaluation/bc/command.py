@@ -109,8 +109,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--pickle-action-repeat",
         type=int,
         default=None,
-        help="dmc only: the action repeat CortexBench demo pickles were recorded with (default 1); "
-        "crobo demo folders record their own",
+        help="dmc only: the action repeat CortexBench demo pickles were recorded with (default 2, "
+        "see docs/bc_dmc.md); crobo demo folders record their own",
     )
     return p.parse_args(argv)
 
@@ -192,16 +192,16 @@ def main(argv: list[str]) -> int:
             )
     budget = resolve_budget(suite, args)
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
     cache = args.cache or out / "features"
     demo_sets = {
         (task, v): suite.open_demos(task, args.demos, budget.demos, v)  # fail before any training
         for task in args.tasks
         for v in suite.variants(task)
     }
+    featurizers = {spec: load_featurizer(spec) for spec in args.encoders}  # each spec checked
+    out.mkdir(parents=True, exist_ok=True)  # only now: a refused input leaves no folder
     runs: list[dict] = []
-    for spec in args.encoders:
-        featurizer = load_featurizer(spec)
+    for spec, featurizer in featurizers.items():
         with Evaluator(suite, featurizer, args.workers) as evaluator:
             runs += run_encoder(suite, spec, featurizer, evaluator, demo_sets, budget, out, cache)
     for task in args.tasks:

@@ -34,23 +34,29 @@ from crobo.evaluation.bc.stats import peak
 @dataclass(frozen=True)
 class Schedule:
     """How long and how a policy trains. unit 'epoch': shuffled batches covering the data;
-    unit 'step': one batch drawn with replacement per step."""
+    unit 'step': one batch drawn with replacement per step. Evaluations follow every
+    `eval_every` units from `eval_every + eval_offset` on, and the last: CortexBench counts
+    epochs from 0 and evaluates after epoch index 5, 10, ..., i.e. after 6, 11, ... epochs
+    (offset 1)."""
 
     unit: str
     total: int
     eval_every: int
     batch_size: int
     lr: float = 1e-3
+    eval_offset: int = 0
 
     def __post_init__(self) -> None:
         if self.unit not in ("epoch", "step"):
             raise ConfigError(f"schedule unit must be 'epoch' or 'step', got '{self.unit}'")
-        if min(self.total, self.eval_every, self.batch_size) < 1:
-            raise ConfigError(f"schedule numbers must be >= 1: {self}")
+        if min(self.total, self.eval_every, self.batch_size) < 1 or self.eval_offset < 0:
+            raise ConfigError(f"schedule numbers must be >= 1 (eval_offset >= 0): {self}")
 
     def eval_points(self) -> list[int]:
-        """Units after which to evaluate: every eval_every, and the last."""
-        points = list(range(self.eval_every, self.total + 1, self.eval_every))
+        """Units after which to evaluate: every eval_every (from eval_every + eval_offset), and
+        the last."""
+        first = self.eval_every + self.eval_offset
+        points = list(range(first, self.total + 1, self.eval_every))
         return points if points and points[-1] == self.total else points + [self.total]
 
 

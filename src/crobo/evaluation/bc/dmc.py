@@ -1,10 +1,13 @@
-"""The DeepMind Control Suite BC suite (CortexBench protocol; see docs and EVAL-PROTOCOLS.md).
+"""The DeepMind Control Suite BC suite (CortexBench protocol, facebookresearch/eai-vc
+`cortexbench/mujoco_vc/visual_imitation/train_loop.py`; see docs/bc_dmc.md).
 
 Input: "flare" history of 3 embeddings [e(t-1) - e(t-2), e(t) - e(t-1), e(t)], no proprioception.
-Policy: BatchNorm1d -> 3 x (Linear 256 -> ReLU) -> Linear A. Training: epochs of shuffled
-batches of 256, Adam 1e-3, MSE. Evaluation: every 5 epochs and the last, 10 rollouts on the
-same 10 seeds each time, score = mean episode return; normalized score = peak / 1000 x 100.
-Rollouts use the demos' render size, action repeat and horizon.
+Policy: BatchNorm1d -> 3 x (Linear 256 -> ReLU) -> Linear A, the last layer x 1e-2 at init
+(mjrl's BatchNormMLP). Training: epochs of shuffled batches of 256, Adam 1e-3, MSE.
+Evaluation: after epochs 6, 11, ..., 96 and 100 (the reference's 0-based epoch index 5, 10, ...,
+95 and the last), 10 rollouts on the same 10 seeds each time, score = mean episode return;
+normalized score = peak mean return / 10 (returns are at most 1,000). Rollouts use the demos'
+render size, action repeat (2 by default, see docs/bc_dmc.md) and horizon.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from crobo.envs.dmc import TASKS, get_task
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS, get_task
 from crobo.envs.gl import use_headless_gl
 from crobo.errors import DataError
 from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
@@ -31,13 +34,17 @@ BUDGETS = {
     "paper": Budget(
         "paper",
         demos=100,
-        schedule=Schedule("epoch", 100, 5, 256),
+        schedule=Schedule("epoch", 100, 5, 256, eval_offset=1),
         rollouts=10,
         seeds=tuple(range(10)),
     ),
     # Same code path, smaller numbers: for a CPU or a first look.
     "quick": Budget(
-        "quick", demos=10, schedule=Schedule("epoch", 20, 10, 256), rollouts=3, seeds=(0, 1)
+        "quick",
+        demos=10,
+        schedule=Schedule("epoch", 20, 10, 256, eval_offset=1),
+        rollouts=3,
+        seeds=(0, 1),
     ),
 }
 EVAL_SEED_BASE = 1_000  # rollout seeds 1000.. (demos use 0..99, expert scoring 10000..)
@@ -66,11 +73,11 @@ class DMCSuite:
     """DMC tasks for the BC core. `pickle_action_repeat` is assumed for CortexBench pickles."""
 
     history: int = 3
-    pickle_action_repeat: int = 1
+    pickle_action_repeat: int = DEFAULT_ACTION_REPEAT
     name: str = "dmc"
     tasks: tuple[str, ...] = tuple(TASKS)
     score_name: str = "mean return"
-    report_name: str = "normalized score"
+    report_name: str = "normalized score (mean return / 10)"
 
     def budget(self, name: str) -> Budget:
         return pick_budget(BUDGETS, name)
@@ -120,7 +127,9 @@ class DMCSuite:
         return flare_fuse(feats, self.history)  # (T, D) -> (T, 3D)
 
     def policy_spec(self, in_dim: int, act_dim: int) -> PolicySpec:
-        return PolicySpec(in_dim, act_dim, hidden=(256, 256, 256), activation="relu")
+        return PolicySpec(
+            in_dim, act_dim, hidden=(256, 256, 256), activation="relu", last_layer_scale=1e-2
+        )
 
     def eval_seeds(self, run_seed: int, eval_index: int, count: int) -> list[int]:
         return [EVAL_SEED_BASE + k for k in range(count)]  # the same seeds at every evaluation
@@ -163,4 +172,4 @@ class DMCSuite:
         return float(np.mean(episode_scores))
 
     def normalize(self, score: float) -> float:
-        return score / 1000.0 * 100.0
+        return score / 10.0  # returns are at most 1,000: 100 = a perfect episode

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.demos import (
     FORMAT,
@@ -81,7 +82,7 @@ def record(
     episodes: int,
     out: Path,
     size: int = 256,
-    action_repeat: int = 1,
+    action_repeat: int = DEFAULT_ACTION_REPEAT,
     seed: int = 0,
     workers: int = 1,
     max_steps: int | None = None,
@@ -229,7 +230,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--size", type=int, default=256, help="rendered frame size in pixels (square)")
-    p.add_argument("--action-repeat", type=int, default=1)
+    p.add_argument(
+        "--action-repeat",
+        type=int,
+        default=DEFAULT_ACTION_REPEAT,
+        help=f"physics control steps per action (default {DEFAULT_ACTION_REPEAT}, CortexBench's)",
+    )
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument(
