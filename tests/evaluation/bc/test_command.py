@@ -77,7 +77,7 @@ def test_bad_inputs_give_clear_errors(reacher_demos, tmp_path):
         main(base + ["--tasks", "walker/stand", "--demos", str(reacher_demos)])
     with pytest.raises(ConfigError, match="Valid: walker/stand"):
         main(base + ["--tasks", "reacher/hard"])
-    with pytest.raises(ConfigError, match="Valid: dmc, kitchen"):
+    with pytest.raises(ConfigError, match="Valid: kitchen, dmc, all"):
         main(base + ["--suite", "atari", "--tasks", "pong"])
     with pytest.raises(ConfigError, match="applies to the dmc suite"):
         main(base + ["--suite", "kitchen", "--tasks", "light_on", "--pickle-action-repeat", "2"])
@@ -90,3 +90,47 @@ def test_a_refused_encoder_leaves_no_out_folder(reacher_demos, tmp_path):
     with pytest.raises(CroboError):
         main(args + ["--encoders", "state", "runs/does-not-exist"])
     assert not out.exists()
+
+
+def test_suites_and_tasks_are_chosen_in_the_papers_order(tmp_path):
+    from crobo.evaluation.bc.command import choose_suites, parse_args
+
+    def chosen(*extra):
+        args = parse_args(["--encoders", "state", "--out", str(tmp_path), *extra])
+        return {name: tasks for name, (_, tasks) in choose_suites(args).items()}
+
+    everything = chosen("--suite", "all")
+    assert list(everything) == ["kitchen", "dmc"]
+    assert everything["kitchen"][0] == "knob1_on" and len(sum(everything.values(), [])) == 9
+    mixed = chosen("--suite", "dmc,kitchen", "--tasks", "reacher/easy", "sdoor_open")
+    assert mixed == {"kitchen": ["sdoor_open"], "dmc": ["reacher/easy"]}
+    with pytest.raises(ConfigError, match="Valid: knob1_on"):
+        chosen("--suite", "all", "--tasks", "kettle")
+    with pytest.raises(ConfigError, match="--steps applies"):
+        chosen("--suite", "dmc", "--steps", "10")
+    with pytest.raises(ConfigError, match="Valid: kitchen, dmc, all"):
+        chosen("--suite", "kitchen,atari")
+
+
+@pytest.mark.slow
+def test_two_suites_in_one_command(reacher_demos, tmp_path, monkeypatch):
+    # ~40 s: 2 kitchen demos recorded at 32 px, then a tiny run of each suite.
+    monkeypatch.setenv("PYTHONPATH", str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    root = tmp_path / "demos"
+    for camera in ("left_cap2", "right_cap2"):
+        folder = root / f"sdoor_open_{camera}"
+        args = ["--camera", camera, "--episodes", "1", "--size", "32", "--out", folder]
+        run_cli("demos", "kitchen", "sdoor_open", *args)
+    os.symlink(reacher_demos, root / "reacher_easy")
+    out = tmp_path / "bc"
+    run_cli(
+        "eval", "bc", "--suite", "all", "--tasks", "sdoor_open", "reacher/easy",
+        "--encoders", "py:standin_encoder:make", "--demos", root, "--out", out,
+        "--budget", "quick", "--max-demos", "1", "--steps", "4", "--epochs", "2",
+        "--eval-every", "2", "--rollouts", "1", "--seeds", "0", "--workers", "0",
+    )  # fmt: skip
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["tasks"] == ["sdoor_open", "reacher/easy"]
+    assert summary["table"]["py:standin_encoder:make"]["sdoor_open"]["n"] == 2  # 2 cameras
+    assert "| model | Sdoor | reacher/easy |" in (out / "summary.md").read_text()
+    assert "action_repeat 2" in " ".join(summary["notes"])

@@ -52,3 +52,13 @@ def test_curve_plot_is_written(tmp_path):
         "reacher/easy", by_enc, tmp_path / "c.png", "epoch", lambda s: s / 10, "normalized score"
     )
     assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_nine_task_table_uses_the_paper_names_and_order(tmp_path):
+    tasks = ["knob1_on", "light_on", "sdoor_open", "ldoor_open", "micro_open", "walker/stand"]
+    runs = [{"encoder_spec": "a", "task": t, "normalized_peak": 50.0} for t in tasks]
+    table = summarize(runs, tasks, ["a"], mean=False)  # success % and DMC scores: no mean
+    write_summary(tmp_path, table, tasks, [], "kitchen: success %; dmc: normalized score")
+    md = (tmp_path / "summary.md").read_text()
+    assert "| model | Knob | Light | Sdoor | Ldoor | Micro | walker/stand |" in md
+    assert "mean" not in table["a"]

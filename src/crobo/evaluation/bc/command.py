@@ -1,14 +1,18 @@
-"""`crobo eval bc`: behavior cloning with frozen encoders on a suite's tasks.
+"""`crobo eval bc`: behavior cloning with frozen encoders on a suite's tasks, or on all nine.
 
     crobo eval bc --suite dmc --tasks reacher/easy walker/stand --encoders runs/crobo random:small \
         --demos demos --out results/bc_dmc --budget quick
     crobo eval bc --suite dmc --tasks reacher/easy --encoders state \
         --demos demos --out results/ceiling
+    crobo eval bc --suite all --encoders state random:tiny runs/crobo \
+        --demos demos --out results/bc --budget quick          # the paper's nine tasks
 
 Writes <out>/runs/<task>/<encoder>/seed<k>.json per run (a finished run is kept and reused when
 the command is run again with the same settings), <out>/curves_<task>.png, and
-<out>/summary.md + summary.json (rows = encoders, columns = tasks, mean ± 95% CI over seeds).
-Features are cached in --cache (default <out>/features), so a second run encodes nothing.
+<out>/summary.md + summary.json (rows = encoders, columns = tasks in the paper's order, mean ±
+95% CI over runs). Without --tasks every task of the chosen suites runs; `--suite all` is the
+kitchen then DMC. Features are cached in --cache (default <out>/features), so a second run
+encodes nothing. --out is created only once the demos and encoders are accepted.
 """
 
 from __future__ import annotations
@@ -27,10 +31,11 @@ from crobo.evaluation.bc.core import Budget, Evaluator, Suite, run_bc
 from crobo.evaluation.bc.features import load_featurizer
 from crobo.evaluation.bc.summary import plot_curves, summarize, write_summary
 
-# name -> "module:class"; a suite module is imported only when chosen.
+# name -> "module:class"; a suite module is imported only when chosen. In the paper's order
+# (its BC table has the kitchen's five tasks, then DMC's four).
 SUITES = {
-    "dmc": "crobo.evaluation.bc.dmc:DMCSuite",
     "kitchen": "crobo.evaluation.bc.kitchen:KitchenSuite",
+    "dmc": "crobo.evaluation.bc.dmc:DMCSuite",
 }
 
 
@@ -48,13 +53,13 @@ def slug(text: str) -> str:
 
 
 def resolve_budget(suite: Suite, args: argparse.Namespace) -> Budget:
-    """The named budget with command-line overrides (numbers only; same code path)."""
+    """The named budget with command-line overrides (numbers only; same code path). --epochs
+    changes suites trained in epochs, --steps those trained in steps."""
     budget = suite.budget(args.budget)
     schedule = budget.schedule
-    if args.epochs is not None or args.steps is not None:
-        schedule = dataclasses.replace(
-            schedule, total=args.epochs if args.epochs is not None else args.steps
-        )
+    total = {"epoch": args.epochs, "step": args.steps}[schedule.unit]
+    if total is not None:
+        schedule = dataclasses.replace(schedule, total=total)
     if args.eval_every is not None:
         schedule = dataclasses.replace(schedule, eval_every=args.eval_every)
     changes = {"schedule": schedule}
@@ -67,10 +72,50 @@ def resolve_budget(suite: Suite, args: argparse.Namespace) -> Budget:
     return dataclasses.replace(budget, **changes)
 
 
+def choose_suites(args: argparse.Namespace) -> dict[str, tuple[Suite, list[str]]]:
+    """Suite name -> (suite, its tasks to run) from --suite (a name, names joined by commas,
+    or 'all') and --tasks (default: all of the suites' tasks), in the paper's order."""
+    names = list(SUITES) if args.suite == "all" else args.suite.split(",")
+    for name in names:
+        if name not in SUITES:
+            raise ConfigError(f"unknown BC suite '{name}'. Valid: {', '.join(SUITES)}, all")
+    names = [n for n in SUITES if n in names]
+    if args.pickle_action_repeat is not None:
+        if "dmc" not in names:
+            raise ConfigError(
+                f"--pickle-action-repeat applies to the dmc suite, not '{args.suite}'"
+            )
+        if args.pickle_action_repeat < 1:
+            raise ConfigError(
+                f"--pickle-action-repeat must be >= 1, got {args.pickle_action_repeat}"
+            )
+    chosen = {}
+    for name in names:
+        options = {}
+        if name == "dmc" and args.pickle_action_repeat is not None:
+            options["pickle_action_repeat"] = args.pickle_action_repeat
+        suite = get_suite(name, **options)
+        tasks = [t for t in suite.tasks if args.tasks is None or t in args.tasks]
+        chosen[name] = (suite, tasks)
+    valid = [t for suite, _ in chosen.values() for t in suite.tasks]
+    for task in args.tasks or []:
+        if task not in valid:
+            raise ConfigError(f"unknown {args.suite} task '{task}'. Valid: {', '.join(valid)}")
+    units = {suite.budget(args.budget).schedule.unit for suite, _ in chosen.values()}
+    for flag, unit in (("--epochs", "epoch"), ("--steps", "step")):
+        if getattr(args, flag[2:]) is not None and unit not in units:
+            raise ConfigError(f"{flag} applies to suites trained in {unit}s, not '{args.suite}'")
+    return {name: (suite, tasks) for name, (suite, tasks) in chosen.items() if tasks}
+
+
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="crobo eval bc", description=__doc__.split("\n")[0])
-    p.add_argument("--suite", default="dmc", help=f"one of: {', '.join(SUITES)}")
-    p.add_argument("--tasks", nargs="+", required=True)
+    p.add_argument(
+        "--suite",
+        default="dmc",
+        help=f"one of {', '.join(SUITES)}, several joined by commas, or all (the nine tasks)",
+    )
+    p.add_argument("--tasks", nargs="+", default=None, help="default: every task of the suites")
     p.add_argument(
         "--encoders",
         nargs="+",
@@ -173,66 +218,60 @@ def main(argv: list[str]) -> int:
     args = parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    options = {}
-    if args.pickle_action_repeat is not None:
-        if args.suite != "dmc":
-            raise ConfigError(
-                f"--pickle-action-repeat applies to the dmc suite, not '{args.suite}'"
-            )
-        if args.pickle_action_repeat < 1:
-            raise ConfigError(
-                f"--pickle-action-repeat must be >= 1, got {args.pickle_action_repeat}"
-            )
-        options["pickle_action_repeat"] = args.pickle_action_repeat
-    suite = get_suite(args.suite, **options)
-    for task in args.tasks:
-        if task not in suite.tasks:
-            raise ConfigError(
-                f"unknown {suite.name} task '{task}'. Valid: {', '.join(suite.tasks)}"
-            )
-    budget = resolve_budget(suite, args)
+    chosen = choose_suites(args)
+    budgets = {name: resolve_budget(suite, args) for name, (suite, _) in chosen.items()}
     out = args.out
     cache = args.cache or out / "features"
-    demo_sets = {
-        (task, v): suite.open_demos(task, args.demos, budget.demos, v)  # fail before any training
-        for task in args.tasks
-        for v in suite.variants(task)
+    demo_sets = {  # every suite's demos opened before any training, so a wrong folder fails now
+        name: {
+            (task, v): suite.open_demos(task, args.demos, budgets[name].demos, v)
+            for task in tasks
+            for v in suite.variants(task)
+        }
+        for name, (suite, tasks) in chosen.items()
     }
     featurizers = {spec: load_featurizer(spec) for spec in args.encoders}  # each spec checked
     out.mkdir(parents=True, exist_ok=True)  # only now: a refused input leaves no folder
     runs: list[dict] = []
     for spec, featurizer in featurizers.items():
-        with Evaluator(suite, featurizer, args.workers) as evaluator:
-            runs += run_encoder(suite, spec, featurizer, evaluator, demo_sets, budget, out, cache)
-    for task in args.tasks:
-        by_encoder = {
-            spec: [r for r in runs if r["task"] == task and r["encoder_spec"] == spec]
-            for spec in args.encoders
-        }
-        plot_curves(
-            task,
-            by_encoder,
-            out / f"curves_{slug(task)}.png",
-            budget.schedule.unit,
-            suite.normalize,
-            suite.report_name,
-        )
-    table = summarize(runs, args.tasks, args.encoders)
-    notes = [
-        f"suite {suite.name}, budget {budget.name}: {budget.demos} demos, {budget.schedule.total} "
-        f"{budget.schedule.unit}s, evaluation every {budget.schedule.eval_every}, "
-        f"{budget.rollouts} rollouts, "
-        f"seeds {list(budget.seeds)}"
-    ]
-    for (task, variant), ds in demo_sets.items():
-        expert = f"{ds.expert_return:.1f}" if ds.expert_return is not None else "unknown"
-        name = f"{task} {variant}" if variant else task
-        notes.append(
-            f"{name}: demos {ds.source} (expert mean return {expert}), render "
-            f"{ds.env.get('size')} px, "
-            f"action repeat {ds.env.get('action_repeat')}, horizon "
-            f"{ds.env.get('max_steps') or 'full'}"
-        )
-    write_summary(out, table, args.tasks, notes, suite.report_name)
+        for name, (suite, _) in chosen.items():
+            with Evaluator(suite, featurizer, args.workers) as evaluator:
+                runs += run_encoder(
+                    suite, spec, featurizer, evaluator, demo_sets[name], budgets[name], out, cache
+                )
+    tasks, notes, metrics = [], [], []
+    for name, (suite, suite_tasks) in chosen.items():
+        budget = budgets[name]
+        for task in suite_tasks:
+            by_encoder = {
+                spec: [r for r in runs if r["task"] == task and r["encoder_spec"] == spec]
+                for spec in args.encoders
+            }
+            path = out / f"curves_{slug(task)}.png"
+            unit = budget.schedule.unit
+            plot_curves(task, by_encoder, path, unit, suite.normalize, suite.report_name)
+        tasks += suite_tasks
+        metrics.append(f"{suite.name}: {suite.report_name}")
+        notes += suite_notes(suite, budget, demo_sets[name])
+    table = summarize(runs, tasks, args.encoders, mean=len(chosen) == 1)
+    metric = metrics[0].split(": ", 1)[1] if len(metrics) == 1 else "; ".join(metrics)
+    write_summary(out, table, tasks, notes, metric)
     print((out / "summary.md").read_text())
     return 0
+
+
+def suite_notes(suite: Suite, budget: Budget, demo_sets: dict) -> list[str]:
+    """Lines for the summary: the budget, and per task where its demos came from and the
+    environment settings the rollouts used (render size, camera, action repeat, ...)."""
+    sched = budget.schedule
+    notes = [
+        f"suite {suite.name}, budget {budget.name}: {budget.demos} demos, {sched.total} "
+        f"{sched.unit}s, evaluations after {sched.unit}s {sched.eval_points()}, "
+        f"{budget.rollouts} rollouts each, seeds {list(budget.seeds)}; {suite.report_name}"
+    ]
+    for (task, variant), ds in demo_sets.items():
+        name = f"{task} {variant}" if variant else task
+        expert = f", expert mean return {ds.expert_return:.1f}" if ds.expert_return else ""
+        env = ", ".join(f"{k} {v}" for k, v in ds.env.items())
+        notes.append(f"{name}: demos {ds.source}{expert}; env: {env}")
+    return notes

@@ -41,9 +41,19 @@ def plot_curves(
     tmp.replace(path)
 
 
-def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
-    """Per (encoder, task): mean and 95% CI of the normalized peak over seeds; plus the task
-    mean."""
+# The paper's column names for the kitchen tasks (its DMC columns are the task names).
+PAPER_LABELS = {
+    "knob1_on": "Knob",
+    "light_on": "Light",
+    "sdoor_open": "Sdoor",
+    "ldoor_open": "Ldoor",
+    "micro_open": "Micro",
+}
+
+
+def summarize(runs: list[dict], tasks: list[str], encoders: list[str], mean: bool = True) -> dict:
+    """Per (encoder, task): mean and 95% CI of the normalized peak over runs; plus the mean over
+    the tasks when there are several and `mean` (off when the tasks mix suites' scores)."""
     table: dict = {}
     for enc in encoders:
         row = {}
@@ -54,20 +64,21 @@ def summarize(runs: list[dict], tasks: list[str], encoders: list[str]) -> dict:
             if peaks:
                 ci = mean_ci(peaks)
                 row[task] = {"mean": ci.mean, "ci95": ci.half_width, "n": ci.n, "peaks": peaks}
-        if row and len(row) == len(tasks):
+        if mean and len(tasks) > 1 and len(row) == len(tasks):
             row["mean"] = {"mean": float(np.mean([row[t]["mean"] for t in tasks])), "n": len(tasks)}
         table[enc] = row
     return table
 
 
 def table_cells(table: dict, tasks: list[str]) -> tuple[list[str], list[list[str]]]:
-    """Columns (tasks, + mean when several) and one row of cell texts per encoder: mean ± 95% CI
-    (n)."""
-    cols = tasks + (["mean"] if len(tasks) > 1 else [])
+    """Column names (the tasks in the paper's names, + mean when the table has one) and one row
+    of cell texts per encoder: mean ± 95% CI (n)."""
+    keys = tasks + (["mean"] if any("mean" in row for row in table.values()) else [])
+    cols = [PAPER_LABELS.get(k, k) for k in keys]
     rows = []
     for enc, row in table.items():
         cells = []
-        for c in cols:
+        for c in keys:
             cell = row.get(c)
             if cell is None:
                 cells.append("-")
@@ -93,7 +104,7 @@ def write_summary(out: Path, table: dict, tasks: list[str], notes: list[str], me
     lines = ["| model | " + " | ".join(cols) + " |", "| --- |" + " --- |" * len(cols)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     text = (
-        f"{metric[:1].upper()}{metric[1:]} (peak over evaluations, mean ± 95% CI over seeds)\n\n"
+        f"{metric[:1].upper()}{metric[1:]} (peak over evaluations, mean ± 95% CI over runs)\n\n"
         + "\n".join(lines)
     )
     text += "\n\n" + "\n".join(f"- {n}" for n in notes) + "\n"
