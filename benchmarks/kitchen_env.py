@@ -58,10 +58,9 @@ def desk_draws(draws: int, seed: int = 0) -> None:
 
     env = make("light_on", seed=0, size=16)
     rng = np.random.default_rng(seed)
-    span = env._robot_range[:, 1] - env._robot_range[:, 0]
     shifts = rng.uniform(-DESK_SHIFT, DESK_SHIFT, size=(draws, 3))
     contacts = np.array(
-        [env._place(s, ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * span) for s in shifts]
+        [env.place(s, ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * env.robot_span) for s in shifts]
     )
     kept = contacts <= MAX_START_CONTACTS
     print(

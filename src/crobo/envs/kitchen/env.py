@@ -142,13 +142,12 @@ class KitchenEnv:
             seed = int(self._rng.integers(2**31 - 1))
         self.episode_seed = int(seed)
         rng = np.random.default_rng(self.episode_seed)
-        span = self._robot_range[:, 1] - self._robot_range[:, 0]
-        noise = ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * span
+        noise = ROBOT_NOISE * (rng.random(N_ROBOT) - 0.5) * self.robot_span
         self.start_draws = 0  # desk shifts drawn for this start (1 when the first is kept)
         while self.start_draws < MAX_RESET_DRAWS:
             self.start_draws += 1
             shift = rng.uniform(-DESK_SHIFT, DESK_SHIFT, size=3)
-            if self._place(shift, noise) <= MAX_START_CONTACTS:
+            if self.place(shift, noise) <= MAX_START_CONTACTS:
                 break
         else:
             raise CroboError(
@@ -160,8 +159,14 @@ class KitchenEnv:
         self.solved_steps = 0
         return self.proprio
 
-    def _place(self, shift: np.ndarray, noise: np.ndarray) -> int:
-        """Set the start state for a desk shift and robot noise; return the contact count."""
+    @property
+    def robot_span(self) -> np.ndarray:
+        """(9,) the robot joints' ranges (upper - lower), which scale the reset noise."""
+        return self._robot_range[:, 1] - self._robot_range[:, 0]
+
+    def place(self, shift: np.ndarray, noise: np.ndarray) -> int:
+        """Set the start state for a desk shift (3,) and robot joint noise (9,); return the
+        start scene's contact count (what the redraw rule judges)."""
         m, d = self.model, self.data
         self._mj.mj_resetData(m, d)
         m.body_pos[self._desk] = DESK_POS + shift
@@ -222,14 +227,27 @@ class KitchenEnv:
         self.data.qpos[self._obj_adr] = values
         self._mj.mj_forward(self.model, self.data)
 
+    def goal_error(self, qpos: np.ndarray | None = None) -> np.ndarray:
+        """(15,) each object coordinate's distance from its goal in units of its tolerance
+        (0.15 x range), for the simulator state `qpos` (default: the env's own); the task's
+        joint is at `task_index`."""
+        values = self.object_values() if qpos is None else self._objects(qpos)
+        return np.abs(values - self.goal) / self._obj_tol
+
     def is_solved(self) -> bool:
         """All 15 object coordinates within 0.15 x their range of the goal: the task's joint
         at the task's goal, every other closed, off or resting as the model builds it."""
-        return bool(np.all(np.abs(self.object_values() - self.goal) < self._obj_tol))
+        return bool(np.all(self.goal_error() < 1.0))
 
-    def task_progress(self) -> float:
-        """The task joint's value now (for experts and logs)."""
-        return float(self.data.qpos[self._obj_adr[self._task_index]])
+    @property
+    def task_index(self) -> int:
+        """Where the task's joint sits in `OBJECT_JOINTS` and `goal_error()`."""
+        return self._task_index
+
+    def task_progress(self, qpos: np.ndarray | None = None) -> float:
+        """The task joint's value now, or in the simulator state `qpos` (experts and logs)."""
+        qpos = self.data.qpos if qpos is None else qpos
+        return float(qpos[self._obj_adr[self._task_index]])
 
     @property
     def success(self) -> bool:

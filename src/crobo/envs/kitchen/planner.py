@@ -119,11 +119,11 @@ class Rollouts:
     def step_cost(self, d) -> tuple[float, bool]:
         """One simulated state's cost and whether the task is solved in it."""
         env = self.env
-        err = np.abs(env._objects(d.qpos) - env.goal) / env._obj_tol  # (15,) in tolerances
+        err = env.goal_error(d.qpos)  # (15,) in tolerances
         solved = bool(np.all(err < 1.0))
-        others = np.delete(err, env._task_index)
+        others = np.delete(err, env.task_index)
         reach = np.linalg.norm(tool_pose(env.model, d)[0] - d.site_xpos[self._site])
-        progress = abs(float(d.qpos[env._obj_adr[env._task_index]]) - env.task.goal)
+        progress = abs(env.task_progress(d.qpos) - env.task.goal)
         cost = (
             progress / self._span
             + REACH_WEIGHT * reach
