@@ -8,6 +8,8 @@ plans for the doors) with episodes/s, and which desk shifts the redraw rule keep
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py \
         --episodes 50 --first-seed 50 --tasks micro_open
     MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --desk-draws 1000
+    MUJOCO_GL=egl PYTHONPATH=src python benchmarks/kitchen_env.py --ceiling ldoor_open \
+        --episodes 20 --factor 10 --plan-cache runs/plans
 
 `crobo demos kitchen TASK --score --seeds A-B` scores one expert (with a plan cache, resumable).
 
@@ -81,6 +83,44 @@ def desk_draws(draws: int, seed: int = 0) -> None:
     print(f"  acceptance by z in 10 bins from -0.1 to 0.1: {' '.join(rates)}")
 
 
+def ceiling(task: str, seeds: range, factor: int, cache_root: str | None) -> None:
+    """The share of episodes (desk shifts) on which the planner finds any solution with `factor`
+    x its normal budget (passes), beside its rate with the normal budget. The first passes of the
+    longer run repeat the normal run exactly (same seeded noise), so both are read off one run
+    per seed; plans are kept in the plan cache (resumable)."""
+    from crobo.envs.kitchen import make
+    from crobo.envs.kitchen.plan_cache import PlanCache
+    from crobo.envs.kitchen.planner import PlannerConfig, plan_episode, scripted_actions
+
+    normal = PlannerConfig()
+    config = normal.times(factor)
+    cache = PlanCache(cache_root) if cache_root else None
+    env = make(task, seed=0, size=16)
+    found = within_normal = 0
+    start = time.time()
+    for done, seed in enumerate(seeds, 1):
+        result = cache.load(task, seed, normal) if cache else None
+        if result is None or not result.success:
+            result = cache.load(task, seed, config) if cache else None
+            if result is None:
+                result = plan_episode(env, seed, config, scripted_actions(env, seed))
+                if cache:
+                    cache.save(task, seed, config, result)
+        within_normal += result.success and result.passes <= normal.passes
+        found += result.success
+        print(
+            f"{task} seed {seed}: {'found' if result.success else 'none'} after {result.passes} "
+            f"passes ({found}/{done} found, {within_normal} within {normal.passes}; "
+            f"{(time.time() - start) / done:.0f} s/seed)",
+            flush=True,
+        )
+    print(
+        f"{task} ceiling, seeds {seeds[0]}-{seeds[-1]}: any solution with {factor}x the budget "
+        f"({config.passes} passes, {config.budget():,} simulated steps) on {found}/{len(seeds)}; "
+        f"with the normal budget ({normal.passes} passes) {within_normal}/{len(seeds)}"
+    )
+
+
 def expert_rate(task: str, episodes: int, kind: str, first_seed: int = 0) -> tuple[int, float]:
     """(successes, episodes/s) of an expert on seeds first_seed...: kind "first plan" (scripted,
     no rehearsal), "rehearsed" (scripted) or "expert" (the task's own: planned for the doors;
@@ -123,9 +163,16 @@ def main() -> None:
     p.add_argument(
         "--desk-draws", type=int, default=0, help="only measure the desk redraw rule (N draws)"
     )
+    p.add_argument("--ceiling", default=None, help="only measure the planner's ceiling on TASK")
+    p.add_argument("--factor", type=int, default=10, help="--ceiling: budget multiple")
+    p.add_argument("--plan-cache", default=None, help="--ceiling: plan cache folder")
     args = p.parse_args()
     if args.desk_draws:
         desk_draws(args.desk_draws)
+        return
+    if args.ceiling:
+        seeds = range(args.first_seed, args.first_seed + args.episodes)
+        ceiling(args.ceiling, seeds, args.factor, args.plan_cache)
         return
     import os
 
