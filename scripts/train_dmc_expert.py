@@ -161,25 +161,24 @@ def main(argv: list[str]) -> int:
     exported = args.export_root / f"{spec.domain}_{spec.task}.json"
     if exported.is_file():  # never replace a shipped expert with a worse one after a resume
         shipped = json.loads(exported.read_text())
-        if (
-            shipped.get("eval_seeds") != eval_seeds
-        ):  # scored on other seeds: score it again on these
+        same = (
+            shipped.get("eval_seeds") == eval_seeds
+            and shipped.get("action_repeat", 1) == args.action_repeat
+        )
+        if same:
+            state["best"] = max(state["best"], float(shipped["mean_return"]))
+        else:  # scored on other seeds or another action repeat: score it under these settings
             returns = evaluate_expert(
                 load_expert(args.task, args.export_root), args.task, eval_seeds, args.action_repeat
             )
             print(
-                f"shipped expert: {shipped['mean_return']:.1f} on its "
-                f"{len(shipped.get('eval_seeds', []))} "
-                f"seeds, {np.mean(returns):.1f} on these {len(eval_seeds)}",
+                f"shipped expert ({shipped.get('action_repeat', 1)}-step action repeat, "
+                f"{shipped['mean_return']:.1f} on its {len(shipped.get('eval_seeds', []))} seeds): "
+                f"{np.mean(returns):.1f} at action repeat {args.action_repeat} on these "
+                f"{len(eval_seeds)} seeds; a new one must beat that",
                 flush=True,
             )
-            shipped["mean_return"], shipped["returns"], shipped["eval_seeds"] = (
-                float(np.mean(returns)),
-                returns,
-                eval_seeds,
-            )
-            write_expert_info(args.task, shipped, args.export_root)
-        state["best"] = float(shipped["mean_return"])
+            state["best"] = max(state["best"], float(np.mean(returns)))
     env = StateEnv(args.task, args.action_repeat, args.seed)
 
     if model_path.is_file():
