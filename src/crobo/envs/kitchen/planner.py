@@ -198,6 +198,7 @@ class PlannedExpert:
         self.cache = cache
         self._private: KitchenEnv | None = None
         self.result: PlanResult | None = None
+        self._planned_seed: int | None = None
         self.reset()
 
     @property
@@ -208,6 +209,8 @@ class PlannedExpert:
     def reset(self) -> None:
         """Plan (or look up) the episode the env has just started."""
         env, seed = self.env, self.env.episode_seed
+        if seed == self._planned_seed:
+            return  # the same episode again (e.g. reset right after construction)
         found = self.cache.load(env.task.name, seed, self.config) if self.cache else None
         if found is None:
             if self._private is None:
@@ -217,7 +220,7 @@ class PlannedExpert:
             found = plan_episode(self._private, seed, self.config, warm)
             if self.cache:
                 self.cache.save(env.task.name, seed, self.config, found)
-        self.result = found
+        self.result, self._planned_seed = found, seed
 
     def act(self) -> np.ndarray:
         """(9,) the plan's action for the env's current step."""
