@@ -241,3 +241,20 @@ def test_score_and_record_arguments_are_checked(tmp_path, args, message):
     proc = run_cli("demos", "kitchen", "light_on", *args, check=False, cwd=tmp_path)
     assert proc.returncode == 1 and message in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_planned_episode_that_replays_differently_stops_the_recording(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from crobo.envs.kitchen import experts
+    from crobo.errors import CroboError
+    from crobo.evaluation.bc import kitchen_demos
+
+    class Claims(_IdleExpert):  # says its plan succeeds, then does nothing
+        result = SimpleNamespace(success=True)
+
+    monkeypatch.setattr(experts, "make_expert", lambda env, cache=None: Claims(env))
+    monkeypatch.setattr(experts, "expert_name", lambda expert: "claims")
+    with pytest.raises(CroboError, match="not deterministic"):
+        kitchen_demos.record("light_on", "left_cap2", 1, tmp_path, size=16, progress=False)
+    assert read_index(tmp_path)["episodes"] == []

@@ -41,7 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 from crobo import __version__
-from crobo.errors import ConfigError, DataError
+from crobo.errors import ConfigError, CroboError, DataError
 from crobo.evaluation.bc.demos import (
     FORMAT,
     INDEX,
@@ -165,6 +165,16 @@ def record(
             budget -= 1
             s = int(index["next_seed"])
             episode = record_episode(env, expert, s)
+            planned = getattr(expert, "result", None)  # a planned expert's own outcome
+            if planned is not None and planned.success != episode.success:
+                write_index(out, index)
+                outcome = "succeeded" if planned.success else "failed"
+                raise CroboError(
+                    f"{task} seed {s}: the planned episode {outcome} but its replay here did not; "
+                    "the simulation is not "
+                    "deterministic on this machine (delete the seed's plan from the plan cache "
+                    "and report it)"
+                )
             index["next_seed"] = s + 1
             if episode.success:
                 name = f"episode_{s:06d}.npz"
