@@ -91,7 +91,10 @@ def main(argv: list[str]) -> int:
     )
     args = p.parse_args(argv)
     torch.set_num_threads(max(1, torch.get_num_threads()))
-    vit.attention = F.scaled_dot_product_attention  # what a GPU runs (see the docstring)
+    # what a GPU runs (see the docstring)
+    vit.attention = lambda q, k, v, dropout=0.0: F.scaled_dot_product_attention(
+        q, k, v, dropout_p=dropout
+    )
     img = load_config(args.config).model.img_size
     print(
         f"{args.config}, {img} px, bf16 autocast, AdamW; {args.gpu_gb:.0f} GB card, "

@@ -36,8 +36,7 @@ from crobo.data import views as views_module
 from crobo.data.prepare import EncodeSettings, encode
 from crobo.data.sources import VideoFolderSource, _files
 from crobo.data.video import VIDEO_EXTENSIONS, VideoReader, draw_targets
-from crobo.data.views import ViewSampler
-from crobo.training.config import ViewConfig
+from crobo.data.views import ViewConfig, ViewSampler
 
 SIZE = 224
 TIMES: dict[str, float] = defaultdict(float)

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 
 import crobo
 from crobo.encoders import FrozenEncoder, load_encoder
-from crobo.errors import CheckpointError
+from crobo.errors import CheckpointError, CroboError
 from crobo.models import vit as vit_module
 from crobo.models.pretrain import ModelConfig, PretrainModel
 from crobo.models.vit import VisionTransformer, ViTConfig
@@ -240,3 +240,26 @@ def test_exported_dinov2_round_trips_and_crobo_layout_is_unchanged(tmp_path, two
     )
     own = set(VisionTransformer(ViTConfig(size="tiny", img_size=32)).state_dict())
     assert not any("ls1" in k or "register" in k for k in own) and "pos_embed" in own
+
+
+def test_a_run_below_224_px_is_evaluated_at_its_own_resolution(tmp_path):
+    from evaluation.analysis_inputs import write_tiny_run
+
+    from crobo.encoders import export_main
+
+    run = write_tiny_run(tmp_path / "run")  # tiny_test: 32 px, patch 16
+    enc = load_encoder(run)
+    assert (enc.resolution, enc.resize) == (32, 37)  # 32 x 256 / 224 = 36.6
+    assert enc.preprocess(np.zeros((1, 90, 120, 3), np.uint8)).shape == (1, 3, 32, 32)
+    assert export_main([str(run), "--out", str(tmp_path / "e.safetensors")]) == 0
+    assert load_encoder(tmp_path / "e.safetensors").resolution == 32
+    assert load_encoder(run, resolution=64).resolution == 64  # the caller decides
+    full = load_encoder(run, resolution=32, resize=32)  # whole frame, no crop margin
+    assert full.preprocess(np.zeros((1, 32, 32, 3), np.uint8)).shape == (1, 3, 32, 32)
+    with pytest.raises(CroboError, match="multiple of its patch size 16"):
+        load_encoder(run, resolution=40)
+    # external encoders and random ones keep the protocols' 256 / 224
+    assert load_encoder("random:tiny").resolution == 224
+    pm = PretrainModel(ModelConfig(size="tiny", img_size=32))
+    torch.save({"model": pm.state_dict()}, tmp_path / "mae.pth")
+    assert load_encoder(tmp_path / "mae.pth").resolution == 224

@@ -1,7 +1,8 @@
 #!/bin/bash
 # CroBo ViT-S/16 on Kinetics-400 across 2 nodes x 8 GPUs with torchrun (one task per node).
-# The global batch (1536) and the lr schedule do not depend on the number of GPUs: crobo derives
-# gradient accumulation from optim.global_batch / (optim.micro_batch x world size).
+# The global batch (1536 clips = 3072 view pairs with repeated sampling 2) and the lr schedule do
+# not depend on the number of GPUs: crobo derives gradient accumulation from
+# optim.global_batch / (optim.micro_batch x world size), both in clips: 1536 / (96 x 16) = 1 here.
 #SBATCH --job-name=crobo-vits16
 #SBATCH --nodes=2
 #SBATCH --ntasks-per-node=1

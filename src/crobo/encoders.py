@@ -5,7 +5,10 @@
     # (B, H, W, 3) -> (B, D) [CLS] after the norm
     feats = enc(images_uint8)
 
-Preprocessing is the protocol's: Resize(256, bicubic) -> CenterCrop(224) -> ImageNet mean/std.
+Preprocessing is the protocol's: Resize(256, bicubic) -> CenterCrop(224) -> ImageNet mean/std,
+at the encoder's `resolution`: 224 for external encoders and crobo runs trained at 224 px; a
+crobo run trained below 224 px is evaluated at its own img_size S (Resize(round(S*256/224)) ->
+CenterCrop(S)), so objects keep the size it saw in training, unless the caller sets one.
 
 Checkpoint layouts read (the architecture is inferred from the tensors' shapes):
 - crobo pre-training checkpoints and run folders (any preset), exported `.safetensors`;
@@ -41,6 +44,7 @@ from crobo.training.checkpoint import FORMAT as PRETRAIN_FORMAT
 from crobo.training.checkpoint import read_checkpoint
 
 ENCODER_FORMAT = "crobo.encoder"
+PROTOCOL_CROP, PROTOCOL_RESIZE = 224, 256  # Resize(256) -> CenterCrop(224) of the protocols
 DROP_PREFIXES = ("decoder", "mask_token")  # keys of the pre-training decoder, never the encoder's
 STRIP_PREFIXES = ("module.", "backbone.", "encoder.")
 CHUNKED_BLOCK = re.compile(r"^blocks\.\d+\.(\d+)\.")  # DINOv2 FSDP chunks: blocks.<chunk>.<block>.
@@ -53,11 +57,17 @@ class FrozenEncoder(nn.Module):
     Args:
         vit: the encoder.
         name: a label for reports.
-        crop: side of the centre crop fed to the ViT (224 in the protocols).
+        crop: side of the centre crop fed to the ViT (224 in the protocols): the `resolution`.
         resize: short side before the crop (256 in the protocols).
     """
 
-    def __init__(self, vit: VisionTransformer, name: str, crop: int = 224, resize: int = 256):
+    def __init__(
+        self,
+        vit: VisionTransformer,
+        name: str,
+        crop: int = PROTOCOL_CROP,
+        resize: int = PROTOCOL_RESIZE,
+    ):
         super().__init__()
         self.vit = vit.eval().requires_grad_(False)
         self.name = name
@@ -67,6 +77,11 @@ class FrozenEncoder(nn.Module):
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self._key: str | None = None
         self.load_info: dict = {}
+
+    @property
+    def resolution(self) -> int:
+        """Side of the images the ViT sees."""
+        return self.crop
 
     @property
     def cache_key(self) -> str:
@@ -280,17 +295,22 @@ def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
         return vit, f"random-{size}", {"used": "random init", "seed": seed}
     path = _resolve(spec)
     if path.suffix == ".safetensors":
-        from safetensors import SafetensorError
+        from safetensors import SafetensorError, safe_open
         from safetensors.torch import load_file
 
         try:
             state = load_file(str(path))
+            with safe_open(str(path), "pt") as f:
+                meta = f.metadata() or {}
         except (SafetensorError, OSError, ValueError) as err:
             raise CheckpointError(f"{path} is not a readable safetensors file ({err})") from None
         vit, info = vit_from_state_dict(state, str(path))
-        return vit, path.stem, info
+        # exports record what they were cut from (files from before that record came from runs)
+        made = meta.get("format") == ENCODER_FORMAT and meta.get("source", "crobo") == "crobo"
+        return vit, path.stem, {**info, "crobo_made": made}
     ckpt = read_checkpoint(path)
-    if ckpt.get("format") == PRETRAIN_FORMAT:
+    crobo_made = ckpt.get("format") == PRETRAIN_FORMAT
+    if crobo_made:
         name = f"{ckpt.get('method', 'crobo')}@{ckpt['step']}"
         state = ckpt["model"]
     elif "model" in ckpt and isinstance(ckpt["model"], dict):  # MAE / CropMAE / RSP / ToBo dicts
@@ -302,16 +322,40 @@ def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
             f"{path} is neither a crobo checkpoint nor a dict with a 'model' state dict"
         )
     vit, info = vit_from_state_dict(state, str(path))
-    return vit, name, info
+    return vit, name, {**info, "crobo_made": crobo_made}
+
+
+def default_resolution(vit: VisionTransformer, crobo_made: bool) -> int:
+    """A crobo encoder trained below 224 px: its own img_size; anything else: 224."""
+    if crobo_made and vit.cfg.img_size < PROTOCOL_CROP:
+        return vit.cfg.img_size
+    return PROTOCOL_CROP
 
 
 def load_encoder(
-    spec: str | Path, crop: int = 224, resize: int = 256, device: str | torch.device = "cpu"
+    spec: str | Path,
+    resolution: int | None = None,
+    resize: int | None = None,
+    device: str | torch.device = "cpu",
 ) -> FrozenEncoder:
-    """A frozen encoder mapping uint8 RGB images to [CLS] features (see module docstring)."""
+    """A frozen encoder mapping uint8 RGB images to [CLS] features (see module docstring).
+
+    Args:
+        spec: run folder, .pt checkpoint, .safetensors, random:<size>[:<seed>].
+        resolution: side of the centre crop the ViT sees; default: `default_resolution`.
+        resize: short side before the crop; default: round(resolution * 256 / 224).
+    """
     vit, name, info = load_vit(spec)
-    enc = FrozenEncoder(vit, name, crop=crop, resize=resize).to(device)
-    enc.load_info = {"spec": str(spec), **info}
+    res = resolution or default_resolution(vit, bool(info.get("crobo_made")))
+    if res % vit.patch_size or (resize is not None and resize < res):
+        raise CroboError(
+            f"encoder '{spec}': resolution {res} must be a multiple of its patch size "
+            f"{vit.patch_size}, and the resize side ({resize}) at least the resolution"
+        )
+    short = resize or round(res * PROTOCOL_RESIZE / PROTOCOL_CROP)
+    enc = FrozenEncoder(vit, name, crop=res, resize=short).to(device)
+    enc.load_info = {"spec": str(spec), **info, "resolution": res, "resize": short}
+    log.info("%s: evaluated at %d px (resize %d, centre crop %d)", spec, res, short, res)
     return enc
 
 
@@ -334,6 +378,7 @@ def export_main(argv: list[str]) -> int:
     cfg = vit.cfg
     meta = {
         "format": ENCODER_FORMAT,
+        "source": "crobo" if info.get("crobo_made") else "external",
         "name": name,
         "size": cfg.size,
         "patch_size": str(cfg.patch_size),

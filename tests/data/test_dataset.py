@@ -2,8 +2,7 @@ import torch
 from conftest import ArraySource
 
 from crobo.data.dataset import PretrainDataset, flatten_repeats
-from crobo.data.views import ViewSampler
-from crobo.training.config import ViewConfig
+from crobo.data.views import ViewConfig, ViewSampler
 
 
 def make(target="crop", seed=0):

@@ -8,7 +8,7 @@ from conftest import run_cli
 from synthetic_videos import write_video
 
 from crobo.data import manifest
-from crobo.data.sources import BadDataWarning, build_source
+from crobo.data.sources import BadDataWarning, DataConfig, build_source
 from crobo.errors import DataError
 
 
@@ -60,23 +60,27 @@ def test_source_with_manifest_leaves_out_broken_files(tmp_path: Path) -> None:
     root = _folder(tmp_path / "data")
     out = tmp_path / "run" / "index.json"
     with pytest.warns(BadDataWarning, match="broken.mp4"):
-        source = build_source("video_folder", root, manifest=out, max_bad_fraction=0.5)
+        source = build_source(
+            DataConfig(source="video_folder", path=str(root), manifest=out, max_bad_fraction=0.5)
+        )
     assert len(source) == 2 and out.exists()
     assert source.summary() == {"clips": 2, "unreadable": 1, "bad": 0}
     assert source.source.infos[source.describe(0)].keyint == 10
     for frame, later in source.read(1, np.random.default_rng(0), 2, (2, 4)):
         assert frame.shape == (48, 64, 3) and later is not None
     with pytest.warns(BadDataWarning), pytest.raises(DataError, match="too much broken data"):
-        build_source("video_folder", root, manifest=out, max_bad_fraction=0.1)
+        build_source(
+            DataConfig(source="video_folder", path=str(root), manifest=out, max_bad_fraction=0.1)
+        )
 
 
 def test_auto_manifest_on_a_read_only_folder_asks_for_a_path(tmp_path: Path, monkeypatch) -> None:
     write_video(tmp_path / "a.mp4", frames=5)
-    source = build_source("video_folder", tmp_path, manifest="auto")
+    source = build_source(DataConfig(source="video_folder", path=str(tmp_path), manifest="auto"))
     assert len(source) == 1 and (tmp_path / manifest.MANIFEST_NAME).exists()
     monkeypatch.setattr(manifest.os, "access", lambda path, mode: False)  # root may write anywhere
     with pytest.raises(DataError, match="read-only"):
-        build_source("video_folder", tmp_path, manifest="auto")
+        build_source(DataConfig(source="video_folder", path=str(tmp_path), manifest="auto"))
 
 
 def test_damaged_manifest_says_to_delete_it(tmp_path: Path) -> None:

@@ -5,7 +5,7 @@ import pytest
 from synthetic_videos import frame_level, write_frames, write_video
 
 from crobo.data.robust import BadDataWarning, RobustSource
-from crobo.data.sources import build_source
+from crobo.data.sources import DataConfig, build_source
 from crobo.data.video import BadClipError
 from crobo.errors import DataError
 
@@ -23,7 +23,7 @@ def _broken_folder(tmp_path: Path, good: int) -> Path:
 
 def test_robust_source_skips_each_broken_clip_once_and_counts_it(tmp_path: Path) -> None:
     root = _broken_folder(tmp_path, good=36)
-    source = build_source("video_folder", root, max_bad_fraction=0.2)
+    source = build_source(DataConfig(source="video_folder", path=str(root), max_bad_fraction=0.2))
     assert len(source) == 40
     rng = np.random.default_rng(0)
     with pytest.warns(BadDataWarning) as caught:
@@ -42,7 +42,9 @@ def test_replacement_draw_is_deterministic(tmp_path: Path) -> None:
     root = _broken_folder(tmp_path, good=36)
     results = []
     for _ in range(2):
-        source = build_source("video_folder", root, max_bad_fraction=0.5)
+        source = build_source(
+            DataConfig(source="video_folder", path=str(root), max_bad_fraction=0.5)
+        )
         index = next(i for i in range(len(source)) if source.describe(i).endswith("empty.mp4"))
         with pytest.warns(BadDataWarning):
             [(frame, _)] = source.read(index, np.random.default_rng(5), 1, None)
@@ -52,7 +54,7 @@ def test_replacement_draw_is_deterministic(tmp_path: Path) -> None:
 
 def test_too_many_broken_clips_stop_with_a_summary(tmp_path: Path) -> None:
     root = _broken_folder(tmp_path, good=4)
-    source = build_source("video_folder", root, max_bad_fraction=0.1)
+    source = build_source(DataConfig(source="video_folder", path=str(root), max_bad_fraction=0.1))
     with pytest.warns(BadDataWarning), pytest.raises(DataError, match="too much broken data"):
         for index in range(len(source)):
             source.read(index, np.random.default_rng(index), 1, None)
@@ -60,7 +62,9 @@ def test_too_many_broken_clips_stop_with_a_summary(tmp_path: Path) -> None:
 
 def test_nothing_readable_fails_at_once(tmp_path: Path) -> None:
     (tmp_path / "a.mp4").write_bytes(b"")
-    source = build_source("video_folder", tmp_path, max_bad_fraction=1.0)
+    source = build_source(
+        DataConfig(source="video_folder", path=str(tmp_path), max_bad_fraction=1.0)
+    )
     with pytest.warns(BadDataWarning), pytest.raises(DataError, match="no clip of 1 is readable"):
         source.read(0, np.random.default_rng(0), 1, None)
 
@@ -69,7 +73,9 @@ def test_unreadable_frame_in_a_frame_folder(tmp_path: Path) -> None:
     for name in ("a", "b", "c", "d", "e"):
         write_frames(tmp_path / name, 3)
     (tmp_path / "c" / "00002.png").write_bytes(b"\x89PNG broken")  # every gap-2 pair needs it
-    source = RobustSource(build_source("frames", tmp_path).source, max_bad_fraction=0.5)
+    source = RobustSource(
+        build_source(DataConfig(source="frames", path=str(tmp_path))).source, max_bad_fraction=0.5
+    )
     with pytest.warns(BadDataWarning, match="00002.png"):
         for index in range(len(source)):
             source.read(index, np.random.default_rng(0), 1, (2, 2))

@@ -15,10 +15,12 @@ def global_steps(plan, seed, steps):
 
 
 def test_global_batches_do_not_depend_on_world_size():
-    one = BatchPlan(num_clips=50, repeats=2, global_batch=16, micro_batch=4, world_size=1)
-    two = BatchPlan(num_clips=50, repeats=2, global_batch=16, micro_batch=4, world_size=2)
-    four = BatchPlan(num_clips=50, repeats=2, global_batch=16, micro_batch=2, world_size=4)
+    # 8 clips (16 view pairs with repeats 2) per step
+    one = BatchPlan(num_clips=50, repeats=2, global_batch=8, micro_batch=2, world_size=1)
+    two = BatchPlan(num_clips=50, repeats=2, global_batch=8, micro_batch=2, world_size=2)
+    four = BatchPlan(num_clips=50, repeats=2, global_batch=8, micro_batch=1, world_size=4)
     assert (one.accum_steps, two.accum_steps, four.accum_steps) == (4, 2, 2)
+    assert one.pairs_per_step == 16
     steps = 14  # crosses pass boundaries (6 steps per pass)
     ref = global_steps(one, 0, steps)
     assert ref == global_steps(two, 0, steps) == global_steps(four, 0, steps)
@@ -35,17 +37,18 @@ def test_a_pass_visits_each_clip_once_and_resume_continues():
     assert list(MicroBatchSampler(plan, 0, 0, 3, 10)) == full[3:]
 
 
-def test_epochs_count_repeats():
-    plan = BatchPlan(num_clips=1536 * 100, repeats=2, global_batch=1536, micro_batch=192)
-    assert plan.steps_per_pass == 200
-    assert plan.steps_for(400) == 200 * 200  # 400 epochs with R=2 are 200 passes
-    assert plan.steps_for(40) == 20 * 200
+def test_the_batch_counts_clips_and_epochs_count_repeats():
+    # RSP / ToBo: 1536 clips per step, each giving 2 view pairs
+    plan = BatchPlan(num_clips=1536 * 100, repeats=2, global_batch=1536, micro_batch=96)
+    assert (plan.clips_per_step, plan.pairs_per_step, plan.accum_steps) == (1536, 3072, 16)
+    assert plan.steps_per_pass == 100
+    assert plan.steps_for(400) == 200 * 100  # 400 epochs with R=2 are 200 passes
+    assert plan.steps_for(40) == 20 * 100
 
 
 @pytest.mark.parametrize(
     "kwargs,msg",
     [
-        (dict(global_batch=15, micro_batch=5, repeats=2), "multiples of data.repeats"),
         (dict(global_batch=16, micro_batch=6, repeats=2), "not divisible"),
         (dict(global_batch=16, micro_batch=4, repeats=2, world_size=3), "not divisible"),
         (dict(global_batch=64, micro_batch=4, repeats=1, num_clips=10), "has 10 clips"),

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from crobo.data.views import ViewSampler, crop_resize, random_resized_box
-from crobo.training.config import ViewConfig
+from crobo.data.views import ViewConfig, ViewSampler, crop_resize, random_resized_box
+from crobo.errors import ConfigError
 
 
 def inside(inner, outer):
@@ -106,3 +106,37 @@ def test_crop_resize_shape_and_content():
     out = crop_resize(frame, (10, 20, 100, 100), 50, flip=False)
     assert out.shape == (50, 50, 3) and out.dtype == np.uint8
     assert abs(int(out[0, 0, 0]) - int(frame[10, 20, 0])) <= 3
+
+
+@pytest.mark.parametrize("target", ["crop", "later_crop"])
+def test_cropmae_local_crop_is_cut_from_the_resized_global_view(target):
+    """CropMAE data/util/CropMAEStrategies.py GlobalToLocal._create_views: img_local =
+    crop_local(crop_global(img)), bilinear (its --interpolation_method default)."""
+    frame = gradient_frame()
+    later = frame[:, ::-1].copy()  # a different later frame
+    cfg = ViewConfig(target=target, local_from="global_view", interpolation="bilinear",
+                     flip_prob=0.0)  # fmt: skip
+    sampler = ViewSampler(cfg, 48)
+    pair = sampler(frame, later, np.random.default_rng(5))
+    g, local = sampler.boxes(*frame.shape[:2], np.random.default_rng(5))  # the same draws
+    np.testing.assert_array_equal(pair.source, crop_resize(frame, g, 48, False, "bilinear"))
+    tgt_frame = later if target == "later_crop" else frame
+    view = crop_resize(tgt_frame, g, 48, False, "bilinear")
+    np.testing.assert_array_equal(pair.target, crop_resize(view, local, 48, False, "bilinear"))
+    # the reported target box is the local box mapped back into the frame, inside the global box
+    assert inside(pair.target_box, (g[0] - 1, g[1] - 1, g[2] + 2, g[3] + 2))
+
+
+def test_cropmae_views_flip_on_their_own():
+    """GlobalToLocal._process_views runs T2.RandomHorizontalFlip once per view."""
+    cfg = ViewConfig(local_from="global_view", flip_mode="independent", flip_prob=0.5)
+    sampler = ViewSampler(cfg, 32)
+    rng = np.random.default_rng(0)
+    frame = gradient_frame()
+    flips = {sampler(frame, None, rng).flipped for _ in range(40)}
+    assert flips == {(False, False), (False, True), (True, False), (True, True)}
+
+
+def test_local_from_global_view_needs_a_crop_target():
+    with pytest.raises(ConfigError, match="has none"):
+        ViewConfig(target="later_frame", local_from="global_view")

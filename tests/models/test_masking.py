@@ -1,12 +1,13 @@
+import pytest
 import torch
 
-from crobo.models.masking import num_masked, random_masking
+from crobo.models.masking import num_masked, num_visible, random_masking
 
 
 def test_exact_counts_for_paper_ratios():
     for ratio, expected in [(0.75, 147), (0.9, 176), (0.95, 186), (0.985, 193)]:
         assert num_masked(196, ratio) == expected
-        m = random_masking(torch.rand(5, 196), ratio)
+        m = random_masking(torch.rand(5, 196), num_visible(196, ratio))
         assert (m.mask.sum(1) == expected).all()
         assert m.ids_keep.shape == (5, 196 - expected)
 
@@ -15,9 +16,24 @@ def test_float_error_does_not_lose_a_patch():
     assert num_masked(10, 0.7) == 7  # 10 * 0.7 = 6.999999...
 
 
+@pytest.mark.parametrize(
+    "ratio,paper,relatives",
+    # CroBo's paper masks floor(rN): 20 of 196 visible at 0.9. MAE's `random_masking`
+    # (facebookresearch/mae models_mae.py: len_keep = int(L * (1 - mask_ratio))), reused by RSP,
+    # ToBo (models_tobo.py) and CropMAE (models/components/mae/models_mae.py), keeps
+    # int(N (1 - r)): MAE 49 at 0.75, ToBo 19 at 0.9, SiamMAE 9 at 0.95, CropMAE 2 at 0.985.
+    [(0.75, 49, 49), (0.9, 20, 19), (0.95, 10, 9), (0.985, 3, 2)],
+)
+def test_visible_counts_of_the_two_rules(ratio, paper, relatives):
+    assert num_visible(196, ratio, "masked_floor") == paper
+    assert num_visible(196, ratio, "visible_int") == relatives
+    with pytest.raises(ValueError, match="unknown mask count rule"):
+        num_visible(196, ratio, "nearest")
+
+
 def test_restore_is_inverse_and_mask_matches_kept_ids():
     noise = torch.rand(3, 49)
-    m = random_masking(noise, 0.9)
+    m = random_masking(noise, num_visible(49, 0.9))
     ids_shuffle = torch.argsort(noise, dim=1)
     assert torch.equal(torch.gather(ids_shuffle, 1, m.ids_restore), torch.arange(49).expand(3, 49))
     for b in range(3):
@@ -28,5 +44,11 @@ def test_restore_is_inverse_and_mask_matches_kept_ids():
 
 
 def test_per_sample_masks_differ():
-    m = random_masking(torch.rand(4, 196), 0.9)
+    m = random_masking(torch.rand(4, 196), 20)
     assert len({tuple(row.tolist()) for row in m.mask}) == 4
+
+
+def test_keeping_nothing_or_too_much_is_refused():
+    for keep in (0, 50):
+        with pytest.raises(ValueError, match="cannot keep"):
+            random_masking(torch.rand(2, 49), keep)

@@ -50,3 +50,24 @@ def test_pickled_objects_are_refused(tmp_path):
     torch.save({"format": "crobo.pretrain", "obj": Evil()}, tmp_path / "evil.pt")
     with pytest.raises(CheckpointError, match="weights_only"):
         read_checkpoint(tmp_path / "evil.pt")
+
+
+def test_version_1_runs_read_as_the_same_run(tmp_path):
+    """Version 1 counted the batch in view pairs and built the self_cross block; its config is
+    read in version-2 terms that describe the same schedule and weights."""
+    from crobo.models.pretrain import PretrainModel
+    from crobo.training.config import PretrainConfig, build, load_config, to_dict
+
+    cfg = to_dict(load_config("tiny_test", ["model.context=patches", "views.target=crop"]))
+    for key in ("mask_count", "decoder_block", "decoder_hidden", "decoder_dropout"):
+        del cfg["model"][key]
+    cfg["optim"].update(global_batch=8, micro_batch=4)  # pairs, with data.repeats 2
+    old = build(PretrainConfig, {**cfg, "model": {**cfg["model"], "decoder_block": "self_cross"}})
+    state = PretrainModel(old.model).state_dict()
+    ckpt = make_pretrain_checkpoint(state, {}, 3, cfg)
+    ckpt["version"] = 1
+    save_atomic(ckpt, tmp_path / "v1.pt")
+    got = build(PretrainConfig, load_pretrain_checkpoint(tmp_path / "v1.pt")["config"])
+    assert (got.optim.global_batch, got.optim.micro_batch) == (4, 2)  # clips
+    assert (got.model.decoder_block, got.model.mask_count) == ("self_cross", "masked_floor")
+    PretrainModel(got.model).load_state_dict(state)  # the same weights fit

@@ -49,6 +49,12 @@ def test_the_family_is_data():
     }
 
 
+def test_every_value_error_names_its_dotted_key():
+    # validation inside a nested dataclass reaches the user with the section named
+    with pytest.raises(ConfigError, match=r"model\.mask_ratio 0\.995 leaves no visible patch"):
+        load_config("crobo_demo", ["model.mask_ratio=0.995", "model.mask_count=visible_int"])
+
+
 def test_paper_recipe():
     c = load_config("crobo_vits16")
     assert (c.model.size, c.model.patch_size, c.model.mask_ratio) == ("small", 16, 0.9)
@@ -83,7 +89,15 @@ def test_overrides_and_types():
         ("run.compile=1", "run.compile must be true or false"),
         ("views.local_scale=0.3", "views.local_scale must be a list of 2"),
         ("views.target=video", "views.target 'video' is not one of"),
-        ("model.size=huge", "unknown ViT size 'huge'"),
+        ("model.size=huge", "model.size 'huge' is not one of tiny, small"),
+        ("model.img_size=33", "model.img_size 33 must be a positive multiple of model.patch"),
+        ("model.decoder_block=fancy", "model.decoder_block 'fancy' is not one of cross_self"),
+        ("model.mask_count=round", "model.mask_count 'round' is not one of masked_floor"),
+        ("views.local_from=video", "views.local_from 'video' is not one of frame"),
+        ("data.max_bad_fraction=2", "data.max_bad_fraction must lie in [0, 1], got 2"),
+        ("data.source=youtube", "data.source 'youtube' is not one of video_folder"),
+        ("run.threads=-1", "run.threads must be >= 0"),
+        ("optim.epochs=0", "optim.epochs must be > 0, got 0"),
         ("optim.global_batch", "not of the form key=value"),
     ],
 )

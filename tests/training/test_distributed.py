@@ -47,9 +47,9 @@ def test_two_processes_match_one_and_resume_across_world_sizes(tmp_path, video_f
         "run.threads=1",
     ]
     one, two = tmp_path / "one", tmp_path / "two"
-    run([*common, f"run.out_dir={one}"], 1)  # 1 process x micro 4 x 2 accumulation steps
+    run([*common, f"run.out_dir={one}"], 1)  # 1 process x micro 2 clips x 2 accumulation steps
     p = run([*common, f"run.out_dir={two}"], 2)  # 2 processes x micro 4 x 1
-    assert "2 proc x 4 x 1 accum" in p.stderr
+    assert "2 proc x 2 clips x 1 accum" in p.stderr
     ref, ddp = model_of(one), model_of(two)
     assert ref["step"] == ddp["step"] == 8
     assert_same_params(ref["model"], ddp["model"])

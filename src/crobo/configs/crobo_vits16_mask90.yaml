@@ -1,4 +1,5 @@
-# Masking-ratio ablation: 90% of the target patches removed; 100 epochs, 20 warm-up (paper's ablations).
+# Masking-ratio ablation: 90% of the target patches removed (CroBo's count, floor(0.90 N)); the
+# paper's ablation budget: 100 epochs, 20 warm-up.
 extends: crobo_vits16
 model: {mask_ratio: 0.90}
 optim: {epochs: 100, warmup_epochs: 20}

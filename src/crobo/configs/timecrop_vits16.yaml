@@ -1,4 +1,5 @@
-# Time + Crop ablation: a crop (inside the global crop's region) of a later frame; [CLS] bottleneck.
+# The paper's "Time + Crop" ablation row: a crop (inside the global crop's region) of a later
+# frame through the [CLS] bottleneck; the ablation budget (100 epochs, 20 warm-up).
 extends: crobo_vits16
 method: timecrop
 views: {target: later_crop, frame_gap: [1, 96]}

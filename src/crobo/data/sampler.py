@@ -1,9 +1,11 @@
 """Which clips go into which micro-batch, for any world size.
 
-The global batch, its order and the schedule depend only on (seed, step), never on the number
-of processes: each optimiser step takes the next `global_batch / repeats` clips of the pass's
-permutation and splits them into `accum x world` micro-batches. Any split sums to the same
-gradient, so 1 process x 2 accumulation steps equals 2 processes x 1 (up to float order).
+The batch counts clips, as RSP's and ToBo's code does: each optimiser step takes the next
+`global_batch` clips of the pass's permutation (each clip gives `repeats` view pairs) and splits
+them into `accum x world` micro-batches of `micro_batch` clips. The global batch, its order and
+the schedule depend only on (seed, step), never on the number of processes, and any split sums
+to the same gradient, so 1 process x 2 accumulation steps equals 2 processes x 1 (up to float
+order).
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ class BatchPlan:
     """Args:
     num_clips: clips in the source.
     repeats: view pairs per clip visit (repeated sampling).
-    global_batch: view pairs per optimiser step, all processes together.
-    micro_batch: view pairs per process per forward pass.
+    global_batch: clips per optimiser step, all processes together.
+    micro_batch: clips per process per forward pass.
     world_size: processes.
     """
 
@@ -33,22 +35,17 @@ class BatchPlan:
     world_size: int = 1
 
     def __post_init__(self) -> None:
-        R, G, M, W = self.repeats, self.global_batch, self.micro_batch, self.world_size
-        if G % R or M % R:
-            raise ConfigError(
-                f"optim.global_batch ({G}) and optim.micro_batch ({M}) must be multiples of "
-                f"data.repeats ({R})"
-            )
+        G, M, W = self.global_batch, self.micro_batch, self.world_size
         if G % (M * W):
             raise ConfigError(
-                f"optim.global_batch ({G}) is not divisible by optim.micro_batch ({M}) x {W} "
-                "processes; "
-                f"choose a micro_batch that divides {G // W if G % W == 0 else G} evenly"
+                f"optim.global_batch ({G} clips) is not divisible by optim.micro_batch ({M}) x "
+                f"{W} processes; choose a micro_batch that divides {G // W if G % W == 0 else G} "
+                "evenly"
             )
         if self.steps_per_pass < 1:
             raise ConfigError(
-                f"the data has {self.num_clips} clips but one step needs {self.clips_per_step} "
-                f"(optim.global_batch {G} / data.repeats {R}); lower the batch or add data"
+                f"the data has {self.num_clips} clips but one step needs {G} "
+                "(optim.global_batch counts clips); lower the batch or add data"
             )
 
     @property
@@ -57,11 +54,15 @@ class BatchPlan:
 
     @property
     def clips_per_step(self) -> int:
-        return self.global_batch // self.repeats
+        return self.global_batch
+
+    @property
+    def pairs_per_step(self) -> int:
+        return self.global_batch * self.repeats
 
     @property
     def clips_per_micro(self) -> int:
-        return self.micro_batch // self.repeats
+        return self.micro_batch
 
     @property
     def steps_per_pass(self) -> int:

@@ -8,7 +8,7 @@ A clip that cannot be read raises :class:`BadClipError` naming the file;
 from the same rng, warns once and counts it, and stops with a ``DataError`` only when the
 broken share passes ``max_bad_fraction``.
 
-    source = build_source("video_folder", "data/clevr")
+    source = build_source(DataConfig(source="video_folder", path="data/clevr"))
     [(frame, later)] = source.read(3, np.random.default_rng([0, 0, 3]), 1, (4, 48))
 """
 
@@ -18,8 +18,9 @@ import csv
 import os
 import warnings
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -362,34 +363,65 @@ class ImageFolderSource:
         return {"clips": len(self)}
 
 
-def build_source(
-    kind: str,
-    path: str | Path,
-    *,
-    annotations: str | Path | None = None,
-    split: str | None = None,
-    manifest: str | Path | None = None,
-    max_bad_fraction: float = 0.1,
-    gap_unit: str = "frames",
-    index_workers: int | None = None,
-) -> RobustSource:
-    """The clip source a data config names, wrapped in :class:`RobustSource`.
+@dataclass(frozen=True)
+class DataConfig:
+    """Where frames come from and how they are loaded (`build_source(cfg)` reads the first six).
 
     Args:
-        kind: one of ``video_folder``, ``kinetics``, ``list``, ``frames``, ``images``.
-        path: the data folder (for ``list``: the list file).
-        annotations: Kinetics annotation CSV (default: looked up under ``path``).
-        split: Kinetics split to keep (``train``, ``val``, ...).
-        manifest: for video sources, ``auto`` (index cached next to the data) or a file to
-            cache the index in (e.g. inside the run folder when the data is read-only);
-            None probes each file when it is first read. Files the index marks broken are
-            left out and counted.
-        max_bad_fraction: the broken share at which reading stops with a DataError.
-        gap_unit: ``frames`` or ``seconds`` for the later-frame gap.
-        index_workers: processes for building the index (default: all cores).
+        source: video_folder | kinetics | list | frames | images.
+        path: the data root (for list: the list file). Required.
+        annotations: Kinetics annotation CSV (kinetics source; default: looked up under path).
+        split: Kinetics split name (train / val).
+        manifest: the video index: None probes each file when first read; "auto" caches the
+            index next to the data; a path caches it there (e.g. in the run folder when the
+            data folder is read-only). Files the index marks broken are left out and counted.
+        gap_unit: frames | seconds, the unit of views.frame_gap (seconds suit collections with
+            mixed frame rates).
+        max_bad_fraction: stop with an error once this share of clips is unreadable.
+        num_workers: DataLoader worker processes per training process.
+        repeats: repeated sampling: view pairs drawn per clip visit (RSP / ToBo: 2).
     """
-    if kind not in SOURCE_KINDS:
-        raise ConfigError(f"data source '{kind}' is not known; valid: {', '.join(SOURCE_KINDS)}")
+
+    source: Literal["video_folder", "kinetics", "list", "frames", "images"] = "video_folder"
+    path: str = ""
+    annotations: str | None = None
+    split: str | None = None
+    manifest: str | None = None
+    gap_unit: Literal["frames", "seconds"] = "frames"
+    max_bad_fraction: float = 0.1
+    num_workers: int = 8
+    repeats: int = 2
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCE_KINDS:
+            raise ConfigError(
+                f"data.source '{self.source}' is not known; valid: {', '.join(SOURCE_KINDS)}"
+            )
+        if self.gap_unit not in GAP_UNITS:
+            raise ConfigError(
+                f"data.gap_unit '{self.gap_unit}' is not one of {', '.join(GAP_UNITS)}"
+            )
+        if self.repeats < 1:
+            raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
+        if self.num_workers < 0:
+            raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+        if not 0.0 <= self.max_bad_fraction <= 1.0:
+            raise ConfigError(
+                f"data.max_bad_fraction must lie in [0, 1], got {self.max_bad_fraction}"
+            )
+
+
+def build_source(cfg: DataConfig, index_workers: int | None = None) -> RobustSource:
+    """The clip source `cfg` names, wrapped in :class:`RobustSource`.
+
+    `index_workers`: processes for building a manifest (default: all cores).
+    """
+    if not cfg.path:
+        raise ConfigError(
+            "data.path is required: the data folder (for data.source=list, the list file), "
+            "e.g. data.path=/data/k400"
+        )
+    kind, path, gap_unit, manifest = cfg.source, cfg.path, cfg.gap_unit, cfg.manifest
     if kind in ("frames", "images"):
         if manifest is not None:
             raise ConfigError(
@@ -400,15 +432,17 @@ def build_source(
             if kind == "frames"
             else ImageFolderSource(path)
         )
-        return RobustSource(inner, max_bad_fraction)
+        return RobustSource(inner, cfg.max_bad_fraction)
     if kind == "video_folder":
         inner = VideoFolderSource(path, gap_unit=gap_unit)
     elif kind == "kinetics":
-        inner = KineticsSource(path, annotations=annotations, split=split, gap_unit=gap_unit)
+        inner = KineticsSource(
+            path, annotations=cfg.annotations, split=cfg.split, gap_unit=gap_unit
+        )
     else:
         inner = ListFileSource(path, gap_unit=gap_unit)
     if manifest is not None:
         from crobo.data.manifest import apply_manifest
 
         inner = apply_manifest(inner, manifest, workers=index_workers)
-    return RobustSource(inner, max_bad_fraction)
+    return RobustSource(inner, cfg.max_bad_fraction)

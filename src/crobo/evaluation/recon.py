@@ -137,7 +137,7 @@ def run(
     out: Path,
     samples: int = 8,
     seed: int = 0,
-    mask_ratio: float | None = 0.9,
+    mask_ratio: float | None = None,
     target: str | None = None,
     global_scale=None,
     local_scale=None,
@@ -235,7 +235,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--samples", type=int, default=8, help="view pairs to reconstruct")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--mask-ratio", type=float, default=0.9, help="share of target patches removed (SPEC: 0.9)"
+        "--mask-ratio",
+        type=float,
+        default=None,
+        help="share of target patches removed (default: the run's own model.mask_ratio)",
     )
     parser.add_argument(
         "--target",

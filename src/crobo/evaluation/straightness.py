@@ -350,9 +350,11 @@ def load_encoders(specs: list[str], device: str, threads: int) -> list[FrozenEnc
         info = enc.load_info
         ignored = info.get("ignored") or []
         cfg = info.get("config") or {}
+        at = f"at {enc.resolution} px (resize {enc.resize}, centre crop {enc.resolution})"
         if not cfg:
             print(
-                f"encoder {enc.name} ({info.get('spec')}): random init, seed {info.get('seed')}",
+                f"encoder {enc.name} ({info.get('spec')}): random init, seed "
+                f"{info.get('seed')}, {at}",
                 file=sys.stderr,
             )
             continue
@@ -361,7 +363,7 @@ def load_encoders(specs: list[str], device: str, threads: int) -> list[FrozenEnc
             f"{cfg['size']} "
             f"ViT/{cfg['patch_size']} ({cfg['pos_embed']} positions, {cfg['num_registers']} "
             "registers, layer scale "
-            f"{cfg['layer_scale']}); ignored {len(ignored)}"
+            f"{cfg['layer_scale']}), {at}; ignored {len(ignored)}"
             + (
                 f" ({', '.join(ignored[:4])}{' ...' if len(ignored) > 4 else ''})"
                 if ignored

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
-from crobo.models.decoder import CONTEXTS, Decoder
-from crobo.models.masking import random_masking
-from crobo.models.vit import VisionTransformer, ViTConfig
+from crobo.models.decoder import BLOCKS, CONTEXTS, BlockKind, Context, Decoder
+from crobo.models.masking import MASK_COUNTS, MaskCount, num_visible, random_masking
+from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
 
 
 @dataclass(frozen=True)
@@ -22,34 +22,80 @@ class ModelConfig:
     """Args:
     size: encoder size (tiny / small / base / large).
     img_size, patch_size: view resolution and patch side.
-    mask_ratio: share of target patches removed (exactly floor(r*N) per sample).
+    mask_ratio: share r of target patches removed.
+    mask_count: how r becomes a count (crobo.models.masking): masked_floor removes exactly
+        floor(r*N) (the CroBo paper: 20 of 196 visible at 0.9); visible_int keeps int(N*(1-r))
+        (MAE's code, reused by RSP, ToBo and CropMAE: 19 visible at 0.9, 2 at 0.985).
     context: what of the source view reaches the decoder: none / cls / patches.
     aux_patches_loss: add a second decoder pass with cross-attention to all source tokens and
         sum its loss (ToBo's public code does this beside the bottleneck pass).
     norm_pix_loss: regress per-patch normalised pixels (MAE's norm_pix_loss).
-    decoder_dim, decoder_depth, decoder_heads, mlp_ratio: decoder settings.
+    decoder_dim, decoder_depth, decoder_heads: decoder width, blocks and heads.
+    decoder_block: the block where cross-attention layers exist: cross_self (RSP / ToBo),
+        post_norm (CropMAE), self_cross (crobo's first reading of SiamMAE); see
+        crobo.models.decoder.
+    decoder_hidden: MLP width of a decoder block; 0 = mlp_ratio x decoder_dim (CropMAE: 2048).
+    decoder_dropout: dropout in the decoder blocks (CropMAE: 0.1).
+    source_positions: add positions to the source tokens the decoder cross-attends to
+        (CropMAE: false).
+    mlp_ratio: MLP width over token width, encoder (and decoder unless decoder_hidden is set).
     """
 
     size: str = "small"
     img_size: int = 224
     patch_size: int = 16
     mask_ratio: float = 0.9
-    context: str = "cls"
+    mask_count: MaskCount = "masked_floor"
+    context: Context = "cls"
     aux_patches_loss: bool = False
     norm_pix_loss: bool = True
     decoder_dim: int = 512
     decoder_depth: int = 8
     decoder_heads: int = 16
+    decoder_block: BlockKind = "cross_self"
+    decoder_hidden: int = 0
+    decoder_dropout: float = 0.0
+    source_positions: bool = True
     mlp_ratio: float = 4.0
 
     def __post_init__(self) -> None:
-        if self.context not in CONTEXTS:
-            raise ValueError(f"model.context '{self.context}' is not one of {', '.join(CONTEXTS)}")
+        for key, value, valid in (
+            ("context", self.context, CONTEXTS),
+            ("mask_count", self.mask_count, MASK_COUNTS),
+            ("decoder_block", self.decoder_block, BLOCKS),
+        ):
+            if value not in valid:
+                raise ValueError(f"model.{key} '{value}' is not one of {', '.join(valid)}")
+        if self.size not in VIT_SIZES:
+            raise ValueError(f"model.size '{self.size}' is not one of {', '.join(VIT_SIZES)}")
+        if self.patch_size < 1 or self.img_size < 1 or self.img_size % self.patch_size:
+            raise ValueError(
+                f"model.img_size {self.img_size} must be a positive multiple of model.patch_size "
+                f"{self.patch_size}"
+            )
         if not 0.0 <= self.mask_ratio < 1.0:
             raise ValueError(f"model.mask_ratio must be in [0, 1), got {self.mask_ratio}")
-        _ = self.vit  # validates size, image size and patch size
+        if self.num_visible < 1:
+            raise ValueError(
+                f"model.mask_ratio {self.mask_ratio} leaves no visible patch of "
+                f"{self.vit.num_patches} with model.mask_count {self.mask_count}"
+            )
         if self.aux_patches_loss and self.context == "none":
             raise ValueError("model.aux_patches_loss needs a source view (context cls or patches)")
+        if self.decoder_hidden < 0 or not 0.0 <= self.decoder_dropout < 1.0:
+            raise ValueError(
+                "model.decoder_hidden must be >= 0 and model.decoder_dropout in [0, 1), got "
+                f"{self.decoder_hidden} and {self.decoder_dropout}"
+            )
+
+    @property
+    def num_visible(self) -> int:
+        """K: target patches the encoder sees."""
+        return num_visible(self.vit.num_patches, self.mask_ratio, self.mask_count)
+
+    @property
+    def decoder_mlp_width(self) -> int:
+        return self.decoder_hidden or round(self.mlp_ratio * self.decoder_dim)
 
     @property
     def vit(self) -> ViTConfig:
@@ -108,12 +154,15 @@ class PretrainModel(nn.Module):
             encoder_dim=vit.embed_dim,
             grid=vit.grid,
             patch_pixels=cfg.patch_size**2 * 3,
-            context=cfg.context,  # type: ignore[arg-type]
+            context=cfg.context,
             cross_attention=cfg.aux_patches_loss,
             dim=cfg.decoder_dim,
             depth=cfg.decoder_depth,
             num_heads=cfg.decoder_heads,
-            mlp_ratio=cfg.mlp_ratio,
+            hidden=cfg.decoder_mlp_width,
+            block=cfg.decoder_block,
+            dropout=cfg.decoder_dropout,
+            source_positions=cfg.source_positions,
         )
 
     @property
@@ -128,7 +177,7 @@ class PretrainModel(nn.Module):
 
         Returns (loss, pred (B, N, P), mask (B, N) with 1 = removed), like MAE, so figures reuse it.
         """
-        m = random_masking(noise, self.cfg.mask_ratio)
+        m = random_masking(noise, self.cfg.num_visible)
         tgt_tokens = self.encoder.forward_features(target, m.ids_keep)  # (B, 1+K, D)
         src_tokens = (
             self.encoder.forward_features(source) if self.uses_source else None

@@ -102,8 +102,11 @@ class PatchEmbed(nn.Module):
         return self.proj(x).flatten(2).transpose(1, 2)
 
 
-def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """softmax(q k^T / sqrt(d)) v for (B, H, L, d) queries and (B, H, M, d) keys/values.
+def attention(
+    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float = 0.0
+) -> torch.Tensor:
+    """softmax(q k^T / sqrt(d)) v for (B, H, L, d) queries and (B, H, M, d) keys/values;
+    `dropout` drops attention weights (training only; nn.MultiheadAttention's `dropout`).
 
     GPUs, and fp32 on CPUs, use F.scaled_dot_product_attention. For bf16 on a CPU two batched
     matmuls and a softmax are faster: torch 2.13's CPU flash-attention backward in bf16 took
@@ -111,12 +114,13 @@ def attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> torch.Tensor
     (benchmarks/pretrain_step.py, 2 cores). Both compute the same function.
     """
     if q.is_cuda or q.dtype == torch.float32:
-        return F.scaled_dot_product_attention(q, k, v)
+        return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
     scores = (q * q.shape[-1] ** -0.5) @ k.transpose(-2, -1)  # (B, H, L, M)
-    with torch.autocast(
-        "cpu", enabled=False
-    ):  # softmax in the scores' dtype; its kernel accumulates in fp32
+    # softmax in the scores' dtype; its kernel accumulates in fp32
+    with torch.autocast("cpu", enabled=False):
         probs = torch.softmax(scores, dim=-1)
+    if dropout:
+        probs = F.dropout(probs, dropout)
     return probs @ v
 
 
@@ -124,12 +128,13 @@ class Attention(nn.Module):
     """Multi-head attention; `context` given = cross-attention (queries from x, keys/values from
     context)."""
 
-    def __init__(self, dim: int, num_heads: int, cross: bool = False):
+    def __init__(self, dim: int, num_heads: int, cross: bool = False, dropout: float = 0.0):
         super().__init__()
         if dim % num_heads:
             raise ValueError(f"width {dim} is not divisible by {num_heads} heads")
         self.num_heads = num_heads
         self.cross = cross
+        self.dropout = dropout
         if cross:
             self.q = nn.Linear(dim, dim)
             self.kv = nn.Linear(dim, 2 * dim)
@@ -150,19 +155,22 @@ class Attention(nn.Module):
                 self.qkv(x).reshape(B, L, 3, H, D // H).permute(2, 0, 3, 1, 4)
             )  # (3, B, H, L, D/H)
             q, k, v = qkv[0], qkv[1], qkv[2]
-        out = attention(q, k, v)  # (B, H, L, D/H)
+        out = attention(q, k, v, self.dropout if self.training else 0.0)  # (B, H, L, D/H)
         return self.proj(out.transpose(1, 2).reshape(B, L, D))
 
 
 class Mlp(nn.Module):
-    def __init__(self, dim: int, hidden: int):
+    """fc1 -> GELU -> (dropout) -> fc2."""
+
+    def __init__(self, dim: int, hidden: int, dropout: float = 0.0):
         super().__init__()
         self.fc1 = nn.Linear(dim, hidden)
         self.act = nn.GELU()
+        self.drop = nn.Dropout(dropout)
         self.fc2 = nn.Linear(hidden, dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc2(self.act(self.fc1(x)))
+        return self.fc2(self.drop(self.act(self.fc1(x))))
 
 
 class LayerScale(nn.Module):
@@ -188,7 +196,7 @@ class Block(nn.Module):
         self.attn = Attention(dim, num_heads)
         self.ls1 = LayerScale(dim) if layer_scale else nn.Identity()
         self.norm2 = nn.LayerNorm(dim, eps=1e-6)
-        self.mlp = Mlp(dim, int(dim * mlp_ratio))
+        self.mlp = Mlp(dim, round(dim * mlp_ratio))
         self.ls2 = LayerScale(dim) if layer_scale else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -11,7 +11,9 @@ import torch
 from crobo.errors import CheckpointError
 
 FORMAT = "crobo.pretrain"
-VERSION = 1
+# 2: optim.global_batch / micro_batch count clips (were view pairs), model.mask_count and
+# model.decoder_block exist (version-1 runs used masked_floor and the self_cross block).
+VERSION = 2
 
 
 def save_atomic(obj: dict[str, Any], path: str | Path) -> Path:
@@ -85,4 +87,23 @@ def load_pretrain_checkpoint(path: str | Path) -> dict[str, Any]:
     for key in ("model", "step", "config"):
         if key not in ckpt:
             raise CheckpointError(f"{path} lacks the '{key}' entry of a crobo checkpoint")
+    if ckpt.get("version", 0) < 2:
+        ckpt = {**ckpt, "config": upgrade_v1_config(ckpt["config"], path)}
     return ckpt
+
+
+def upgrade_v1_config(config: dict, path: str | Path) -> dict:
+    """A version-1 run's config in version-2 terms, describing the same run: its batch counted
+    view pairs (clips = pairs / repeats, exact because version 1 required multiples) and it used
+    the masked_floor count and the self_cross block."""
+    try:
+        repeats = int(config.get("data", {}).get("repeats", 2))
+        optim = dict(config.get("optim", {}))
+        for key in ("global_batch", "micro_batch"):
+            if key in optim:
+                optim[key] = int(optim[key]) // repeats
+        model = {"mask_count": "masked_floor", "decoder_block": "self_cross"}
+        model.update(config.get("model", {}))
+    except (AttributeError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: its version-1 config cannot be read ({err})") from None
+    return {**config, "optim": optim, "model": model}

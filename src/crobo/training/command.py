@@ -1,12 +1,29 @@
-"""`crobo pretrain`: start a run from a preset / YAML file, or resume one."""
+"""`crobo pretrain`: start a run from a preset / YAML file, resume one, or print its plan."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import os
 from pathlib import Path
 
 from crobo.errors import CroboError
-from crobo.training.config import load_config, preset_names
+from crobo.training.config import PretrainConfig, load_config, preset_names
+
+
+def print_plan(cfg: PretrainConfig, clips: int | None, world_size: int) -> None:
+    """One JSON object: the run's batch, schedule, lr, visible patches and decoder. Reads the
+    data source only to count its clips (without a manifest, so nothing is written)."""
+    from crobo.training.plan import make_plan, plan_summary
+
+    if clips is None:
+        from crobo.data.sources import build_source
+
+        clips = len(build_source(dataclasses.replace(cfg.data, manifest=None)))
+    if clips < 1:
+        raise CroboError(f"--clips must be >= 1, got {clips}")
+    print(json.dumps(plan_summary(cfg, make_plan(cfg, clips, world_size)), indent=1))
 
 
 def main(argv: list[str]) -> int:
@@ -21,12 +38,31 @@ def main(argv: list[str]) -> int:
         "--resume", metavar="RUN_OR_CKPT", help="continue a run folder (or checkpoint) exactly"
     )
     parser.add_argument(
+        "--plan",
+        action="store_true",
+        help="print the run's plan (batch in clips and pairs, steps, lr, visible patches, "
+        "decoder) as JSON and exit; writes nothing",
+    )
+    parser.add_argument(
+        "--clips", type=int, help="with --plan: the number of clips, instead of counting the data"
+    )
+    parser.add_argument(
+        "--world-size",
+        type=int,
+        default=int(os.environ.get("WORLD_SIZE", 1)),
+        help="with --plan: processes (default: $WORLD_SIZE under torchrun, else 1)",
+    )
+    parser.add_argument(
         "overrides",
         nargs="*",
         metavar="key=value",
         help="e.g. optim.global_batch=256 data.path=/data",
     )
     args = parser.parse_args(argv)
+    if args.clips is not None and not args.plan:
+        raise CroboError("--clips only goes with --plan")
+    if args.world_size < 1:
+        raise CroboError(f"--world-size must be >= 1, got {args.world_size}")
 
     from crobo.training.loop import resume_checkpoint, train
 
@@ -37,6 +73,9 @@ def main(argv: list[str]) -> int:
             )
         ckpt, path = resume_checkpoint(args.resume)
         cfg = load_config(None, args.overrides, base=ckpt["config"])
+        if args.plan:
+            print_plan(cfg, args.clips, args.world_size)
+            return 0
         if ckpt["step"] >= ckpt.get("total_steps", float("inf")):
             print(f"{path}: the run already finished ({ckpt['step']} steps); nothing to do")
             return 0
@@ -49,6 +88,9 @@ def main(argv: list[str]) -> int:
             + ") or --resume RUN"
         )
     cfg = load_config(args.config, args.overrides)
+    if args.plan:
+        print_plan(cfg, args.clips, args.world_size)
+        return 0
     existing = Path(cfg.run.out_dir) / "checkpoints" / "last.pt"
     if existing.exists():
         raise CroboError(

@@ -17,106 +17,29 @@ from typing import Any
 
 import yaml
 
+from crobo.data.sources import DataConfig
+from crobo.data.views import ViewConfig
 from crobo.errors import ConfigError
 from crobo.models.pretrain import ModelConfig
 
 PRESET_DIR = Path(__file__).resolve().parents[1] / "configs"
-TARGETS = ("frame", "later_frame", "crop", "later_crop")
-
-
-@dataclass(frozen=True)
-class ViewConfig:
-    """How the two views are cut (SPEC §1). Boxes are fractions of the frame / of the global crop.
-
-    Args:
-        target: frame (MAE) | later_frame (SiamMAE, ToBo) | crop (CropMAE, CroBo) | later_crop
-        (Time+Crop).
-        global_scale: area range of the source crop, as a share of the frame.
-        local_scale: area range of the target crop, as a share of the global crop (crop targets).
-        ratio: aspect-ratio range (w/h) of both crops.
-        flip_prob: probability of a horizontal flip.
-        flip_mode: shared (one flip for both views, so the local view stays a sub-region of the
-            global one: CroBo) | independent (each view flipped on its own: CropMAE's code).
-        frame_gap: range of the later frame's distance (later_* targets), in data.gap_unit.
-    """
-
-    target: str = "crop"
-    global_scale: tuple[float, float] = (0.5, 1.0)
-    local_scale: tuple[float, float] = (0.3, 0.6)
-    ratio: tuple[float, float] = (3.0 / 4.0, 4.0 / 3.0)
-    flip_prob: float = 0.5
-    flip_mode: str = "shared"
-    frame_gap: tuple[float, float] = (4, 48)
-
-    def __post_init__(self) -> None:
-        if self.target not in TARGETS:
-            raise ConfigError(f"views.target '{self.target}' is not one of {', '.join(TARGETS)}")
-        if self.flip_mode not in ("shared", "independent"):
-            raise ConfigError(
-                f"views.flip_mode '{self.flip_mode}' is not one of shared, independent"
-            )
-        for name in ("global_scale", "local_scale", "ratio", "frame_gap"):
-            lo, hi = getattr(self, name)
-            if not 0 < lo <= hi:
-                raise ConfigError(
-                    f"views.{name} must be an increasing positive range, got {[lo, hi]}"
-                )
-        if self.global_scale[1] > 1 or self.local_scale[1] > 1:
-            raise ConfigError("views.global_scale and views.local_scale must lie in (0, 1]")
-
-    @property
-    def needs_later_frame(self) -> bool:
-        return self.target.startswith("later_")
-
-
-@dataclass(frozen=True)
-class DataConfig:
-    """Where frames come from (see crobo.data.sources.build_source).
-
-    Args:
-        source: video_folder | kinetics | list | frames | images.
-        path: the data root (or the list file / annotation CSV's data root).
-        annotations: Kinetics annotation CSV (kinetics source).
-        split: Kinetics split name (train / val).
-        manifest: the video index: None probes each file when first read; "auto" caches the
-            index next to the data; a path caches it there (e.g. in the run folder when the
-            data folder is read-only).
-        gap_unit: frames | seconds, the unit of views.frame_gap (seconds suit collections with
-            mixed frame rates).
-        max_bad_fraction: stop with an error once this share of clips is unreadable.
-        num_workers: DataLoader worker processes per training process.
-        repeats: repeated sampling: view pairs drawn per clip visit.
-    """
-
-    source: str = "video_folder"
-    path: str = ""
-    annotations: str | None = None
-    split: str | None = None
-    manifest: str | None = None
-    gap_unit: str = "frames"
-    max_bad_fraction: float = 0.1
-    num_workers: int = 8
-    repeats: int = 2
-
-    def __post_init__(self) -> None:
-        if self.gap_unit not in ("frames", "seconds"):
-            raise ConfigError(f"data.gap_unit '{self.gap_unit}' is not one of frames, seconds")
-        if self.repeats < 1:
-            raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
-        if self.num_workers < 0:
-            raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+__all__ = ["DataConfig", "ModelConfig", "OptimConfig", "PretrainConfig", "RunConfig", "ViewConfig"]
 
 
 @dataclass(frozen=True)
 class OptimConfig:
     """AdamW with per-iteration linear warm-up then cosine decay.
 
+    The batch counts clips, as RSP's and ToBo's `eff_batch_size = batch_size * accum_iter *
+    world_size` counts dataset items: each clip gives data.repeats view pairs, so the paper's
+    batch 1536 with repeated sampling 2 is 3,072 view pairs per optimiser step.
+
     Args:
-        base_lr: lr per 256 pairs; the lr is base_lr * global_batch / 256 (unless `lr` is set).
+        base_lr: lr per 256 clips; the lr is base_lr * global_batch / 256 (unless `lr` is set).
         lr: absolute lr, overriding the scaling rule.
-        global_batch: view pairs per optimiser step over all processes (RSP/ToBo count
-            videos x repeats); reached with gradient accumulation.
-        micro_batch: view pairs per process per forward pass.
+        global_batch: clips per optimiser step over all processes (view pairs = clips x
+            data.repeats); reached with gradient accumulation.
+        micro_batch: clips per process per forward pass (view pairs = clips x data.repeats).
         epochs: samples seen / clips. With repeated sampling R a pass over the clips is R epochs,
             so 400 epochs with R=2 are 200 passes (the paper's recipe).
         warmup_epochs: counted the same way.
@@ -126,7 +49,7 @@ class OptimConfig:
     base_lr: float = 1.5e-4
     lr: float | None = None
     global_batch: int = 1536
-    micro_batch: int = 64
+    micro_batch: int = 32
     epochs: float = 400
     warmup_epochs: float = 40
     weight_decay: float = 0.05
@@ -135,12 +58,19 @@ class OptimConfig:
 
     def __post_init__(self) -> None:
         if self.global_batch < 1 or self.micro_batch < 1:
-            raise ConfigError("optim.global_batch and optim.micro_batch must be positive")
-        if self.epochs <= 0 or not 0 <= self.warmup_epochs <= self.epochs:
+            raise ConfigError(
+                "optim.global_batch and optim.micro_batch must be positive (clips), got "
+                f"{self.global_batch} and {self.micro_batch}"
+            )
+        if self.epochs <= 0:
+            raise ConfigError(f"optim.epochs must be > 0, got {self.epochs}")
+        if not 0 <= self.warmup_epochs <= self.epochs:
             raise ConfigError(
                 f"optim.warmup_epochs ({self.warmup_epochs}) must lie in [0, optim.epochs "
                 f"({self.epochs})]"
             )
+        if (self.lr is not None and self.lr <= 0) or self.base_lr <= 0:
+            raise ConfigError("optim.lr and optim.base_lr must be > 0")
 
     @property
     def peak_lr(self) -> float:
@@ -181,6 +111,8 @@ class RunConfig:
             raise ConfigError(f"run.precision '{self.precision}' is not one of bf16, fp16, fp32")
         if min(self.log_every, self.ckpt_every) < 1:
             raise ConfigError("run.log_every and run.ckpt_every must be >= 1")
+        if self.threads < 0:
+            raise ConfigError(f"run.threads must be >= 0 (0 = torch's default), got {self.threads}")
 
 
 @dataclass(frozen=True)
@@ -215,6 +147,11 @@ class PretrainConfig:
 
 def _coerce(value: Any, tp: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        choices = typing.get_args(tp)
+        if value in choices and isinstance(value, str):
+            return value
+        raise ConfigError(f"{key} '{value}' is not one of {', '.join(map(str, choices))}")
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
         if value is None and type(None) in args:
@@ -273,8 +210,13 @@ def build(cls: type, data: dict[str, Any] | None, prefix: str = "") -> Any:
             kwargs[name] = _coerce(data[name], hints[name], f"{prefix}.{name}" if prefix else name)
     try:
         return cls(**kwargs)
-    except ValueError as err:  # validation inside model dataclasses
-        raise ConfigError(str(err)) from None
+    except ConfigError:
+        raise
+    except ValueError as err:  # validation inside model dataclasses: name the dotted key
+        message = str(err)
+        if prefix and not message.startswith(f"{prefix}."):
+            message = f"{prefix}: {message}"
+        raise ConfigError(message) from None
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

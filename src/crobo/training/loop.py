@@ -16,7 +16,8 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from crobo.data.dataset import PretrainDataset, flatten_repeats
-from crobo.data.sampler import BatchPlan, MicroBatchSampler
+from crobo.data.sampler import MicroBatchSampler
+from crobo.data.sources import build_source
 from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
@@ -30,26 +31,12 @@ from crobo.training.checkpoint import (
 from crobo.training.config import PretrainConfig, dump_yaml, to_dict
 from crobo.training.logs import RunLog
 from crobo.training.optim import build_optimizer, lr_at
+from crobo.training.plan import make_plan
 from crobo.training.preview import save_reconstruction_figure
 
 
 class TrainingDiverged(CroboError):
     """The loss became NaN or infinite."""
-
-
-def build_source(cfg: PretrainConfig):
-    from crobo.data.sources import build_source as _build
-
-    d = cfg.data
-    return _build(
-        d.source,
-        d.path,
-        annotations=d.annotations,
-        split=d.split,
-        manifest=d.manifest,
-        max_bad_fraction=d.max_bad_fraction,
-        gap_unit=d.gap_unit,
-    )
 
 
 def autocast(device: torch.device, precision: str):
@@ -116,24 +103,13 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         torch.backends.cudnn.allow_tf32 = True
 
     # ---- data
-    source = build_source(cfg)
+    source = build_source(cfg.data)
     views = ViewSampler(cfg.views, cfg.model.img_size)
     dataset = PretrainDataset(
         source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed
     )
-    plan = BatchPlan(
-        len(dataset),
-        cfg.data.repeats,
-        cfg.optim.global_batch,
-        cfg.optim.micro_batch,
-        dist.world_size,
-    )
-    total_steps = plan.steps_for(cfg.optim.epochs)
-    warmup_steps = plan.steps_for(cfg.optim.warmup_epochs)
-    if total_steps < 1:
-        raise CroboError(
-            f"optim.epochs={cfg.optim.epochs} gives no optimiser step with {len(dataset)} clips"
-        )
+    run_plan = make_plan(cfg, len(dataset), dist.world_size)
+    plan, total_steps, warmup_steps = run_plan.batch, run_plan.total_steps, run_plan.warmup_steps
 
     # ---- model and optimiser (same init on every rank; DDP also broadcasts it)
     torch.manual_seed(cfg.run.seed)
@@ -173,11 +149,11 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         (out / "config.yaml").write_text(dump_yaml(cfg))
     log.info(
         f"{cfg.method}: {len(dataset)} clips, {total_steps} steps ({plan.steps_per_pass}/pass, "
-        f"warm-up {warmup_steps}), "
-        f"global batch {plan.global_batch} = {dist.world_size} proc x {plan.micro_batch} x "
-        f"{plan.accum_steps} accum, "
-        f"peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, {cfg.run.precision}"
-        + (f", resuming at step {start_step}" if start_step else "")
+        f"warm-up {warmup_steps}), {plan.clips_per_step} clips = {plan.pairs_per_step} view "
+        f"pairs per step = {dist.world_size} proc x {plan.micro_batch} clips x "
+        f"{plan.accum_steps} accum, {cfg.model.num_visible}/{cfg.model.vit.num_patches} target "
+        f"patches visible, peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, "
+        f"{cfg.run.precision}" + (f", resuming at step {start_step}" if start_step else "")
     )
     ckpt_path = out / "checkpoints" / "last.pt"
 
@@ -234,7 +210,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         log.step(
             done,
             metrics,
-            plan.global_batch,
+            plan.pairs_per_step,
             print_line=done % cfg.run.log_every == 0 or done == total_steps,
         )
         if done % cfg.run.ckpt_every == 0 and done < total_steps:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -103,7 +104,9 @@ def load_featurizer(spec: str, batch_size: int = 64) -> ImageFeaturizer | StateF
         return ImageFeaturizer(factory(), spec, batch_size)
     import crobo
 
-    return ImageFeaturizer(crobo.load_encoder(spec), spec, batch_size)
+    encoder = crobo.load_encoder(spec)
+    print(f"encoder {spec}: evaluated at {encoder.resolution} px", file=sys.stderr)
+    return ImageFeaturizer(encoder, spec, batch_size)
 
 
 def cached_features(featurizer, demo: DemoRef, cache_root: Path | None) -> np.ndarray:
