@@ -110,8 +110,8 @@ def test_crop_resize_shape_and_content():
 
 @pytest.mark.parametrize("target", ["crop", "later_crop"])
 def test_cropmae_local_crop_is_cut_from_the_resized_global_view(target):
-    """CropMAE data/util/CropMAEStrategies.py GlobalToLocal._create_views: img_local =
-    crop_local(crop_global(img)), bilinear (its --interpolation_method default)."""
+    """CropMAE data/util/CropMAEStrategies.py line 54, GlobalToLocal._create_views: img_local =
+    self.crop_local(img_global); bilinear is misc/util.py line 63's --interpolation_method."""
     frame = gradient_frame()
     later = frame[:, ::-1].copy()  # a different later frame
     cfg = ViewConfig(target=target, local_from="global_view", interpolation="bilinear",
@@ -128,7 +128,8 @@ def test_cropmae_local_crop_is_cut_from_the_resized_global_view(target):
 
 
 def test_cropmae_views_flip_on_their_own():
-    """GlobalToLocal._process_views runs T2.RandomHorizontalFlip once per view."""
+    """CropMAEStrategies.py line 34: T2.RandomHorizontalFlip in self.transforms, which
+    _process_views applies to each view on its own."""
     cfg = ViewConfig(local_from="global_view", flip_mode="independent", flip_prob=0.5)
     sampler = ViewSampler(cfg, 32)
     rng = np.random.default_rng(0)

@@ -1,10 +1,12 @@
 """The decoder blocks, each as the relative's code orders it (forward hooks record the order).
 
-- cross_self: RSP models_rsp.py CSABlock.forward and ToBo models_tobo.py CSABlock.forward, path
-  "csm": x + cattn(norm1(x), norm_kv1(kvx)); x + attn(norm3(x)); x + mlp2(norm4(x)); path "sm"
-  (ToBo's bottleneck pass) skips the cross-attention.
-- post_norm: CropMAE models/components/DecoderBlock.py forward, norm_first=False:
-  norm2(x + mha(x, mem)); norm3(x + ff(x)); norm1(x + sa(x)); dropout 0.1, dim_feedforward 2048.
+- cross_self: huiwon-jang/RSP models_rsp.py CSABlock.forward (lines 66-72) and naver-ai/tobo
+  models_tobo.py CSABlock.forward, path "csm" (lines 129-134): x + cattn(norm1(x),
+  norm_kv1(kvx)); x + attn(norm3(x)); x + mlp2(norm4(x)); path "sm" (line 135, ToBo's
+  bottleneck pass) skips the cross-attention; main_pretrain_tobo.py lines 87-88 pick csm / sm.
+- post_norm: alexandre-eymael/CropMAE models/components/DecoderBlock.py, __init__ defaults
+  (lines 42-43: dim_feedforward 2048, dropout 0.1, norm_first False) and forward (lines
+  103-105): norm2(x + mha(x, mem)); norm3(x + ff(x)); norm1(x + sa(x)).
 - self_cross: crobo's first block (self-attention, cross-attention on un-normalised source).
 """
 
@@ -64,7 +66,8 @@ def test_post_norm_dropout_acts_in_training_only():
 
 
 def test_source_positions_are_a_setting():
-    # CropMAE models/SiamMAE.py forward_decoder: x_unmasked = decoder_embed(...), no pos embed
+    # CropMAE models/SiamMAE.py forward_decoder: line 92 x_unmasked = decoder_embed(x_unmasked),
+    # no position table (only the masked sequence gets one, line 99)
     for with_pos in (True, False):
         torch.manual_seed(0)
         dec = Decoder(12, 2, 12, context="patches", dim=16, depth=1, num_heads=2, hidden=32,

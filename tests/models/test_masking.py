@@ -19,9 +19,10 @@ def test_float_error_does_not_lose_a_patch():
 @pytest.mark.parametrize(
     "ratio,paper,relatives",
     # CroBo's paper masks floor(rN): 20 of 196 visible at 0.9. MAE's `random_masking`
-    # (facebookresearch/mae models_mae.py: len_keep = int(L * (1 - mask_ratio))), reused by RSP,
-    # ToBo (models_tobo.py) and CropMAE (models/components/mae/models_mae.py), keeps
-    # int(N (1 - r)): MAE 49 at 0.75, ToBo 19 at 0.9, SiamMAE 9 at 0.95, CropMAE 2 at 0.985.
+    # (facebookresearch/mae models_mae.py line 130: len_keep = int(L * (1 - mask_ratio))), the
+    # same line in RSP models_rsp.py 262, ToBo models_tobo.py 309 and CropMAE
+    # models/components/mae/models_mae.py 141, keeps int(N (1 - r)): MAE 49 at 0.75, ToBo 19 at
+    # 0.9, SiamMAE 9 at 0.95, CropMAE 2 at 0.985.
     [(0.75, 49, 49), (0.9, 20, 19), (0.95, 10, 9), (0.985, 3, 2)],
 )
 def test_visible_counts_of_the_two_rules(ratio, paper, relatives):

@@ -1,14 +1,16 @@
 """Each preset's plan, pinned: what a user checks with `crobo pretrain --config NAME --plan`.
 
 The numbers follow the sources each preset names:
-- RSP README ("[N_NODE] x [BATCH_SIZE_PER_GPU] x [ACCUM_ITER] = 1536") and ToBo docs/Train.md
-  (batch_size 24 x accum_iter 8 x 8 GPUs, repeated_sampling 2): 1536 clips = 3072 view pairs per
-  step; main_pretrain_tobo.py: lr = blr * eff_batch_size / 256 and epochs // repeated_sampling.
-- CropMAE scripts/train_cropmae_k400.sh: batch_size 128 on 4 nodes x 4 GPUs, blr 1e-4,
-  repeated_sampling_factor 1, warmup_epochs_prop 0.05 of 400 epochs.
-- Visible patches: facebookresearch/mae models_mae.py random_masking, `len_keep = int(L * (1 -
-  mask_ratio))` (the same line in ToBo models_tobo.py and RSP models_rsp.py), against the CroBo
-  paper's |M| = floor(rN).
+- huiwon-jang/RSP README ("[N_NODE] x [BATCH_SIZE_PER_GPU] x [ACCUM_ITER] = 1536") and
+  naver-ai/tobo docs/Train.md lines 6-8 (accum_iter 8, batch_size 24, x 8 GPUs) with
+  repeated_sampling 2: 1536 clips = 3072 view pairs per step; tobo main_pretrain_tobo.py line
+  182 `eff_batch_size = batch_size * accum_iter * world_size`, line 185 `lr = blr *
+  eff_batch_size / 256`, line 212 `epochs // repeated_sampling` (200 passes).
+- alexandre-eymael/CropMAE scripts/train_cropmae_k400.sh: line 63 batch_size 128 (4 nodes x 4
+  GPUs), line 65 blr 1e-4, line 89 repeated_sampling_factor 1, line 93 warmup_epochs_prop 0.05.
+- Visible patches: facebookresearch/mae models_mae.py line 130 `len_keep = int(L * (1 -
+  mask_ratio))` (tobo models_tobo.py 309, RSP models_rsp.py 262), against the CroBo paper's
+  |M| = floor(rN).
 """
 
 import json
