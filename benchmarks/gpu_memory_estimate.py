@@ -26,8 +26,8 @@ import torch
 import torch.nn.functional as F
 
 import crobo.models.vit as vit
+from crobo.config import load_config
 from crobo.models.pretrain import PretrainModel
-from crobo.training.config import load_config
 
 
 def saved_bytes(model: PretrainModel, batch: int, img: int) -> int:

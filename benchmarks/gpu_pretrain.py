@@ -18,9 +18,9 @@ import time
 
 import torch
 
+from crobo.config import OptimConfig
 from crobo.models.flops import pretrain_step_flops
 from crobo.models.pretrain import ModelConfig, PretrainModel
-from crobo.training.config import OptimConfig
 from crobo.training.optim import build_optimizer
 
 

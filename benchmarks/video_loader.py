@@ -33,8 +33,9 @@ import torch
 
 from crobo.data import video as video_module
 from crobo.data import views as views_module
+from crobo.data.files import list_files
 from crobo.data.prepare import EncodeSettings, encode
-from crobo.data.sources import VideoFolderSource, _files
+from crobo.data.sources import VideoFolderSource
 from crobo.data.video import VIDEO_EXTENSIONS, VideoReader, draw_targets
 from crobo.data.views import ViewConfig, ViewSampler
 
@@ -209,7 +210,7 @@ def main() -> None:
             }
         instrument()
         for label, folder in sets.items():
-            paths = [str(p) for p in _files(folder, VIDEO_EXTENSIONS)]
+            paths = [str(p) for p in list_files(folder, VIDEO_EXTENSIONS)]
             size = sum(Path(p).stat().st_size for p in paths) / len(paths) / 1e3
             print(f"\n{label}: {len(paths)} files, {size:.0f} kB each")
             for target, gap in (("crop", None), ("later_frame", (4, 48))):

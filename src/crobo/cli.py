@@ -29,8 +29,8 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
             "crobo.data.clevr:main",
             "generate CLEVR-style videos with labels (MuJoCo, no download)",
         ),
-        "prepare": ("crobo.data.prepare:main", "re-encode videos for fast sampling"),
-        "index": ("crobo.data.manifest:main", "build or refresh a video manifest"),
+        "prepare": ("crobo.data.command:prepare_main", "re-encode videos for fast sampling"),
+        "index": ("crobo.data.command:index_main", "build or refresh a video manifest"),
     },
     "demos": {
         "dmc": ("crobo.evaluation.bc.dmc_demos:main", "record expert demonstrations on a DMC task"),

@@ -40,8 +40,8 @@ from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import CheckpointError, CroboError
 from crobo.models.pos_embed import sincos_2d
 from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
-from crobo.training.checkpoint import FORMAT as PRETRAIN_FORMAT
-from crobo.training.checkpoint import read_checkpoint
+from crobo.runs import FORMAT as PRETRAIN_FORMAT
+from crobo.runs import read_checkpoint, resolve_run
 
 ENCODER_FORMAT = "crobo.encoder"
 PROTOCOL_CROP, PROTOCOL_RESIZE = 224, 256  # Resize(256) -> CenterCrop(224) of the protocols
@@ -255,27 +255,6 @@ def vit_from_state_dict(
     return vit, info
 
 
-def _resolve(spec: str | Path) -> Path:
-    path = Path(spec)
-    if path.is_dir():
-        for cand in (
-            path / "checkpoints" / "last.pt",
-            path / "last.pt",
-            path / "encoder.safetensors",
-        ):
-            if cand.is_file():
-                return cand
-        raise CheckpointError(
-            f"{path} is a folder without checkpoints/last.pt or encoder.safetensors"
-        )
-    if not path.exists():
-        raise CheckpointError(
-            f"encoder '{spec}' does not exist (give a run folder, .pt, .safetensors or "
-            "random:<size>)"
-        )
-    return path
-
-
 def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors,
     random:<size>[:<seed>]."""
@@ -293,7 +272,13 @@ def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
             torch.manual_seed(seed)
             vit = VisionTransformer(ViTConfig(size=size))
         return vit, f"random-{size}", {"used": "random init", "seed": seed}
-    path = _resolve(spec)
+    if Path(spec).exists():
+        path = resolve_run(spec, also=("last.pt", "encoder.safetensors"))
+    else:
+        raise CheckpointError(
+            f"encoder '{spec}' does not exist (give a run folder, .pt, .safetensors or "
+            "random:<size>)"
+        )
     if path.suffix == ".safetensors":
         from safetensors import SafetensorError, safe_open
         from safetensors.torch import load_file

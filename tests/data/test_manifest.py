@@ -8,7 +8,8 @@ from conftest import run_cli
 from synthetic_videos import write_video
 
 from crobo.data import manifest
-from crobo.data.sources import BadDataWarning, DataConfig, build_source
+from crobo.data.clip_source import BadDataWarning
+from crobo.data.sources import DataConfig, build_source
 from crobo.errors import DataError
 
 

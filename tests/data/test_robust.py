@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from synthetic_videos import frame_level, write_frames, write_video
 
-from crobo.data.robust import BadDataWarning, RobustSource
+from crobo.data.clip_source import BadDataWarning
+from crobo.data.robust import RobustSource
 from crobo.data.sources import DataConfig, build_source
 from crobo.data.video import BadClipError
 from crobo.errors import DataError

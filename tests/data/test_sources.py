@@ -4,14 +4,8 @@ import numpy as np
 import pytest
 from synthetic_videos import frame_level, write_frames, write_video
 
-from crobo.data.sources import (
-    SOURCE_KINDS,
-    BadDataWarning,
-    ClipSource,
-    DataConfig,
-    VideoFolderSource,
-    build_source,
-)
+from crobo.data.clip_source import BadDataWarning, ClipSource
+from crobo.data.sources import SOURCE_KINDS, DataConfig, VideoFolderSource, build_source
 from crobo.errors import ConfigError, DataError
 
 

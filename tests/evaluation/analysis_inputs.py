@@ -11,9 +11,9 @@ from PIL import Image
 
 def write_tiny_run(root: Path, overrides: tuple[str, ...] = (), seed: int = 0) -> Path:
     """A crobo run folder with an untrained tiny model (32 px, 1-block decoder) at step 0."""
+    from crobo.config import load_config, to_dict
     from crobo.models.pretrain import PretrainModel
-    from crobo.training.checkpoint import make_pretrain_checkpoint, save_atomic
-    from crobo.training.config import load_config, to_dict
+    from crobo.runs import make_pretrain_checkpoint, save_atomic
 
     cfg = load_config("tiny_test", [f"run.out_dir={root}", *overrides])
     torch.manual_seed(seed)

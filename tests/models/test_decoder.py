@@ -97,7 +97,7 @@ def test_every_parameter_of_each_block_gets_a_gradient(block, context, aux):
 
 
 def test_cropmae_preset_builds_its_own_decoder():
-    from crobo.training.config import load_config
+    from crobo.config import load_config
 
     model = PretrainModel(load_config("cropmae_vits16").model)
     blocks = model.decoder.decoder_blocks

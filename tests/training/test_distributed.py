@@ -7,7 +7,7 @@ import sys
 import torch
 from conftest import REPO
 
-from crobo.training.checkpoint import load_pretrain_checkpoint
+from crobo.runs import load_pretrain_checkpoint
 
 
 def run(args, nproc):

@@ -4,10 +4,10 @@ import pytest
 import torch
 from conftest import ArraySource
 
+from crobo.config import load_config
 from crobo.errors import CroboError
+from crobo.runs import load_pretrain_checkpoint
 from crobo.training import loop
-from crobo.training.checkpoint import load_pretrain_checkpoint
-from crobo.training.config import load_config
 
 
 @pytest.fixture
@@ -84,3 +84,43 @@ def test_too_little_data_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(loop, "build_source", lambda cfg: ArraySource(clips=2))
     with pytest.raises(CroboError, match="has 2 clips"):
         loop.train(load_config("tiny_test", [f"run.out_dir={tmp_path}"]))
+
+
+def test_resume_after_a_kill_leaves_each_step_once_in_the_metrics(tmp_path, memory_source):
+    run = tmp_path / "run"
+    loop.train(load_config("tiny_test", [f"run.out_dir={run}", "run.keep_every=4"]))
+    ref = losses(run)
+    # a kill after step 8 was logged but while last.pt still held step 4
+    ckpts = run / "checkpoints"
+    (ckpts / "last.pt").write_bytes((ckpts / "step_0000004.pt").read_bytes())
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"step": 9, "loss": 1.0')  # and a torn last line
+    mid = load_pretrain_checkpoint(ckpts / "last.pt")
+    loop.train(load_config(None, [], base=mid["config"]), resume=mid)
+    steps = [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, 9))
+    assert losses(run) == ref
+
+
+class BrokenFirstClip(ArraySource):
+    def read(self, index, rng, count, gap):
+        if index == 0:
+            from crobo.data.video import BadClipError
+
+            raise BadClipError("array clip 0", "decode_error", "broken on purpose")
+        return super().read(index, rng, count, gap)
+
+
+def test_a_run_states_the_broken_clips_it_skipped(tmp_path, monkeypatch, capsys):
+    from crobo.data.robust import RobustSource
+
+    monkeypatch.setattr(
+        loop, "build_source", lambda cfg: RobustSource(BrokenFirstClip(clips=8), 0.5)
+    )
+    run = tmp_path / "run"
+    with pytest.warns(UserWarning, match="broken on purpose"):
+        loop.train(load_config("tiny_test", [f"run.out_dir={run}"]))
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert rows[-1]["skipped_clips"] == 1  # one process: the clip is found once, then avoided
+    assert "1 draws hit a broken clip and were replaced" in capsys.readouterr().err
+    assert load_pretrain_checkpoint(run / "checkpoints" / "last.pt")["skipped_clips"] == 1

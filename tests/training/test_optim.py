@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from crobo.training.config import OptimConfig
+from crobo.config import OptimConfig
 from crobo.training.optim import build_optimizer, lr_at, param_groups
 
 

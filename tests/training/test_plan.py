@@ -18,7 +18,7 @@ import json
 import pytest
 from conftest import run_cli
 
-from crobo.training.config import load_config
+from crobo.config import load_config
 from crobo.training.plan import make_plan, plan_summary
 
 CLIPS = 240_000  # about Kinetics-400's training videos

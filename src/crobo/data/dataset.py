@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from crobo.data.sources import ClipSource
+from crobo.data.clip_source import ClipSource
 from crobo.data.views import ViewSampler
 
 
@@ -42,16 +42,21 @@ class PretrainDataset(Dataset):
     def __getitem__(self, key: tuple[int, int]) -> dict[str, torch.Tensor]:
         pass_index, index = key
         rng = np.random.default_rng([self.seed, pass_index, index])
+        bad_before = len(getattr(self.source, "bad", ()))
         frames = self.source.read(index, rng, self.repeats, self.gap)
+        # broken clips this draw hit and replaced (RobustSource; 0 for a plain source)
+        skipped = len(getattr(self.source, "bad", ())) - bad_before
         pairs = [self.views(frame, later, rng) for frame, later in frames]
         noise = rng.random((self.repeats, self.num_patches), dtype=np.float32)  # (R, N)
         return {
             "source": torch.from_numpy(np.stack([p.source for p in pairs])),  # (R, S, S, 3) uint8
             "target": torch.from_numpy(np.stack([p.target for p in pairs])),  # (R, S, S, 3) uint8
             "noise": torch.from_numpy(noise),
+            "skipped": torch.tensor(skipped),  # () int
         }
 
 
 def flatten_repeats(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """(b, R, ...) -> (b*R, ...): clips x repeats become the batch of view pairs."""
-    return {k: v.reshape(-1, *v.shape[2:]) for k, v in batch.items()}
+    """(b, R, ...) -> (b*R, ...): clips x repeats become the batch of view pairs (per-clip
+    entries such as `skipped`, (b,), are left out)."""
+    return {k: v.reshape(-1, *v.shape[2:]) for k, v in batch.items() if v.ndim >= 2}

@@ -12,14 +12,12 @@ exact frame counts and keyframe intervals, and leave out the files it marks brok
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import json
 import multiprocessing
 import os
 import time
-import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -231,95 +229,3 @@ def _build_locked(
             bar.close()
             save(out, entries)
     return {p: entries[p] for p in paths}
-
-
-def apply_manifest(source, manifest: str | Path, workers: int | None = None):
-    """A video source restricted to the files the index calls ok, with exact frame counts.
-
-    ``manifest`` is ``auto`` (cached next to the data, in ``source.home``) or a file.
-    Broken files warn once each and are counted by reason in ``source.summary()``.
-    """
-    from crobo.data.sources import BadDataWarning, VideoFilesSource
-
-    out = default_path(source.home) if str(manifest) == "auto" else Path(manifest).expanduser()
-    if str(manifest) == "auto" and not os.access(source.home, os.W_OK):
-        raise DataError(
-            f"the data folder {source.home} is read-only, so the index cannot be cached "
-            "there; set data.manifest to a file elsewhere (e.g. inside the run folder)"
-        )
-    entries = build(source.paths, out, workers=workers)
-    ok = [p for p in source.paths if entries[p].status == "ok"]
-    known_bad = dict(source.known_bad)
-    for path in source.paths:
-        entry = entries[path]
-        if entry.status != "ok":
-            known_bad[entry.reason] = known_bad.get(entry.reason, 0) + 1
-            warnings.warn(
-                f"skipping a broken clip (index {out}): {entry.error}", BadDataWarning, stacklevel=2
-            )
-    return VideoFilesSource(
-        ok,
-        where=source.where,
-        infos={p: entries[p].info() for p in ok},
-        known_bad=known_bad,
-        gap_unit=source.gap_unit,
-        threads=source.threads,
-        home=source.home,
-    )
-
-
-def main(argv: list[str]) -> int:
-    """``crobo data index``: build or refresh a video manifest."""
-    from crobo.data.sources import KineticsSource, ListFileSource, VideoFolderSource
-
-    parser = argparse.ArgumentParser(prog="crobo data index", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "src", help="a folder of videos, a list file, or (--kind kinetics) the Kinetics root"
-    )
-    parser.add_argument(
-        "--kind",
-        choices=["video_folder", "list", "kinetics"],
-        default=None,
-        help="default: video_folder for a folder, list for a file",
-    )
-    parser.add_argument("--annotations", help="Kinetics annotation CSV (with --kind kinetics)")
-    parser.add_argument("--split", help="Kinetics split to index (train, val, ...)")
-    parser.add_argument(
-        "--out", help=f"the manifest file (.json or .csv); default SRC/{MANIFEST_NAME}"
-    )
-    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    parser.add_argument(
-        "--full", action="store_true", help="decode every frame (slow, finds mid-file damage)"
-    )
-    args = parser.parse_args(argv)
-    if not Path(args.src).exists():
-        raise DataError(
-            f"{args.src} does not exist; give a folder of videos, a list file or the Kinetics root"
-        )
-    kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the summary below reports missing files
-        if kind == "video_folder":
-            source = VideoFolderSource(args.src)
-        elif kind == "list":
-            source = ListFileSource(args.src)
-        else:
-            source = KineticsSource(args.src, annotations=args.annotations, split=args.split)
-    out = Path(args.out) if args.out else default_path(source.home)
-    start = time.monotonic()
-    entries = build(source.paths, out, workers=args.workers, full=args.full)
-    broken: dict[str, int] = {}
-    for entry in entries.values():
-        if entry.status != "ok":
-            broken[entry.reason] = broken.get(entry.reason, 0) + 1
-            print(f"broken: {entry.error}")
-    frames = sum(e.frames for e in entries.values())
-    missing = source.known_bad.get("missing", 0)
-    print(
-        f"indexed {len(entries)} files in {time.monotonic() - start:.1f} s: "
-        f"{len(entries) - sum(broken.values())} ok, {frames} frames"
-        + "".join(f", {n} {reason}" for reason, n in sorted(broken.items()))
-        + (f", {missing} listed but missing" if missing else "")
-        + f" -> {out}"
-    )
-    return 0

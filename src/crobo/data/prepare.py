@@ -12,15 +12,14 @@ skipping finished files.
 
 from __future__ import annotations
 
-import argparse
 import glob
 import multiprocessing
 import os
-import time
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
+from crobo.data.files import list_files
 from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoReader
 from crobo.errors import ConfigError, DataError
 
@@ -155,10 +154,8 @@ def _job(job: tuple[str, str, EncodeSettings]) -> tuple[str, str]:
 
 def plan(src_root: Path, dst_root: Path) -> list[tuple[str, str]]:
     """(source, output) pairs for every video under ``src_root``, mirrored under ``dst_root``."""
-    from crobo.data.sources import _files
-
     pairs: dict[str, str] = {}
-    for path in _files(src_root, VIDEO_EXTENSIONS):
+    for path in list_files(src_root, VIDEO_EXTENSIONS):
         out = str((dst_root / path.relative_to(src_root)).with_suffix(".mp4"))
         if out in pairs:
             raise ConfigError(
@@ -222,34 +219,3 @@ def prepare(
         "failed": len(errors),
         "errors": errors,
     }
-
-
-def main(argv: list[str]) -> int:
-    """``crobo data prepare``: re-encode a video folder for fast sampling."""
-    parser = argparse.ArgumentParser(
-        prog="crobo data prepare", description=__doc__.split("\n\n")[0]
-    )
-    parser.add_argument("src", help="folder of videos (searched recursively)")
-    parser.add_argument("dst", help="output folder (mirrors SRC; must lie outside it)")
-    parser.add_argument(
-        "--short-side", type=int, default=256, help="short side in pixels (never upscaled)"
-    )
-    parser.add_argument("--keyint", type=int, default=16, help="a keyframe every K frames")
-    parser.add_argument("--crf", type=int, default=23, help="x264 quality (lower = better, larger)")
-    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    parser.add_argument("--preset", default="veryfast", choices=PRESETS, help="x264 speed preset")
-    args = parser.parse_args(argv)
-    if args.short_side < 16 or args.keyint < 1 or not 0 <= args.crf <= 51:
-        raise ConfigError("need --short-side >= 16, --keyint >= 1 and 0 <= --crf <= 51")
-    settings = EncodeSettings(args.short_side, args.keyint, args.crf, args.preset)
-    start = time.monotonic()
-    result = prepare(args.src, args.dst, settings, workers=args.workers)
-    print(
-        f"re-encoded {result['done']} videos, skipped {result['skipped']} already done, "
-        f"{result['failed']} failed, in {time.monotonic() - start:.1f} s -> {args.dst}"
-    )
-    if result["failed"] and not result["done"] and not result["skipped"]:
-        raise DataError(
-            f"no video under {args.src} could be re-encoded; first error: {result['errors'][0]}"
-        )
-    return 0

@@ -7,19 +7,12 @@ from __future__ import annotations
 
 import warnings
 from collections import Counter
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from crobo.data.clip_source import BadDataWarning, ClipSource
 from crobo.data.video import BadClipError
 from crobo.errors import ConfigError, DataError
-
-if TYPE_CHECKING:
-    from crobo.data.sources import ClipSource
-
-
-class BadDataWarning(UserWarning):
-    """A clip was skipped or files were missing; the message names them."""
 
 
 def _share_lower_bound(bad: int, seen: int, z: float = 3.0) -> float:

@@ -20,48 +20,19 @@ import warnings
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol, runtime_checkable
+from typing import Literal
 
 import numpy as np
 
-from crobo.data.robust import BadDataWarning, RobustSource
-from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoInfo, draw_targets, sample_clip
+from crobo.data import manifest as index
+from crobo.data.clip_source import BadDataWarning, ClipSource
+from crobo.data.files import list_files, need_dir
+from crobo.data.image_sources import GAP_UNITS, FrameFolderSource, ImageFolderSource
+from crobo.data.robust import RobustSource
+from crobo.data.video import VIDEO_EXTENSIONS, VideoInfo, sample_clip
 from crobo.errors import ConfigError, DataError
 
-IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp")
 SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images")
-GAP_UNITS = ("frames", "seconds")
-
-
-@runtime_checkable
-class ClipSource(Protocol):
-    def __len__(self) -> int: ...
-
-    def describe(self, index: int) -> str: ...
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
-
-
-def _files(root: Path, extensions: tuple[str, ...]) -> list[Path]:
-    """Files under ``root`` (recursive, sorted, hidden entries skipped) with these extensions."""
-    found = []
-    for folder, dirs, names in os.walk(root, followlinks=True):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        found += [
-            Path(folder) / n
-            for n in names
-            if not n.startswith(".") and n.lower().endswith(extensions)
-        ]
-    return sorted(found)
-
-
-def _need_dir(root: str | Path, what: str) -> Path:
-    root = Path(root).expanduser()
-    if not root.is_dir():
-        raise DataError(f"{what} folder {root} does not exist or is not a folder; check data.path")
-    return root
 
 
 def _warn_missing(missing: list[str], where: str) -> None:
@@ -142,9 +113,9 @@ class VideoFolderSource(VideoFilesSource):
     """Every video file (mp4, avi, mkv, webm, mov) under ``root``, recursively, sorted."""
 
     def __init__(self, root: str | Path, **kwargs) -> None:
-        root = _need_dir(root, "video")
+        root = need_dir(root, "video")
         kwargs.setdefault("home", root)
-        super().__init__(_files(root, VIDEO_EXTENSIONS), where=str(root), **kwargs)
+        super().__init__(list_files(root, VIDEO_EXTENSIONS), where=str(root), **kwargs)
 
 
 class ListFileSource(VideoFilesSource):
@@ -237,7 +208,7 @@ class KineticsSource(VideoFilesSource):
         known_bad: dict[str, int] | None = None,
         **kwargs,
     ) -> None:
-        root = _need_dir(root, "Kinetics")
+        root = need_dir(root, "Kinetics")
         if annotations is None:
             guesses = [
                 root / "annotations" / f"{split or 'train'}.csv",
@@ -262,105 +233,39 @@ class KineticsSource(VideoFilesSource):
         )
 
 
-def _load_rgb(path: str) -> np.ndarray:
-    """An image file as (H, W, 3) uint8 RGB; BadClipError when it cannot be decoded."""
-    from PIL import Image, UnidentifiedImageError
+def apply_manifest(source: VideoFilesSource, manifest: str | Path, workers: int | None = None):
+    """A video source restricted to the files the index calls ok, with exact frame counts.
 
-    try:
-        with Image.open(path) as image:
-            return np.asarray(image.convert("RGB"))
-    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as err:
-        raise BadClipError(path, "unreadable_image", f"the image cannot be decoded: {err}") from err
-
-
-class FrameFolderSource:
-    """Clips stored as folders of numbered frames (DAVIS, MOSEv2 and the like).
-
-    ``root`` may be a DAVIS root (``JPEGImages/480p/<video>/00000.jpg``), a MOSE root
-    (``JPEGImages/<video>/00000.jpg``) or any folder whose sub-folders hold frames; each
-    folder that directly holds images is one clip, frames in file-name order.
+    ``manifest`` is ``auto`` (cached next to the data, in ``source.home``) or a file.
+    Broken files warn once each and are counted by reason in ``source.summary()``.
     """
-
-    def __init__(
-        self, root: str | Path, fps: float | None = None, gap_unit: str = "frames"
-    ) -> None:
-        root = _need_dir(root, "frame")
-        if gap_unit not in GAP_UNITS:
-            raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
-        if gap_unit == "seconds" and not fps:
-            raise ConfigError(
-                "frame folders have no frame rate, so a gap in seconds cannot be converted: "
-                "use gap_unit 'frames' (or FrameFolderSource(root, fps=...) from Python)"
-            )
-        base = next(
-            (b for b in (root / "JPEGImages" / "480p", root / "JPEGImages") if b.is_dir()), root
+    out = (
+        index.default_path(source.home) if str(manifest) == "auto" else Path(manifest).expanduser()
+    )
+    if str(manifest) == "auto" and not os.access(source.home, os.W_OK):
+        raise DataError(
+            f"the data folder {source.home} is read-only, so the index cannot be cached "
+            "there; set data.manifest to a file elsewhere (e.g. inside the run folder)"
         )
-        frames: dict[str, list[str]] = {}
-        for path in _files(base, IMAGE_EXTENSIONS):
-            frames.setdefault(str(path.parent), []).append(str(path))
-        if not frames:
-            raise DataError(
-                f"no frame folders (sub-folders of {', '.join(IMAGE_EXTENSIONS)} files) under "
-                f"{base}"
+    entries = index.build(source.paths, out, workers=workers)
+    ok = [p for p in source.paths if entries[p].status == "ok"]
+    known_bad = dict(source.known_bad)
+    for path in source.paths:
+        entry = entries[path]
+        if entry.status != "ok":
+            known_bad[entry.reason] = known_bad.get(entry.reason, 0) + 1
+            warnings.warn(
+                f"skipping a broken clip (index {out}): {entry.error}", BadDataWarning, stacklevel=2
             )
-        self.folders = sorted(frames)
-        self._frames = [sorted(frames[f]) for f in self.folders]
-        self.fps, self.gap_unit = fps, gap_unit
-
-    def __len__(self) -> int:
-        return len(self.folders)
-
-    def describe(self, index: int) -> str:
-        return self.folders[index]
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
-        files = self._frames[index]
-        if gap is not None and self.gap_unit == "seconds":
-            gap = (round(gap[0] * self.fps), round(gap[1] * self.fps))
-        pairs = draw_targets(len(files), rng, count, gap, self.folders[index])
-        loaded = {i: _load_rgb(files[i]) for pair in pairs for i in pair if i is not None}
-        return [(loaded[a], loaded[b] if b is not None else None) for a, b in pairs]
-
-    def summary(self) -> dict[str, int]:
-        return {"clips": len(self)}
-
-
-class ImageFolderSource:
-    """Still images under ``root`` (recursive): for single-frame targets (crops) only."""
-
-    def __init__(self, root: str | Path) -> None:
-        root = _need_dir(root, "image")
-        self.paths = [str(p) for p in _files(root, IMAGE_EXTENSIONS)]
-        if not self.paths:
-            raise DataError(
-                f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {root}; check data.path"
-            )
-        self.root = root
-
-    def __len__(self) -> int:
-        return len(self.paths)
-
-    def describe(self, index: int) -> str:
-        return self.paths[index]
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
-        if gap is not None:
-            raise ConfigError(
-                f"the image source ({self.root}) holds still images: it has no later "
-                "frames, so it only serves single-frame targets (crop); use a video or "
-                "frame-folder source for time-based targets"
-            )
-        image = _load_rgb(self.paths[index])
-        # The same decoded image serves every repeated sample; views must not write into it.
-        image.flags.writeable = False
-        return [(image, None) for _ in range(count)]
-
-    def summary(self) -> dict[str, int]:
-        return {"clips": len(self)}
+    return VideoFilesSource(
+        ok,
+        where=source.where,
+        infos={p: entries[p].info() for p in ok},
+        known_bad=known_bad,
+        gap_unit=source.gap_unit,
+        threads=source.threads,
+        home=source.home,
+    )
 
 
 @dataclass(frozen=True)
@@ -442,7 +347,5 @@ def build_source(cfg: DataConfig, index_workers: int | None = None) -> RobustSou
     else:
         inner = ListFileSource(path, gap_unit=gap_unit)
     if manifest is not None:
-        from crobo.data.manifest import apply_manifest
-
         inner = apply_manifest(inner, manifest, workers=index_workers)
     return RobustSource(inner, cfg.max_bad_fraction)

@@ -20,15 +20,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from crobo.config import PretrainConfig
 from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
-from crobo.encoders import PRETRAIN_FORMAT
 from crobo.errors import CheckpointError, ConfigError, CroboError
 from crobo.evaluation.clips import Clip, find_clips, frames_at, image_clips
 from crobo.models.pretrain import PretrainModel
-from crobo.training.checkpoint import read_checkpoint
-from crobo.training.config import PretrainConfig, build
-from crobo.training.preview import masked_patch_error, save_reconstruction_figure
+from crobo.models.recon_figure import masked_patch_error, save_reconstruction_figure
+from crobo.runs import load_pretrain
 
 
 def load_pretrain_model(spec: str | Path) -> tuple[PretrainModel, PretrainConfig, str]:
@@ -41,25 +40,8 @@ def load_pretrain_model(spec: str | Path) -> tuple[PretrainModel, PretrainConfig
             f"'{spec}' is a bare encoder; reconstructions need the run's decoder too: give a crobo "
             "run folder or its checkpoints/*.pt"
         )
-    if path.is_dir():
-        path = path / "checkpoints" / "last.pt"
-    ckpt = read_checkpoint(path)
-    if ckpt.get("format") != PRETRAIN_FORMAT or "config" not in ckpt:
-        raise CheckpointError(
-            f"{path} holds an encoder without crobo's pre-training decoder (format "
-            f"{ckpt.get('format')!r}); reconstructions need a crobo pre-training checkpoint "
-            "(a run folder or its checkpoints/*.pt)"
-        )
-    cfg = build(PretrainConfig, ckpt["config"])
-    model = PretrainModel(cfg.model)
-    try:
-        model.load_state_dict(ckpt["model"])
-    except RuntimeError as err:
-        raise CheckpointError(
-            f"{path}: the weights do not fit the model its config describes "
-            f"({str(err).splitlines()[0]})"
-        ) from None
-    return model.eval().requires_grad_(False), cfg, f"{cfg.method}@{ckpt['step']}"
+    model, cfg, ckpt = load_pretrain(path)
+    return model, cfg, f"{cfg.method}@{ckpt['step']}"
 
 
 def override_config(

@@ -6,10 +6,9 @@ import argparse
 import dataclasses
 import json
 import os
-from pathlib import Path
 
+from crobo.config import PretrainConfig, load_config, preset_names
 from crobo.errors import CroboError
-from crobo.training.config import PretrainConfig, load_config, preset_names
 
 
 def print_plan(cfg: PretrainConfig, clips: int | None, world_size: int) -> None:
@@ -64,14 +63,16 @@ def main(argv: list[str]) -> int:
     if args.world_size < 1:
         raise CroboError(f"--world-size must be >= 1, got {args.world_size}")
 
-    from crobo.training.loop import resume_checkpoint, train
+    from crobo.runs import last_checkpoint, load_pretrain_checkpoint, resolve_run
+    from crobo.training.loop import train
 
     if args.resume:
         if args.config:
             raise CroboError(
                 "--resume continues the run's own config; give overrides as key=value, not --config"
             )
-        ckpt, path = resume_checkpoint(args.resume)
+        path = resolve_run(args.resume)
+        ckpt = load_pretrain_checkpoint(path)
         cfg = load_config(None, args.overrides, base=ckpt["config"])
         if args.plan:
             print_plan(cfg, args.clips, args.world_size)
@@ -91,7 +92,7 @@ def main(argv: list[str]) -> int:
     if args.plan:
         print_plan(cfg, args.clips, args.world_size)
         return 0
-    existing = Path(cfg.run.out_dir) / "checkpoints" / "last.pt"
+    existing = last_checkpoint(cfg.run.out_dir)
     if existing.exists():
         raise CroboError(
             f"run folder {cfg.run.out_dir} already holds {existing}; continue it with "

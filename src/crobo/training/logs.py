@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,10 +16,37 @@ def format_duration(seconds: float) -> str:
     return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
 
 
+def truncate_metrics(path: Path, step: int) -> None:
+    """Drop the lines of metrics.jsonl past `step` (rewritten atomically; a torn last line from a
+    kill is dropped too)."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(record, dict) and record.get("step", step + 1) <= step:
+            kept.append(line)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("".join(f"{line}\n" for line in kept))
+    os.replace(tmp, path)
+
+
 class RunLog:
     """Writes one progress line per interval (loss, lr, pairs/s, ETA) and every metric to disk."""
 
-    def __init__(self, out_dir: Path, total_steps: int, enabled: bool, tensorboard: bool = True):
+    def __init__(
+        self,
+        out_dir: Path,
+        total_steps: int,
+        enabled: bool,
+        tensorboard: bool = True,
+        start_step: int = 0,
+    ):
+        """`start_step`: the step training (re)starts from; metrics.jsonl keeps only the lines up
+        to it, so steps replayed after a resume appear once."""
         self.enabled = enabled
         self.total = total_steps
         self._writer = None
@@ -26,7 +54,9 @@ class RunLog:
         if not enabled:
             return
         out_dir.mkdir(parents=True, exist_ok=True)
-        self._jsonl = open(out_dir / "metrics.jsonl", "a", buffering=1)
+        path = out_dir / "metrics.jsonl"
+        truncate_metrics(path, start_step)
+        self._jsonl = open(path, "a", buffering=1)
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 

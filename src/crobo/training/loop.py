@@ -15,6 +15,7 @@ import torch
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
+from crobo.config import PretrainConfig, dump_yaml, to_dict
 from crobo.data.dataset import PretrainDataset, flatten_repeats
 from crobo.data.sampler import MicroBatchSampler
 from crobo.data.sources import build_source
@@ -22,17 +23,12 @@ from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
+from crobo.models.recon_figure import save_reconstruction_figure
+from crobo.runs import last_checkpoint, make_pretrain_checkpoint, save_atomic
 from crobo.training import distributed
-from crobo.training.checkpoint import (
-    load_pretrain_checkpoint,
-    make_pretrain_checkpoint,
-    save_atomic,
-)
-from crobo.training.config import PretrainConfig, dump_yaml, to_dict
 from crobo.training.logs import RunLog
 from crobo.training.optim import build_optimizer, lr_at
 from crobo.training.plan import make_plan
-from crobo.training.preview import save_reconstruction_figure
 
 
 class TrainingDiverged(CroboError):
@@ -52,6 +48,19 @@ def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> tuple[tor
     src = normalize_uint8(batch["source"].to(device, non_blocking=nb))
     tgt = normalize_uint8(batch["target"].to(device, non_blocking=nb))
     return src, tgt, batch["noise"].to(device, non_blocking=nb)
+
+
+def skipped_report(source, skipped: int) -> str:
+    """What the run left out as broken: files the source excluded up front (an index, missing
+    files) and the draws that hit a broken clip and were replaced while training."""
+    inner = getattr(source, "source", source)  # RobustSource wraps what the index left out
+    known = {k: v for k, v in getattr(inner, "summary", dict)().items() if k != "clips" and v}
+    text = f"{skipped} draws hit a broken clip and were replaced"
+    if skipped:
+        text += " (each loader worker finds a broken file once, then never draws it again)"
+    if known:
+        text += "; left out before training: " + ", ".join(f"{n} {k}" for k, n in known.items())
+    return text
 
 
 @torch.no_grad()
@@ -116,10 +125,12 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     model = PretrainModel(cfg.model).to(dist.device)
     optimizer = build_optimizer(model, cfg.optim, fused=dist.device.type == "cuda")
     start_step = 0
+    skipped_total = 0  # draws that hit a broken clip and were replaced, all ranks
     if resume is not None:
         model.load_state_dict(resume["model"])
         optimizer.load_state_dict(resume["optimizer"])
         start_step = int(resume["step"])
+        skipped_total = int(resume.get("skipped_clips", 0))
     net = (
         DistributedDataParallel(
             model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None
@@ -144,7 +155,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     )
     batches = iter(loader)
 
-    log = RunLog(out, total_steps, enabled=dist.is_main)
+    log = RunLog(out, total_steps, enabled=dist.is_main, start_step=start_step)
     if dist.is_main:
         (out / "config.yaml").write_text(dump_yaml(cfg))
     log.info(
@@ -155,7 +166,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         f"patches visible, peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, "
         f"{cfg.run.precision}" + (f", resuming at step {start_step}" if start_step else "")
     )
-    ckpt_path = out / "checkpoints" / "last.pt"
+    ckpt_path = last_checkpoint(out)
 
     def save(step: int) -> None:
         if not dist.is_main:
@@ -165,7 +176,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
             optimizer.state_dict(),
             step,
             to_dict(cfg),
-            {"total_steps": total_steps, "method": cfg.method},
+            {"total_steps": total_steps, "method": cfg.method, "skipped_clips": skipped_total},
         )
         save_atomic(ckpt, ckpt_path)
         if cfg.run.keep_every and step % cfg.run.keep_every == 0:
@@ -178,8 +189,11 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         for group in optimizer.param_groups:
             group["lr"] = lr
         loss_sum = torch.zeros((), device=dist.device)
+        skipped = torch.zeros((), device=dist.device)
         for micro in range(plan.accum_steps):
-            src, tgt, noise = to_device(flatten_repeats(next(batches)), dist.device)
+            batch = next(batches)
+            skipped += batch["skipped"].sum().to(skipped)
+            src, tgt, noise = to_device(flatten_repeats(batch), dist.device)
             sync = micro == plan.accum_steps - 1 or not dist.distributed
             with (
                 contextlib.nullcontext() if sync else net.no_sync(),
@@ -188,7 +202,10 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
                 loss, _, _ = forward(src, tgt, noise)
                 scaler.scale(loss / plan.accum_steps).backward()
             loss_sum += loss.detach().float() / plan.accum_steps
-        loss_value = distributed.all_reduce_mean(loss_sum).item()
+        # one reduction for both: the mean loss and (x world size) the broken clips skipped
+        loss_mean, skipped_mean = distributed.all_reduce_mean(torch.stack([loss_sum, skipped]))
+        loss_value = loss_mean.item()
+        skipped_total += round(skipped_mean.item() * dist.world_size)
         if not math.isfinite(loss_value):
             where = (
                 f"the last good checkpoint {ckpt_path} is intact"
@@ -204,7 +221,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         optimizer.zero_grad(set_to_none=True)
 
         done = step + 1
-        metrics = {"loss": loss_value, "lr": lr}
+        metrics = {"loss": loss_value, "lr": lr, "skipped_clips": skipped_total}
         if dist.device.type == "cuda":
             metrics["peak_mem_gb"] = torch.cuda.max_memory_allocated(dist.device) / 2**30
         log.step(
@@ -226,15 +243,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     save(total_steps)
     if dist.is_main:
         fig = write_preview(model, dataset, cfg, total_steps, dist.device, out)
-        log.info(f"done: {ckpt_path} and {fig}")
+        log.info(f"done: {ckpt_path} and {fig}; {skipped_report(source, skipped_total)}")
     log.close()
     distributed.barrier()
     return out
-
-
-def resume_checkpoint(run: str | Path) -> tuple[dict, Path]:
-    """A run folder or checkpoint file -> (checkpoint, its path)."""
-    path = Path(run)
-    if path.is_dir():
-        path = path / "checkpoints" / "last.pt"
-    return load_pretrain_checkpoint(path), path

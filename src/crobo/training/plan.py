@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from crobo.config import PretrainConfig
 from crobo.data.sampler import BatchPlan
 from crobo.errors import ConfigError
-from crobo.training.config import PretrainConfig
 
 
 @dataclass(frozen=True)

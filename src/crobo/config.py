@@ -22,7 +22,7 @@ from crobo.data.views import ViewConfig
 from crobo.errors import ConfigError
 from crobo.models.pretrain import ModelConfig
 
-PRESET_DIR = Path(__file__).resolve().parents[1] / "configs"
+PRESET_DIR = Path(__file__).resolve().parent / "configs"
 __all__ = ["DataConfig", "ModelConfig", "OptimConfig", "PretrainConfig", "RunConfig", "ViewConfig"]
 
 

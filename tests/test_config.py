@@ -1,8 +1,8 @@
 import pytest
 import yaml
 
+from crobo.config import PretrainConfig, build, dump_yaml, load_config, preset_names
 from crobo.errors import ConfigError
-from crobo.training.config import PretrainConfig, build, dump_yaml, load_config, preset_names
 
 
 def test_every_preset_builds():

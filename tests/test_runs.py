@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from crobo.errors import CheckpointError
-from crobo.training.checkpoint import (
+from crobo.runs import (
     load_pretrain_checkpoint,
     make_pretrain_checkpoint,
     read_checkpoint,
@@ -48,15 +48,35 @@ class Evil:
 
 def test_pickled_objects_are_refused(tmp_path):
     torch.save({"format": "crobo.pretrain", "obj": Evil()}, tmp_path / "evil.pt")
-    with pytest.raises(CheckpointError, match="weights_only"):
+    with pytest.raises(CheckpointError) as err:
         read_checkpoint(tmp_path / "evil.pt")
+    message = str(err.value)
+    assert "crobo will not load" in message and "test_runs.Evil" in message
+    assert "can run arbitrary code" in message
+    assert "weights_only=False" not in message  # torch's advice to load it anyway is not passed on
+
+
+def test_a_run_folder_resolves_to_its_last_checkpoint(tmp_path):
+    from crobo.runs import load_pretrain, resolve_run
+
+    with pytest.raises(CheckpointError, match="without checkpoints/last.pt"):
+        resolve_run(tmp_path)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        resolve_run(tmp_path / "nope")
+    from evaluation.analysis_inputs import write_tiny_run
+
+    run = write_tiny_run(tmp_path / "run")
+    assert resolve_run(run) == run / "checkpoints" / "last.pt"
+    assert resolve_run(run / "checkpoints" / "last.pt") == run / "checkpoints" / "last.pt"
+    model, cfg, ckpt = load_pretrain(run)
+    assert not model.training and cfg.model.img_size == 32 and ckpt["step"] == 0
 
 
 def test_version_1_runs_read_as_the_same_run(tmp_path):
     """Version 1 counted the batch in view pairs and built the self_cross block; its config is
     read in version-2 terms that describe the same schedule and weights."""
+    from crobo.config import PretrainConfig, build, load_config, to_dict
     from crobo.models.pretrain import PretrainModel
-    from crobo.training.config import PretrainConfig, build, load_config, to_dict
 
     cfg = to_dict(load_config("tiny_test", ["model.context=patches", "views.target=crop"]))
     for key in ("mask_count", "decoder_block", "decoder_hidden", "decoder_dropout"):

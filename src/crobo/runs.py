@@ -1,14 +1,30 @@
-"""Checkpoints: plain, versioned dicts, written atomically, read with weights_only=True."""
+"""The run format: checkpoints as plain, versioned dicts, written atomically, read with
+weights_only=True; a run folder resolved to its checkpoint; a pre-training model rebuilt from it.
+
+    ckpt = load_pretrain_checkpoint(resolve_run("runs/demo/pretrain"))   # .../checkpoints/last.pt
+    model, cfg, ckpt = load_pretrain("runs/demo/pretrain")               # encoder + decoder, eval
+
+A run folder holds `checkpoints/last.pt` (and numbered ones with run.keep_every); training,
+resuming, the encoders and the analyses all find it through `resolve_run`.
+"""
 
 from __future__ import annotations
 
 import os
+import pickle
+import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from crobo.errors import CheckpointError
+
+if TYPE_CHECKING:
+    from crobo.config import PretrainConfig
+    from crobo.models.pretrain import PretrainModel
+
+LAST = Path("checkpoints") / "last.pt"
 
 FORMAT = "crobo.pretrain"
 # 2: optim.global_batch / micro_batch count clips (were view pairs), model.mask_count and
@@ -42,12 +58,21 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         )
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        found = re.search(r"GLOBAL ([\w.]+)", str(err))
+        what = f" ({found.group(1)})" if found else ""
+        raise CheckpointError(
+            f"crobo will not load {path}: besides tensors it holds pickled Python objects{what}, "
+            "and unpickling those can run arbitrary code, so crobo only reads checkpoints made of "
+            "tensors, numbers, strings, lists and dicts (torch.load with weights_only=True). If "
+            "you trust the file, re-save just its tensors, e.g. torch.save({'model': "
+            "ckpt['model']}, 'clean.pt') in your own session, and load that."
+        ) from None
     except Exception as err:  # torch raises many kinds for truncated or foreign files
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise CheckpointError(
-            f"{path} is not a readable torch checkpoint ({first}). It may be truncated or not a "
-            "checkpoint; "
-            "crobo reads checkpoints with weights_only=True, so pickled Python objects are refused"
+            f"{path} is not a readable torch checkpoint ({first}); it may be truncated or not a "
+            "checkpoint at all"
         ) from None
     if not isinstance(obj, dict):
         raise CheckpointError(f"{path} holds a {type(obj).__name__}, not a checkpoint dict")
@@ -78,7 +103,7 @@ def load_pretrain_checkpoint(path: str | Path) -> dict[str, Any]:
     if ckpt.get("format") != FORMAT:
         raise CheckpointError(
             f"{path} is not a crobo pre-training checkpoint (format {ckpt.get('format')!r}, "
-            f"expected '{FORMAT}')"
+            f"expected '{FORMAT}'): it holds no crobo decoder or training state"
         )
     if ckpt.get("version", 0) > VERSION:
         raise CheckpointError(
@@ -107,3 +132,43 @@ def upgrade_v1_config(config: dict, path: str | Path) -> dict:
     except (AttributeError, TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: its version-1 config cannot be read ({err})") from None
     return {**config, "optim": optim, "model": model}
+
+
+def last_checkpoint(run_dir: str | Path) -> Path:
+    """Where a run folder keeps its latest checkpoint (it may not exist yet)."""
+    return Path(run_dir) / LAST
+
+
+def resolve_run(path: str | Path, also: tuple[str, ...] = ()) -> Path:
+    """A run folder -> its checkpoints/last.pt (or the first of `also` inside it that exists);
+    a file -> itself. CheckpointError naming what is missing."""
+    path = Path(path)
+    if path.is_dir():
+        for cand in (LAST, *also):
+            if (path / cand).is_file():
+                return path / cand
+        wanted = " or ".join(map(str, (LAST, *also)))
+        raise CheckpointError(f"{path} is a folder without {wanted}")
+    if not path.exists():
+        raise CheckpointError(f"{path} does not exist (give a run folder or a checkpoint file)")
+    return path
+
+
+def load_pretrain(run: str | Path) -> tuple[PretrainModel, PretrainConfig, dict[str, Any]]:
+    """(the model with its decoder in eval mode, its config, the checkpoint) of a run folder or a
+    pre-training checkpoint file."""
+    from crobo.config import PretrainConfig, build
+    from crobo.models.pretrain import PretrainModel
+
+    path = resolve_run(run)
+    ckpt = load_pretrain_checkpoint(path)
+    cfg = build(PretrainConfig, ckpt["config"])
+    model = PretrainModel(cfg.model)
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as err:
+        raise CheckpointError(
+            f"{path}: the weights do not fit the model its config describes "
+            f"({str(err).splitlines()[0]})"
+        ) from None
+    return model.eval().requires_grad_(False), cfg, ckpt

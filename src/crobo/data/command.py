@@ -1,0 +1,105 @@
+"""`crobo data index` and `crobo data prepare`: the video data commands.
+
+    crobo data index data/k400/train --workers 16
+    crobo data index data/k400 --kind kinetics --annotations data/k400/train.csv --split train \
+        --out runs/k400-index.json
+    crobo data prepare /data/k400/train /data/k400-256/train --short-side 256 --workers 16
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from pathlib import Path
+
+from crobo.data import manifest
+from crobo.data import prepare as reencode
+from crobo.data.sources import DataConfig, build_source
+from crobo.errors import ConfigError, DataError
+
+
+def index_main(argv: list[str]) -> int:
+    """``crobo data index``: build or refresh a video manifest."""
+    parser = argparse.ArgumentParser(
+        prog="crobo data index", description=manifest.__doc__.split("\n\n")[0]
+    )
+    parser.add_argument(
+        "src", help="a folder of videos, a list file, or (--kind kinetics) the Kinetics root"
+    )
+    parser.add_argument(
+        "--kind",
+        choices=["video_folder", "list", "kinetics"],
+        default=None,
+        help="default: video_folder for a folder, list for a file",
+    )
+    parser.add_argument("--annotations", help="Kinetics annotation CSV (with --kind kinetics)")
+    parser.add_argument("--split", help="Kinetics split to index (train, val, ...)")
+    parser.add_argument(
+        "--out", help=f"the manifest file (.json or .csv); default SRC/{manifest.MANIFEST_NAME}"
+    )
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    parser.add_argument(
+        "--full", action="store_true", help="decode every frame (slow, finds mid-file damage)"
+    )
+    args = parser.parse_args(argv)
+    if not Path(args.src).exists():
+        raise DataError(
+            f"{args.src} does not exist; give a folder of videos, a list file or the Kinetics root"
+        )
+    kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
+    cfg = DataConfig(source=kind, path=args.src, annotations=args.annotations, split=args.split)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the summary below reports missing files
+        source = build_source(cfg).source  # the listed files, before any index
+    out = Path(args.out) if args.out else manifest.default_path(source.home)
+    start = time.monotonic()
+    entries = manifest.build(source.paths, out, workers=args.workers, full=args.full)
+    broken: dict[str, int] = {}
+    for entry in entries.values():
+        if entry.status != "ok":
+            broken[entry.reason] = broken.get(entry.reason, 0) + 1
+            print(f"broken: {entry.error}")
+    frames = sum(e.frames for e in entries.values())
+    missing = source.known_bad.get("missing", 0)
+    print(
+        f"indexed {len(entries)} files in {time.monotonic() - start:.1f} s: "
+        f"{len(entries) - sum(broken.values())} ok, {frames} frames"
+        + "".join(f", {n} {reason}" for reason, n in sorted(broken.items()))
+        + (f", {missing} listed but missing" if missing else "")
+        + f" -> {out}"
+    )
+    return 0
+
+
+def prepare_main(argv: list[str]) -> int:
+    """``crobo data prepare``: re-encode a video folder for fast sampling."""
+    parser = argparse.ArgumentParser(
+        prog="crobo data prepare", description=reencode.__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("src", help="folder of videos (searched recursively)")
+    parser.add_argument("dst", help="output folder (mirrors SRC; must lie outside it)")
+    parser.add_argument(
+        "--short-side", type=int, default=256, help="short side in pixels (never upscaled)"
+    )
+    parser.add_argument("--keyint", type=int, default=16, help="a keyframe every K frames")
+    parser.add_argument("--crf", type=int, default=23, help="x264 quality (lower = better, larger)")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    parser.add_argument(
+        "--preset", default="veryfast", choices=reencode.PRESETS, help="x264 speed preset"
+    )
+    args = parser.parse_args(argv)
+    if args.short_side < 16 or args.keyint < 1 or not 0 <= args.crf <= 51:
+        raise ConfigError("need --short-side >= 16, --keyint >= 1 and 0 <= --crf <= 51")
+    settings = reencode.EncodeSettings(args.short_side, args.keyint, args.crf, args.preset)
+    start = time.monotonic()
+    result = reencode.prepare(args.src, args.dst, settings, workers=args.workers)
+    print(
+        f"re-encoded {result['done']} videos, skipped {result['skipped']} already done, "
+        f"{result['failed']} failed, in {time.monotonic() - start:.1f} s -> {args.dst}"
+    )
+    if result["failed"] and not result["done"] and not result["skipped"]:
+        raise DataError(
+            f"no video under {args.src} could be re-encoded; first error: {result['errors'][0]}"
+        )
+    return 0
