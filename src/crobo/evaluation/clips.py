@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from crobo.data.files import IMAGE_EXTENSIONS, load_rgb
 from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoReader
 from crobo.errors import DataError
-
-IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp")
 
 
 @dataclass(frozen=True)
@@ -124,22 +123,12 @@ def find_clips(paths: Iterable[str | Path], davis_split: str = "val") -> list[Cl
     return unique
 
 
-def _load_image(path: Path) -> np.ndarray:
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as image:
-            return np.asarray(image.convert("RGB"))
-    except (OSError, UnidentifiedImageError, ValueError) as err:
-        raise BadClipError(path, "unreadable_image", f"the image cannot be decoded: {err}") from err
-
-
 def read_frames(clip: Clip, count: int, start: int = 0) -> Iterator[np.ndarray]:
     """Frames start .. start+count-1 of a clip in order, each (H, W, 3) uint8, decoded one by
     one."""
     if clip.files:
         for path in clip.files[start : start + count]:
-            yield _load_image(path)
+            yield load_rgb(path)
         return
     with VideoReader(clip.path) as video:
         yield from (video.frames_at([i])[i] for i in range(start, start + count))
@@ -245,7 +234,7 @@ def prefetch(items: Iterator, depth: int = 3) -> Iterator:
 def frames_at(clip: Clip, indices: list[int]) -> dict[int, np.ndarray]:
     """Random access: {index: (H, W, 3) uint8} for the given frame indices of a clip."""
     if clip.files:
-        return {i: _load_image(clip.files[i]) for i in set(indices)}
+        return {i: load_rgb(clip.files[i]) for i in set(indices)}
     with VideoReader(clip.path) as video:
         return video.frames_at(list(indices))
 
