@@ -50,7 +50,7 @@ def measure(size: str, batch: int, steps: int, device: torch.device, compile_mod
     torch.manual_seed(0)
     cfg = ModelConfig(size=size)
     model = PretrainModel(cfg).to(device)
-    opt = build_optimizer(model, OptimConfig(global_batch=batch), fused=device.type == "cuda")
+    opt = build_optimizer(model, OptimConfig(global_batch=batch))
     fwd = torch.compile(model) if compile_model else model
     src = torch.randn(batch, 3, 224, 224, device=device)
     tgt = torch.randn(batch, 3, 224, 224, device=device)

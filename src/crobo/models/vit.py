@@ -145,16 +145,16 @@ class Attention(nn.Module):
     def forward(self, x: torch.Tensor, context: torch.Tensor | None = None) -> torch.Tensor:
         B, L, D = x.shape
         H = self.num_heads
+        # unbind, not indexing: the backward of three index ops zero-fills and adds the whole
+        # (3, B, H, L, D/H) gradient three times (~7% of a ViT-S step on a CPU); unbind stacks once
         if self.cross:
             assert context is not None
             q = self.q(x).reshape(B, L, H, D // H).transpose(1, 2)  # (B, H, L, D/H)
-            kv = self.kv(context).reshape(B, context.shape[1], 2, H, D // H).permute(2, 0, 3, 1, 4)
-            k, v = kv[0], kv[1]  # (B, H, M, D/H)
+            kv = self.kv(context).reshape(B, context.shape[1], 2, H, D // H)  # (B, M, 2, H, D/H)
+            k, v = kv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, H, M, D/H) each
         else:
-            qkv = (
-                self.qkv(x).reshape(B, L, 3, H, D // H).permute(2, 0, 3, 1, 4)
-            )  # (3, B, H, L, D/H)
-            q, k, v = qkv[0], qkv[1], qkv[2]
+            qkv = self.qkv(x).reshape(B, L, 3, H, D // H)  # (B, L, 3, H, D/H)
+            q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, H, L, D/H) each
         out = attention(q, k, v, self.dropout if self.training else 0.0)  # (B, H, L, D/H)
         return self.proj(out.transpose(1, 2).reshape(B, L, D))
 

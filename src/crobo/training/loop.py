@@ -123,7 +123,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     # ---- model and optimiser (same init on every rank; DDP also broadcasts it)
     torch.manual_seed(cfg.run.seed)
     model = PretrainModel(cfg.model).to(dist.device)
-    optimizer = build_optimizer(model, cfg.optim, fused=dist.device.type == "cuda")
+    optimizer = build_optimizer(model, cfg.optim)
     start_step = 0
     skipped_total = 0  # draws that hit a broken clip and were replaced, all ranks
     if resume is not None:
