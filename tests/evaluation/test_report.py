@@ -136,3 +136,11 @@ def test_compare_includes_bc_results(tmp_path):
                 str(tmp_path / "r2"),
             ]
         )
+
+
+def test_a_refused_input_leaves_no_output_folder(tmp_path):
+    out = tmp_path / "report"
+    r = run_cli("compare", "--encoders", str(tmp_path / "no_such_run"), "--out", str(out),
+                "--analyses", "none", check=False)  # fmt: skip
+    assert r.returncode == 1 and "does not exist" in r.stderr
+    assert not out.exists()

@@ -141,3 +141,27 @@ def test_broken_videos_are_skipped_with_a_reason_and_loader_errors_reach_the_cal
             prefetch(iter_chunks(clips, frames=4, batch=8))
         )  # without a skip list the error propagates
     assert good.is_dir()
+
+
+def test_fewer_than_three_frames_is_a_clear_error_and_the_json_stays_strict(tmp_path):
+    short = frames_folder(tmp_path / "v" / "short", 2, seed=0)
+    out = tmp_path / "out"
+    r = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(short),
+                "--out", str(out), "--frames", "2", check=False)  # fmt: skip
+    assert r.returncode == 1 and "needs at least 3 frames" in r.stderr
+    r = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(short),
+                "--out", str(out), "--frames", "0", "--min-frames", "0", check=False)  # fmt: skip
+    assert r.returncode == 1 and "a curvature needs 3 frames or more" in r.stderr
+    assert not out.exists()  # a refused input leaves no empty folder
+    frames_folder(tmp_path / "v" / "long", 6, seed=1)
+    args = ["--videos", str(tmp_path / "v"), "--out", str(out), "--frames", "0"]
+    run_cli("eval", "straightness", "--encoder", "random:tiny", *args, "--min-frames", "0")
+
+    def no_nan(token):
+        raise AssertionError(f"{token} in results.json")
+
+    res = json.loads((out / "results.json").read_text(), parse_constant=no_nan)
+    assert res["videos"] == ["long"]
+    assert res["skipped"] == [
+        {"video": "short", "reason": "fewer than 3 frames: a curvature needs two steps"}
+    ]

@@ -225,6 +225,7 @@ def write_report(out: Path, title: str, sections: list[str], meta: dict) -> Path
         f"</head><body><h1>{html.escape(title)}</h1><p "
         f"class='note'>{html.escape(json.dumps(meta))}</p>" + "\n".join(sections) + "</body></html>"
     )
+    out.mkdir(parents=True, exist_ok=True)
     path = out / "report.html"
     tmp = out / ".report.html.tmp"
     tmp.write_text(doc)
@@ -323,7 +324,6 @@ def main(argv: list[str]) -> int:
         raise CroboError(
             f"{out}/report.html exists; choose another --out or pass --force to replace it"
         )
-    out.mkdir(parents=True, exist_ok=True)
     start = time.time()
     encoders = straightness.load_encoders(args.encoders, args.device, args.threads)
     labels = straightness.labels_for(encoders)

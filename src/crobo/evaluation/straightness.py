@@ -256,17 +256,21 @@ def run(
 ) -> dict:
     """The whole analysis; writes results.json and figures under `out`, returns the results."""
     clips = find_clips(videos, davis_split)
-    out.mkdir(parents=True, exist_ok=True)
     if max_videos:
         clips = clips[:max_videos]
     min_frames = frames if min_frames is None else min_frames
     traj = embed_clips(encoders, clips, frames, min_frames, batch, progress=progress)
     used = list(next(iter(traj.features.values())).keys()) if traj.features else []
+    for v in [v for v in used if len(traj.pixel_angles[v]) < 1]:  # fewer than 3 frames
+        used.remove(v)
+        traj.skipped.append((v, "fewer than 3 frames: a curvature needs two steps"))
     if not used:
         reasons = "; ".join(f"{n}: {r}" for n, r in traj.skipped[:5])
         raise DataError(
-            f"no video had at least {min_frames} readable frames ({reasons}); lower --min-frames"
+            f"no video had at least {max(min_frames, 3)} readable frames ({reasons}); a "
+            "curvature needs 3 frames or more"
         )
+    out.mkdir(parents=True, exist_ok=True)
     labels = list(traj.features)
     per_video = {
         label: {v: float(curvature(traj.features[label][v]).mean()) for v in used}
@@ -312,18 +316,38 @@ def run(
         },
         "figures": figures,
     }
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    write_json(out / "results.json", results)
     return results
 
 
+def _finite(obj):
+    """NaN and infinities -> None, recursively (strict JSON has no NaN)."""
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def write_json(path: Path, obj) -> Path:
+    """Strict JSON (a value that is not finite is written as null), written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(_finite(obj), indent=1, allow_nan=False))
+    tmp.replace(path)
+    return path
+
+
 def prepare_out(out: str | Path, force: bool) -> Path:
-    """The output folder; an earlier result there is only replaced with --force."""
+    """The output folder; an earlier result there is only replaced with --force. It is created
+    when there is something to write, so a refused input leaves no empty folder behind."""
     out = Path(out)
     if (out / "results.json").exists() and not force:
         raise CroboError(
             f"{out}/results.json exists; choose another --out or pass --force to replace it"
         )
-    out.mkdir(parents=True, exist_ok=True)
     return out
 
 
@@ -406,8 +430,10 @@ def main(argv: list[str]) -> int:
         "--force", action="store_true", help="replace an earlier results.json in --out"
     )
     args = parser.parse_args(argv)
-    if args.frames == 1 or args.frames < 0:
-        raise CroboError("--frames must be 0 (all) or at least 3 for a curvature")
+    if args.frames in (1, 2) or args.frames < 0:
+        raise CroboError(
+            f"--frames {args.frames}: a curvature needs at least 3 frames (0 = all frames)"
+        )
     out = prepare_out(args.out, args.force)
     encoders = load_encoders(args.encoder, args.device, args.threads)
     res = run(
