@@ -1,22 +1,39 @@
-"""Pairs/s and achieved model FLOP/s of the CroBo training step, beside this machine's matmul rate.
+"""Pre-training step speed: pairs/s and its share of this machine's bf16 matmul rate, measured
+in one run, and (with --real) a real `crobo pretrain` beside the bare step.
 
-    python benchmarks/pretrain_step.py [--batch 16] [--steps 4] [--sizes tiny small]
+    python benchmarks/pretrain_step.py                                  # ViT-S/16 CroBo, batch 16
+    python benchmarks/pretrain_step.py --preset crobo_cpu --batch 64    # the CPU study's recipe
+    python benchmarks/pretrain_step.py --preset crobo_cpu --batch 64 --real DATA/videos --steps 8
 
-Prints, for ViT-Ti/16 and ViT-S/16 at 224 px (CroBo preset: 90% masked target, [CLS] context,
-decoder 512x8), the step's pairs/s in fp32 and bf16 autocast, its model FLOP/s (analytic count,
-crobo.models.flops) and the ratio to the dense matmul rate measured in the same run.
+For each precision: the median wall time of --steps training steps (forward, backward, fused
+AdamW; synthetic views at the preset's resolution), after two warm-up steps. FLOPs per view pair
+are counted twice: by torch.utils.flop_counter.FlopCounterMode on one step (what the kernels are
+asked to do) and by crobo.models.flops (the analytic count). The matmul rate is a 2048^3 matmul
+in the same process, measured before and after the steps (the median of both is used), so
+a share is a ratio of two figures taken minutes apart on the same cores.
+--compile adds a torch.compile'd model (its compile time is printed). --real DIR also runs
+`crobo pretrain --config PRESET` on DIR for --real-steps steps (data loading, logging,
+checkpoints and previews included, workers and threads as the preset sets them) and prints its
+pairs/s from metrics.jsonl (the first 10% of steps excluded) over the bare step's.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
-from crobo.config import OptimConfig
+from crobo.config import load_config
 from crobo.models.flops import pretrain_step_flops
-from crobo.models.pretrain import ModelConfig, PretrainModel
+from crobo.models.pretrain import PretrainModel
 from crobo.training.optim import build_optimizer
 
 
@@ -30,56 +47,132 @@ def matmul_rate(dtype: torch.dtype, n: int = 2048, reps: int = 10) -> float:
     return 2 * n**3 * reps / (time.perf_counter() - t)
 
 
-def step_rate(size: str, batch: int, steps: int, precision: str) -> tuple[float, float]:
+def make_step(preset: str, batch: int, precision: str, compile_model: bool):
+    """A closure running one training step on fixed synthetic views, and the model config."""
+    cfg = load_config(preset)
     torch.manual_seed(0)
-    cfg = ModelConfig(size=size)
-    model = PretrainModel(cfg)
-    opt = build_optimizer(model, OptimConfig(global_batch=batch))
-    src, tgt = torch.randn(batch, 3, 224, 224), torch.randn(batch, 3, 224, 224)
-    noise = torch.rand(batch, cfg.vit.num_patches)
+    model = PretrainModel(cfg.model)
+    opt = build_optimizer(model, cfg.optim)
+    forward = torch.compile(model) if compile_model else model
+    S = cfg.model.img_size
+    src, tgt = torch.randn(batch, 3, S, S), torch.randn(batch, 3, S, S)
+    noise = torch.rand(batch, cfg.model.vit.num_patches)
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
 
     def one() -> None:
-        ctx = (
-            torch.autocast("cpu", dtype=torch.bfloat16)
-            if precision == "bf16"
-            else torch.autocast("cpu", enabled=False)
-        )
-        with ctx:
-            loss, _, _ = model(src, tgt, noise)
+        with torch.autocast("cpu", dtype=dtype, enabled=precision == "bf16"):
+            loss, _, _ = forward(src, tgt, noise)
         loss.backward()
         opt.step()
         opt.zero_grad(set_to_none=True)
 
-    one()  # warm-up
-    t = time.perf_counter()
-    for _ in range(steps):
+    return one, cfg.model
+
+
+def counted_flops(one) -> float:
+    with FlopCounterMode(display=False) as counter:
         one()
-    pairs_s = batch * steps / (time.perf_counter() - t)
-    return pairs_s, pairs_s * pretrain_step_flops(cfg)
+    return float(counter.get_total_flops())
+
+
+def measure(preset: str, batch: int, steps: int, precision: str, compile_model: bool) -> dict:
+    one, model_cfg = make_step(preset, batch, precision, compile_model)
+    t = time.perf_counter()
+    one()
+    first = time.perf_counter() - t
+    one()
+    times = []
+    for _ in range(steps):
+        t = time.perf_counter()
+        one()
+        times.append(time.perf_counter() - t)
+    step = statistics.median(times)
+    return {
+        "pairs_s": batch / step,
+        "first_step_s": first,
+        "counted": counted_flops(one) / batch if not compile_model else None,
+        "analytic": pretrain_step_flops(model_cfg),
+    }
+
+
+def real_run(preset: str, data: str, steps: int) -> float:
+    """pairs/s of a real `crobo pretrain` (its own loader, logging and checkpoints)."""
+    cfg = load_config(preset)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        clips = len(list(Path(data).rglob("*.mp4")))
+        pairs = cfg.optim.global_batch * cfg.data.repeats
+        epochs = steps * cfg.optim.global_batch * cfg.data.repeats / clips
+        cmd = [sys.executable, "-m", "crobo", "pretrain", "--config", preset,
+               f"data.path={data}", f"run.out_dir={out}", f"optim.epochs={epochs}",
+               "optim.warmup_epochs=0"]  # fmt: skip
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    skip = max(1, len(rows) // 10)
+    (t0, s0), (t1, s1) = (
+        (rows[skip]["time"], rows[skip]["step"]),
+        (rows[-1]["time"], rows[-1]["step"]),
+    )
+    return (s1 - s0) * pairs / (t1 - t0)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--steps", type=int, default=4)
-    parser.add_argument("--sizes", nargs="+", default=["tiny", "small"])
-    args = parser.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    rates = {"fp32": matmul_rate(torch.float32), "bf16": matmul_rate(torch.bfloat16)}
-    for k, v in rates.items():
-        print(f"matmul 2048^3 {k}: {v / 1e9:8.1f} GFLOP/s")
-    print(
-        f"{'model':<10}{'prec':<6}{'pairs/s':>9}{'GFLOP/pair':>12}{'GFLOP/s':>10}{'of matmul':>11}"
+    parser.add_argument("--preset", default="crobo_vits16")
+    parser.add_argument("--batch", type=int, default=16, help="view pairs per step")
+    parser.add_argument("--steps", type=int, default=6, help="timed steps (median)")
+    parser.add_argument("--precisions", nargs="+", default=["bf16", "fp32"])
+    parser.add_argument("--compile", action="store_true", help="also a torch.compile'd model")
+    parser.add_argument("--real", metavar="VIDEOS", help="also a real crobo pretrain on these")
+    parser.add_argument("--real-steps", type=int, default=60)
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads (default: the preset's run.threads, else torch's)",
     )
-    for size in args.sizes:
-        flops = pretrain_step_flops(ModelConfig(size=size))
-        for prec in ("fp32", "bf16"):
-            pairs, achieved = step_rate(size, args.batch, args.steps, prec)
-            print(
-                f"ViT-{size[0].upper()}/16  "
-                f"{prec:<6}{pairs:9.2f}{flops / 1e9:12.1f}{achieved / 1e9:10.1f}"
-                f"{achieved / rates[prec]:10.1%}"
-            )
+    args = parser.parse_args()
+    threads = args.threads if args.threads is not None else load_config(args.preset).run.threads
+    if threads:
+        torch.set_num_threads(threads)  # the real run sets the same
+    rates = {"bf16": [matmul_rate(torch.bfloat16)], "fp32": [matmul_rate(torch.float32)]}
+    cfg = load_config(args.preset).model
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.preset}: ViT-"
+        f"{cfg.size} /{cfg.patch_size} at {cfg.img_size} px, {cfg.num_visible}/"
+        f"{cfg.vit.num_patches} visible, decoder {cfg.decoder_dim}x{cfg.decoder_depth}, batch "
+        f"{args.batch} pairs"
+    )
+    rows = []
+    for precision in args.precisions:
+        for comp in (False, True) if args.compile else (False,):
+            r = measure(args.preset, args.batch, args.steps, precision, comp)
+            rows.append((precision, comp, r))
+    rates["bf16"].append(matmul_rate(torch.bfloat16))
+    rates["fp32"].append(matmul_rate(torch.float32))
+    rate = {k: statistics.median(v) for k, v in rates.items()}
+    for k, v in rates.items():
+        print(
+            f"matmul 2048^3 {k}: {' / '.join(f'{x / 1e9:.0f}' for x in v)} GFLOP/s (before / after)"
+        )
+    print(
+        f"{'precision':<16}{'pairs/s':>9}{'GFLOP/pair':>22}{'share of matmul':>24}{'1st step':>10}"
+    )
+    print(f"{'':<16}{'':>9}{'counted / analytic':>22}{'counted / analytic':>24}{'s':>10}")
+    bare = None
+    for precision, comp, r in rows:
+        label = precision + (" compiled" if comp else "")
+        counted = r["counted"] or next(x["counted"] for p, c, x in rows if p == precision and not c)
+        shares = [r["pairs_s"] * f / rate[precision] for f in (counted, r["analytic"])]
+        print(
+            f"{label:<16}{r['pairs_s']:9.2f}{counted / 1e9:12.2f} / {r['analytic'] / 1e9:6.2f}"
+            f"{shares[0]:14.1%} / {shares[1]:6.1%}{r['first_step_s']:10.1f}"
+        )
+        if precision == load_config(args.preset).run.precision and not comp:
+            bare = r["pairs_s"]
+    if args.real:
+        real = real_run(args.preset, args.real, args.real_steps)
+        print(f"real crobo pretrain: {real:.2f} pairs/s = {real / bare:.0%} of the bare step")
 
 
 if __name__ == "__main__":

@@ -20,3 +20,15 @@ class ClipSource(Protocol):
     def read(
         self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
     ) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
+
+
+class PathClips:
+    """`__len__` and `describe` for a source whose clips are the files in `self.paths`."""
+
+    paths: list[str]
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def describe(self, index: int) -> str:
+        return self.paths[index]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crobo.data.clip_source import PathClips
 from crobo.data.files import IMAGE_EXTENSIONS, list_files, load_rgb, need_dir
 from crobo.data.video import draw_targets
 from crobo.errors import ConfigError, DataError
@@ -67,7 +68,7 @@ class FrameFolderSource:
         return {"clips": len(self)}
 
 
-class ImageFolderSource:
+class ImageFolderSource(PathClips):
     """Still images under ``root`` (recursive): for single-frame targets (crops) only."""
 
     def __init__(self, root: str | Path) -> None:
@@ -78,12 +79,6 @@ class ImageFolderSource:
                 f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {root}; check data.path"
             )
         self.root = root
-
-    def __len__(self) -> int:
-        return len(self.paths)
-
-    def describe(self, index: int) -> str:
-        return self.paths[index]
 
     def read(
         self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from crobo.data import manifest as index
-from crobo.data.clip_source import BadDataWarning, ClipSource
+from crobo.data.clip_source import BadDataWarning, ClipSource, PathClips
 from crobo.data.files import list_files, need_dir
 from crobo.data.image_sources import GAP_UNITS, FrameFolderSource, ImageFolderSource
 from crobo.data.robust import RobustSource
@@ -45,7 +45,7 @@ def _warn_missing(missing: list[str], where: str) -> None:
         )
 
 
-class VideoFilesSource:
+class VideoFilesSource(PathClips):
     """Clips that are video files, given as a list of paths.
 
     Args:
@@ -84,12 +84,6 @@ class VideoFilesSource:
         self.known_bad = dict(known_bad or {})
         self.gap_unit = gap_unit
         self.threads = threads
-
-    def __len__(self) -> int:
-        return len(self.paths)
-
-    def describe(self, index: int) -> str:
-        return self.paths[index]
 
     def read(
         self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None

@@ -1,0 +1,143 @@
+"""The family study's runs: each method's paper preset scaled onto the CPU recipe.
+
+`crobo_cpu` is the recipe (a preset). Every other method starts from its own paper preset
+(the fidelity presets: each baseline as its code builds it) and takes the CPU recipe's scale:
+
+- encoder: the recipe's size, resolution and patch (all methods share the encoder);
+- decoder: each preset's width, depth and MLP width times the recipe's factor against
+  crobo_vits16 (512 wide, 8 deep), at the recipe's head width, so CropMAE keeps its smaller
+  decoder (256 x 4 -> half of CroBo's) and its post-norm block, dropout and source positions;
+- batch and lr: each preset's clips per step and peak lr times the recipe's factor against
+  crobo_vits16 (1536 clips, 9e-4), so CropMAE keeps 2048 frames without repeats and its lower lr;
+- budget: the same epochs (samples seen per clip) and warm-up share for every method, i.e. the
+  same number of view pairs; ToBo's second decoder pass and SiamMAE's cross-attention cost more
+  per pair, so their runs take longer;
+- frame gaps (Kinetics frames, 25-30 fps) map onto the CLEVR clips by the share of the longest
+  paper gap (96 frames) -> `max_gap` frames;
+- mask: each preset's ratio and counting rule; where the rule would leave no visible patch on the
+  recipe's smaller grid (CropMAE: int(64 x 0.015) = 0), the ratio is lowered just enough to keep
+  one (98% on 64 patches), the nearest the grid allows to CropMAE's 2 of 196.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from crobo.config import PretrainConfig, load_config
+from crobo.models.masking import num_visible
+
+RECIPE = "crobo_cpu"
+REFERENCE = "crobo_vits16"
+PAPER_MAX_GAP = 96  # ToBo's max_distance (docs/Train.md); SiamMAE/RSP use 4-48
+
+# study key -> paper preset. mask90 scales crobo_vits16_mask90, which is the recipe itself (90%,
+# CroBo's count): its runs would repeat the recipe's bit for bit, so the study reuses those.
+ALIASES = {"mask90": "crobo_cpu"}
+METHODS: dict[str, str] = {
+    "crobo_cpu": REFERENCE,
+    "time": "time_vits16",
+    "timecrop": "timecrop_vits16",
+    "tobo": "tobo_vits16",
+    "mae": "mae_vits16",
+    "siammae": "siammae_vits16",
+    "cropmae": "cropmae_vits16",
+    "mask75": "crobo_vits16_mask75",
+    "mask90": "crobo_vits16_mask90",
+    "mask95": "crobo_vits16_mask95",
+}
+MASK_ABLATION = ("mask75", "mask90", "mask95")
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    method: str
+    seed: int
+    preset: str
+    overrides: tuple[str, ...]
+
+    @property
+    def name(self) -> str:
+        return f"{self.method}_s{self.seed}"
+
+
+def _scaled_decoder(paper: PretrainConfig, ref: PretrainConfig, cpu: PretrainConfig) -> list[str]:
+    head_width = cpu.model.decoder_dim // cpu.model.decoder_heads
+    width = cpu.model.decoder_dim / ref.model.decoder_dim
+    depth = cpu.model.decoder_depth / ref.model.decoder_depth
+    dim = max(head_width, round(paper.model.decoder_dim * width / head_width) * head_width)
+    out = [
+        f"model.decoder_dim={dim}",
+        f"model.decoder_depth={max(1, round(paper.model.decoder_depth * depth))}",
+        f"model.decoder_heads={dim // head_width}",
+    ]
+    if paper.model.decoder_hidden:
+        hidden = round(paper.model.decoder_hidden * dim / paper.model.decoder_dim)
+        out.append(f"model.decoder_hidden={hidden}")
+    return out
+
+
+def _scaled_gap(paper: PretrainConfig, max_gap: int) -> list[str]:
+    if not paper.views.needs_later_frame:
+        return []
+    lo, hi = paper.views.frame_gap
+    scale = max_gap / PAPER_MAX_GAP
+    hi_cpu = max(1, round(hi * scale))
+    return [f"views.frame_gap=[{max(1, min(hi_cpu, round(lo * scale)))},{hi_cpu}]"]
+
+
+def _scaled_mask(paper: PretrainConfig, cpu: PretrainConfig) -> list[str]:
+    n = cpu.model.vit.num_patches
+    if num_visible(n, paper.model.mask_ratio, paper.model.mask_count) >= 1:
+        return []
+    ratio = 1 - 1.5 / n  # the rule keeps exactly one patch
+    assert num_visible(n, ratio, paper.model.mask_count) == 1
+    return [f"model.mask_ratio={ratio:.6g}"]
+
+
+def scaled_overrides(method: str, max_gap: int, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """key=value overrides that put `method`'s paper preset on the CPU recipe's scale."""
+    cpu = load_config(RECIPE, list(extra))
+    if method == "crobo_cpu":
+        return extra
+    paper, ref = load_config(METHODS[method]), load_config(REFERENCE)
+    clips = paper.optim.global_batch * cpu.optim.global_batch / ref.optim.global_batch
+    clips = max(1, round(clips))
+    lr = paper.optim.peak_lr * cpu.optim.peak_lr / ref.optim.peak_lr
+    m = cpu.model
+    out = [
+        f"model.size={m.size}",
+        f"model.img_size={m.img_size}",
+        f"model.patch_size={m.patch_size}",
+        f"model.norm_pix_loss={str(m.norm_pix_loss).lower()}",
+        *_scaled_decoder(paper, ref, cpu),
+        f"data.source={cpu.data.source}",
+        f"data.path={cpu.data.path}",
+        f"data.num_workers={cpu.data.num_workers}",
+        f"optim.global_batch={clips}",
+        f"optim.micro_batch={clips}",
+        f"optim.lr={lr:.6g}",
+        f"optim.epochs={cpu.optim.epochs}",
+        f"optim.warmup_epochs={cpu.optim.warmup_epochs}",
+        f"run.precision={cpu.run.precision}",
+        f"run.threads={cpu.run.threads}",
+        f"run.log_every={cpu.run.log_every}",
+        f"run.ckpt_every={cpu.run.ckpt_every}",
+        f"run.preview_every={cpu.run.preview_every}",
+        *_scaled_gap(paper, max_gap),
+        *_scaled_mask(paper, cpu),
+    ]
+    return (*out, *extra)
+
+
+def study_runs(
+    methods: list[str], seeds: int, mask_seeds: int, max_gap: int, extra: tuple[str, ...] = ()
+) -> list[StudyRun]:
+    """Every (method, seed) run, recipe first, then the methods in the order given."""
+    runs = []
+    for method in methods:
+        n = mask_seeds if method in MASK_ABLATION else seeds
+        preset = RECIPE if method == "crobo_cpu" else METHODS[method]
+        for seed in range(n):
+            overrides = scaled_overrides(method, max_gap, extra)
+            runs.append(StudyRun(method, seed, preset, (*overrides, f"run.seed={seed}")))
+    return runs
