@@ -32,6 +32,17 @@ def test_random_encoder_contract():
     )
 
 
+def test_random_encoder_of_a_small_architecture():
+    enc = load_encoder("random:tiny/8@64:1")
+    assert (enc.vit.patch_size, enc.vit.cfg.img_size, enc.resolution) == (8, 64, 64)
+    assert enc.name == "random-tiny-8@64"
+    assert enc(np.zeros((2, 128, 128, 3), np.uint8)).shape == (2, 192)
+    assert enc.cache_key != load_encoder("random:tiny/8@64:2").cache_key
+    for bad in ("random:huge", "random:tiny/8@60", "random:tiny:x", "random:tiny/8"):
+        with pytest.raises(CheckpointError, match="random:<size>|not a multiple"):
+            load_encoder(bad)
+
+
 def test_preprocessing_is_resize_256_center_crop_224():
     enc = load_encoder("random:tiny")
     x = enc.preprocess(np.zeros((1, 480, 640, 3), np.uint8))

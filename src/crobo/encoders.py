@@ -255,23 +255,38 @@ def vit_from_state_dict(
     return vit, info
 
 
+RANDOM_SPEC = re.compile(
+    r"^random:(?P<size>[a-z]+)(?:/(?P<patch>\d+)@(?P<side>\d+))?(?::(?P<seed>\d+))?$"
+)
+
+
+def random_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
+    """`random:<size>[/<patch>@<side>][:<seed>]`: a randomly initialised ViT (the floor), e.g.
+    random:tiny/8@64:0 for the architecture of a ViT-Ti/8 trained at 64 px (default /16@224)."""
+    m = RANDOM_SPEC.match(spec)
+    if m is None or m["size"] not in VIT_SIZES:
+        raise CheckpointError(
+            f"encoder spec '{spec}' is not random:<size>[/<patch>@<side>][:<seed>] with a size of "
+            f"{', '.join(VIT_SIZES)}, e.g. random:tiny/8@64:0"
+        )
+    patch, side = int(m["patch"] or 16), int(m["side"] or 224)
+    if side % patch or patch < 1:
+        raise CheckpointError(f"encoder spec '{spec}': side {side} is not a multiple of {patch}")
+    seed = int(m["seed"] or 0)
+    with torch.random.fork_rng():  # seed the init without moving the caller's global RNG
+        torch.manual_seed(seed)
+        vit = VisionTransformer(ViTConfig(size=m["size"], img_size=side, patch_size=patch))
+    name = f"random-{m['size']}" + (f"-{patch}@{side}" if m["patch"] else "")
+    # a random encoder of a crobo architecture is evaluated like one trained at that side
+    return vit, name, {"used": "random init", "seed": seed, "crobo_made": bool(m["patch"])}
+
+
 def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors,
-    random:<size>[:<seed>]."""
+    random:<size>[/<patch>@<side>][:<seed>]."""
     text = str(spec)
     if text.startswith("random:"):
-        parts = text.split(":")
-        size = parts[1] if len(parts) > 1 else "small"
-        if size not in VIT_SIZES or (len(parts) > 2 and not parts[2].isdigit()) or len(parts) > 3:
-            raise CheckpointError(
-                f"encoder spec '{text}' is not random:<size>[:<seed>] with a size of "
-                f"{', '.join(VIT_SIZES)} and an integer seed"
-            )
-        seed = int(parts[2]) if len(parts) > 2 else 0
-        with torch.random.fork_rng():  # seed the init without moving the caller's global RNG
-            torch.manual_seed(seed)
-            vit = VisionTransformer(ViTConfig(size=size))
-        return vit, f"random-{size}", {"used": "random init", "seed": seed}
+        return random_vit(text)
     if Path(spec).exists():
         path = resolve_run(spec, also=("last.pt", "encoder.safetensors"))
     else:
@@ -326,7 +341,7 @@ def load_encoder(
     """A frozen encoder mapping uint8 RGB images to [CLS] features (see module docstring).
 
     Args:
-        spec: run folder, .pt checkpoint, .safetensors, random:<size>[:<seed>].
+        spec: run folder, .pt checkpoint, .safetensors, random:<size>[/<patch>@<side>][:<seed>].
         resolution: side of the centre crop the ViT sees; default: `default_resolution`.
         resize: short side before the crop; default: round(resolution * 256 / 224).
     """
