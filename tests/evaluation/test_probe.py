@@ -7,7 +7,8 @@ from conftest import run_cli
 
 from crobo.errors import DataError
 from crobo.evaluation.clevr_targets import load_clevr_set
-from crobo.evaluation.probe import Ridge, fit_regression, pixel_error, probe_features, r2
+from crobo.evaluation.linear_probe import Ridge, fit_regression
+from crobo.evaluation.probe_metrics import pixel_error, probe_features, r2
 
 
 def test_ridge_recovers_positions_from_a_known_linear_map():

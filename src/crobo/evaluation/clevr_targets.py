@@ -39,6 +39,7 @@ class VideoTargets:
     count: np.ndarray  # (T,) int, visible objects
     cell_color: np.ndarray  # (T, G*G) int, 0 = empty, 1 + colour index of the object in the cell
     cell_shape: np.ndarray  # (T, G*G) int, 0 = empty, 1 + shape index
+    labels: Path | None = None  # the labels file the targets were read from
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ def video_targets(
         ) from None
     clip = Clip(entry["name"], root / entry["video"])
     return VideoTargets(
-        entry["name"], entry["split"], clip, pixels, valid, count, cell_color, cell_shape
+        entry["name"], entry["split"], clip, pixels, valid, count, cell_color, cell_shape, path
     )
 
 
@@ -193,3 +194,13 @@ def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> Clev
         grid,
         videos,
     )
+
+
+def fit_val_split(data: ClevrSet) -> tuple[list[VideoTargets], list[VideoTargets]]:
+    """The training videos by name: the first 80% fit the probes (and train the supervised
+    ceiling), the last 20% choose their hyper-parameters. A set with one training video uses it
+    for both."""
+    train = sorted(data.split("train"), key=lambda v: v.name)
+    n_val = max(1, len(train) // 5) if len(train) > 1 else 0
+    fit = train[: len(train) - n_val] or train
+    return fit, train[len(train) - n_val :] or train

@@ -1,230 +1,42 @@
-"""`crobo eval probe`: what-is-where linear probes on frozen [CLS] features of CLEVR-style videos.
+"""`crobo eval probe`: what-is-where probes on frozen [CLS] features of CLEVR-style videos.
 
-    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128
-    crobo eval probe --encoder runs/crobo --encoder random:small --data data/clevr --out out/probe
+    crobo data clevr --out data/clevr --videos 4000 --frames 8 --seed 11 --workers 2
+    crobo eval probe --encoder runs/crobo --data data/clevr --out out/probe --controls
 
-Ridge probes (closed form, features standardised, the penalty picked on the last 20% of the
-training videos, then refit on all of them) are fitted on the set's training videos and scored on
-its test videos (the split in meta.json):
-- positions: the pixel centre of the object of each colour (see clevr_targets): R^2 (against the
-  training mean, so > 0 means better than guessing it) and mean error in pixels;
-- grid: which colour and which shape sits in each cell of a G x G grid (or none): accuracy;
-- count: how many objects are visible: accuracy;
-- motion: each colour's object's displacement between frames t and t+gap from both frames' [CLS]:
-  R^2 and mean error in pixels.
-Each metric has a baseline that ignores the image (training mean, majority class, no motion).
+Each encoder gets whole frames resized to its own input side (`controls`). The probes (ridge,
+and with `--probe ridge,mlp` an MLP beside it; `probe_metrics`) are fitted on the set's training
+videos and scored on its test videos (the split in meta.json); every figure has a 95% interval
+from resampling test videos. `--controls` adds, per architecture under test, a supervised ceiling
+(trained on the set's training videos once, then cached under DATA/ceilings/) and a random floor,
+and raw pooled pixels, all through the same probe. results.json keeps per encoder and control the
+flat figures positions_r2, grid_colour_acc, grid_shape_acc, count_acc, motion_r2 (each with
+`_ci95`) and the image-free baselines (docs/ANALYSIS.md).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from crobo.errors import CroboError
-from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets, load_clevr_set
+from crobo.evaluation import controls as ctl
+from crobo.evaluation.ceiling import CeilingRecipe
+from crobo.evaluation.ceiling_cache import arch_label
+from crobo.evaluation.clevr_targets import load_clevr_set
+from crobo.evaluation.intervals import BOOTSTRAP, LEVEL
+from crobo.evaluation.probe_metrics import PROBES, flat_metrics, probe_features
 from crobo.evaluation.straightness import (
     _save,
-    add_encoder_args,
     embed_clips,
     labels_for,
     load_encoders,
     prepare_out,
 )
-
-ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6)
-
-
-class Ridge:
-    """Linear least squares with an L2 penalty; targets may be missing (mask) per entry."""
-
-    def __init__(self, alpha: float):
-        self.alpha = alpha
-
-    def fit(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray | None = None) -> Ridge:
-        """X (n, D), Y (n, K), mask (n, K) bool or None (all present)."""
-        X = np.asarray(X, np.float64)
-        Y = np.asarray(Y, np.float64)
-        self.mu, self.sd = X.mean(0), X.std(0) + 1e-8
-        Xs = (X - self.mu) / self.sd
-        D, K = X.shape[1], Y.shape[1]
-        self.W, self.b = np.zeros((D, K)), np.zeros(K)
-        groups = {None: list(range(K))} if mask is None else {}
-        if mask is not None:
-            for k in range(K):
-                groups.setdefault(mask[:, k].tobytes(), []).append(k)
-        for key, cols in groups.items():
-            rows = slice(None) if key is None else mask[:, cols[0]]
-            Xr, Yr = Xs[rows], Y[rows][:, cols]
-            if len(Xr) == 0:
-                continue
-            xm, ym = Xr.mean(0), Yr.mean(0)  # centre on the rows this group is fitted on
-            # W = (Xc^T Xc + a I)^-1 Xc^T Yc = V diag(s / (s^2 + a)) U^T Yc, cheap for n << D too
-            U, sv, Vt = np.linalg.svd(Xr - xm, full_matrices=False)
-            self.W[:, cols] = Vt.T @ ((sv / (sv**2 + self.alpha))[:, None] * (U.T @ (Yr - ym)))
-            self.b[cols] = ym - xm @ self.W[:, cols]
-        return self
-
-    def predict(self, X: np.ndarray) -> np.ndarray:
-        return ((np.asarray(X, np.float64) - self.mu) / self.sd) @ self.W + self.b
-
-
-def r2(
-    y: np.ndarray, pred: np.ndarray, mask: np.ndarray, reference: np.ndarray | None = None
-) -> float:
-    """Pooled R^2 over the present entries: 1 - SSE / SS about `reference` per column (the training
-    mean: out-of-sample R^2, > 0 exactly when the probe beats guessing the training mean; default:
-    the test mean, the textbook R^2)."""
-    if reference is None:
-        reference = np.nanmean(np.where(mask, y, np.nan), axis=0)
-    ref = np.nan_to_num(np.asarray(reference, np.float64))[None]
-    sse = np.sum(np.where(mask, (y - pred) ** 2, 0.0))
-    sst = np.sum(np.where(mask, (y - ref) ** 2, 0.0))
-    return float(1 - sse / sst) if sst > 0 else float("nan")
-
-
-def column_mean(y: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Per-column mean over present entries (nan where a column has none)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(mask, y, 0.0).sum(0) / mask.sum(0)
-
-
-def pixel_error(y: np.ndarray, pred: np.ndarray, valid: np.ndarray) -> float:
-    """Mean Euclidean error (pixels); y, pred (n, S*2) as x, y per slot; valid (n, S)."""
-    d = np.linalg.norm((y - pred).reshape(len(y), -1, 2), axis=-1)  # (n, S)
-    return float(d[valid].mean()) if valid.any() else float("nan")
-
-
-def fit_regression(Xtr, Ytr, Mtr, Xva, Yva, Mva, alphas=ALPHAS) -> Ridge:
-    """The penalty with the lowest validation error, refit on train + validation."""
-
-    def err(a: float) -> float:
-        p = Ridge(a).fit(Xtr, Ytr, Mtr).predict(Xva)
-        return float(np.nanmean(np.where(Mva, (p - Yva) ** 2, np.nan)))
-
-    best = min(alphas, key=err)
-    return Ridge(best).fit(
-        np.concatenate([Xtr, Xva]), np.concatenate([Ytr, Yva]), np.concatenate([Mtr, Mva])
-    )
-
-
-def one_hot(labels: np.ndarray, classes: int) -> np.ndarray:
-    """(n, C) int -> (n, C*classes)."""
-    return np.eye(classes)[labels].reshape(len(labels), -1)
-
-
-def fit_classifier(Xtr, ytr, Xva, yva, classes: int, alphas=ALPHAS) -> Ridge:
-    """Ridge on one-hot targets (several label columns at once), argmax per column to predict."""
-
-    def acc(model: Ridge, X, y) -> float:
-        return float((predict_classes(model, X, classes) == y).mean())
-
-    Ttr = one_hot(ytr, classes)
-    best = max(alphas, key=lambda a: acc(Ridge(a).fit(Xtr, Ttr), Xva, yva))
-    return Ridge(best).fit(np.concatenate([Xtr, Xva]), one_hot(np.concatenate([ytr, yva]), classes))
-
-
-def predict_classes(model: Ridge, X: np.ndarray, classes: int) -> np.ndarray:
-    return model.predict(X).reshape(len(X), -1, classes).argmax(-1)
-
-
-def majority(ytr: np.ndarray, yte: np.ndarray) -> float:
-    """Accuracy of predicting each column's most common training label."""
-    modes = np.array([np.bincount(ytr[:, c]).argmax() for c in range(ytr.shape[1])])
-    return float((yte == modes).mean())
-
-
-def stack(
-    videos: list[VideoTargets], feats: dict[str, np.ndarray], stride: int, gap: int
-) -> dict[str, np.ndarray]:
-    """Rows for all strided frames (and frame pairs t, t+gap) of the given videos."""
-    out: dict[str, list] = {
-        k: [] for k in ("X", "pix", "valid", "count", "color", "shape", "Xpair", "disp", "dvalid")
-    }
-    for v in videos:
-        z = feats[v.name]  # (T', D) for frames 0, stride, ...
-        idx = np.arange(len(z)) * stride
-        out["X"].append(z)
-        out["pix"].append(np.nan_to_num(v.pixels[idx]).reshape(len(idx), -1))
-        out["valid"].append(v.valid[idx])
-        out["count"].append(v.count[idx])
-        out["color"].append(v.cell_color[idx])
-        out["shape"].append(v.cell_shape[idx])
-        k = gap // stride
-        if len(z) > k:
-            a, b = idx[:-k], idx[k:]
-            out["Xpair"].append(np.concatenate([z[:-k], z[k:]], axis=1))  # (P, 2D)
-            out["disp"].append(np.nan_to_num(v.pixels[b] - v.pixels[a]).reshape(len(a), -1))
-            out["dvalid"].append(v.valid[a] & v.valid[b])
-    return {k: np.concatenate(x) for k, x in out.items() if x}
-
-
-def probe_features(data: ClevrSet, feats: dict[str, np.ndarray], stride: int, gap: int) -> dict:
-    """All four probes for one encoder's features; returns the metrics and test predictions."""
-    train = sorted(data.split("train"), key=lambda v: v.name)
-    n_val = max(1, len(train) // 5) if len(train) > 1 else 0
-    parts = {
-        "fit": stack(train[: len(train) - n_val] or train, feats, stride, gap),
-        "val": stack(train[len(train) - n_val :] or train, feats, stride, gap),
-        "test": stack(data.split("test"), feats, stride, gap),
-    }
-    f, va, te = parts["fit"], parts["val"], parts["test"]
-
-    def rep(mask: np.ndarray) -> np.ndarray:
-        return np.repeat(mask, 2, axis=1)  # (n, S) -> (n, S*2): x and y share a slot's validity
-
-    res: dict = {}
-    m = fit_regression(f["X"], f["pix"], rep(f["valid"]), va["X"], va["pix"], rep(va["valid"]))
-    pred = m.predict(te["X"])
-    train_mean = column_mean(
-        np.concatenate([f["pix"], va["pix"]]), rep(np.concatenate([f["valid"], va["valid"]]))
-    )
-    base = np.nan_to_num(train_mean)[None].repeat(len(te["X"]), 0)
-    res["positions"] = {
-        "r2": r2(te["pix"], pred, rep(te["valid"]), train_mean),
-        "error_px": pixel_error(te["pix"], pred, te["valid"]),
-        "baseline_error_px": pixel_error(te["pix"], np.nan_to_num(base), te["valid"]),
-        "alpha": m.alpha,
-    }
-    preds = {"positions": (te["pix"], pred, te["valid"])}
-    C = len(data.colors) + 1
-    for key, classes in (("color", C), ("shape", len(data.shapes) + 1)):
-        c = fit_classifier(f["X"], f[key], va["X"], va[key], classes)
-        res[f"grid_{key}"] = {
-            "accuracy": float((predict_classes(c, te["X"], classes) == te[key]).mean()),
-            "baseline": majority(np.concatenate([f[key], va[key]]), te[key]),
-            "alpha": c.alpha,
-        }
-    K = data.max_objects + 1
-    c = fit_classifier(f["X"], f["count"][:, None], va["X"], va["count"][:, None], K)
-    res["count"] = {
-        "accuracy": float((predict_classes(c, te["X"], K)[:, 0] == te["count"]).mean()),
-        "baseline": majority(
-            np.concatenate([f["count"], va["count"]])[:, None], te["count"][:, None]
-        ),
-        "alpha": c.alpha,
-    }
-    if "Xpair" in f and "Xpair" in va and "Xpair" in te:
-        m = fit_regression(
-            f["Xpair"], f["disp"], rep(f["dvalid"]), va["Xpair"], va["disp"], rep(va["dvalid"])
-        )
-        pred = m.predict(te["Xpair"])
-        disp_mean = column_mean(
-            np.concatenate([f["disp"], va["disp"]]),
-            rep(np.concatenate([f["dvalid"], va["dvalid"]])),
-        )
-        res["motion"] = {
-            "r2": r2(te["disp"], pred, rep(te["dvalid"]), disp_mean),
-            "error_px": pixel_error(te["disp"], pred, te["dvalid"]),
-            "baseline_error_px": pixel_error(te["disp"], np.zeros_like(pred), te["dvalid"]),
-            "gap_frames": gap,
-            "alpha": m.alpha,
-        }
-        preds["motion"] = (te["disp"], pred, te["dvalid"])
-    res["rows"] = {"fit": int(len(f["X"])), "val": int(len(va["X"])), "test": int(len(te["X"]))}
-    return {"metrics": res, "predictions": preds}
 
 
 def plot_predictions(preds: dict[str, dict], key: str, title: str, path: Path) -> Path:
@@ -258,6 +70,24 @@ def plot_predictions(preds: dict[str, dict], key: str, title: str, path: Path) -
     return _save(fig, path)
 
 
+def with_controls(encoders, data, device, archs, ceiling_dir, recipe, progress) -> tuple:
+    """The encoders followed by each architecture's ceiling and floor, then pooled pixels.
+
+    Returns (encoders, roles {index: (role, arch)}, ceiling infos {arch: info})."""
+    cfgs = {arch_label(c): c for c in [ctl.probe_arch(e) for e in encoders] + list(archs)}
+    out, roles, infos = list(encoders), {i: ("encoder", None) for i in range(len(encoders))}, {}
+    for label, cfg in cfgs.items():
+        enc, info = ctl.ceiling(data, cfg, device, ceiling_dir, recipe, progress)
+        infos[label] = {k: v for k, v in info.items()}
+        roles[len(out)] = ("ceiling", label)
+        out.append(enc)
+        roles[len(out)] = ("random", label)
+        out.append(ctl.floor(cfg, device))
+    roles[len(out)] = ("pixels", None)
+    out.append(ctl.PooledPixels(8))
+    return out, roles, infos
+
+
 def run(
     encoders,
     data_dir: str | Path,
@@ -267,16 +97,38 @@ def run(
     gap: int = 4,
     max_videos: int = 0,
     progress: bool = True,
+    controls: bool = False,
+    archs: tuple = (),
+    probes: tuple[str, ...] = ("ridge",),
+    resolution: int | None = None,
+    ceiling_dir: str | Path | None = None,
+    recipe: CeilingRecipe | None = None,
 ) -> dict:
-    """Features for every video, the probes per encoder, figures and results.json under `out`."""
+    """Features for every video, the probes per encoder (and control), figures and results.json
+    under `out`. `archs`: ViTConfigs that get controls even without an encoder of theirs."""
     if gap < 1 or gap % stride:
         raise CroboError(f"--gap {gap} must be a positive multiple of --stride {stride}")
+    if not probes or any(p not in PROBES for p in probes):
+        raise CroboError(f"--probe {','.join(probes)}: choose from {', '.join(PROBES)}")
+    if not encoders and not controls:
+        raise CroboError("nothing to probe: give --encoder SPEC or --controls")
     data = load_clevr_set(data_dir, grid, max_videos)
+    encoders = [ctl.at_resolution(e, resolution) for e in encoders]
+    timing: dict[str, float] = {}
+    roles = {i: ("encoder", None) for i in range(len(encoders))}
+    ceilings: dict = {}
+    if controls:
+        device = encoders[0].mean.device if encoders else "cpu"
+        start = time.perf_counter()
+        encoders, roles, ceilings = with_controls(
+            encoders, data, device, archs, ceiling_dir, recipe, progress
+        )
+        timing["controls_seconds"] = time.perf_counter() - start
     out.mkdir(parents=True, exist_ok=True)
-    clips = [v.clip for v in data.videos]
+    start = time.perf_counter()
     traj = embed_clips(
         encoders,
-        clips,
+        [v.clip for v in data.videos],
         0,
         0,
         batch=32,
@@ -285,55 +137,148 @@ def run(
         stride=stride,
         desc="probe features",
     )
+    timing["features_seconds"] = time.perf_counter() - start
     if traj.skipped:
         raise CroboError(
             f"{len(traj.skipped)} videos of {data_dir} could not be read: {traj.skipped[0]}"
         )
     labels = labels_for(encoders)
     results, preds = {}, {}
-    for label in labels:
-        out_ = probe_features(data, traj.features[label], stride, gap)
-        results[label] = out_["metrics"]
-        preds[label] = out_["predictions"]
-    figures = {
-        "positions": str(
-            plot_predictions(
-                preds, "positions", "object positions (test videos)", out / "probe_positions.png"
-            ).relative_to(out)
-        )
-    }
-    if all("motion" in p for p in preds.values()):
-        figures["motion"] = str(
-            plot_predictions(
-                preds,
-                "motion",
-                f"displacement over {gap} frames (test videos)",
-                out / "probe_motion.png",
-            ).relative_to(out)
-        )
+    start = time.perf_counter()
+    for i, label in enumerate(labels):
+        by_probe = {}
+        for kind in probes:
+            got = probe_features(data, traj.features[label], stride, gap, kind)
+            by_probe[kind] = got
+            if kind == probes[0]:
+                preds[label] = got["predictions"]
+        primary = by_probe[probes[0]]["metrics"]
+        role, arch = roles[i]
+        results[label] = {
+            "role": role,
+            "architecture": arch or _arch_of(encoders[i]),
+            "resolution": encoders[i].crop if role != "pixels" else None,
+            "probe": probes[0],
+            **flat_metrics(primary),
+            **primary,
+            "by_probe": {k: flat_metrics(v["metrics"]) for k, v in by_probe.items()},
+        }
+    timing["probe_seconds"] = time.perf_counter() - start
+    figures = {}
+    for key, title in (
+        ("positions", "object positions (test videos)"),
+        ("motion", f"displacement over {gap} frames (test videos)"),
+    ):
+        if all(key in p for p in preds.values()):
+            path = plot_predictions(preds, key, title, out / f"probe_{key}.png")
+            figures[key] = str(path.relative_to(out))
     res = {
         "analysis": "probe",
         "data": str(data_dir),
         "grid": grid,
         "stride": stride,
+        "gap": gap,
+        "probes": list(probes),
+        "intervals": f"{LEVEL:.0%} percentile bootstrap over test videos ({BOOTSTRAP} resamples)",
         "videos": {s: [v.name for v in data.split(s)] for s in ("train", "test")},
         "slots": "one per colour (the most visible object of that colour in a video's first frame)",
+        "input": "the whole frame resized to each encoder's input side (no crop)",
         "encoders": {
             lb: {"name": e.name, "spec": e.load_info.get("spec", e.name)}
             for lb, e in zip(labels, encoders)
         },
         "results": results,
+        "controls": _controls(results),
+        "ceilings": ceilings,
+        "timing": timing,
         "figures": figures,
     }
     (out / "results.json").write_text(json.dumps(res, indent=1))
     return res
 
 
+def _arch_of(enc) -> str | None:
+    return arch_label(ctl.probe_arch(enc)) if hasattr(enc.vit, "cfg") else None
+
+
+def _controls(results: dict) -> dict:
+    """{'ceiling': {arch: label}, 'random': {arch: label}, 'pixels': label or None}."""
+    out: dict = {"ceiling": {}, "random": {}, "pixels": None}
+    for label, m in results.items():
+        if m["role"] in ("ceiling", "random"):
+            out[m["role"]][m["architecture"]] = label
+        elif m["role"] == "pixels":
+            out["pixels"] = label
+    return out
+
+
+def _fmt(m: dict, key: str, spec: str) -> str:
+    v, ci = m.get(key), m.get(f"{key}_ci95")
+    if v is None:
+        return "n/a"
+    text = format(v, spec)
+    if ci and all(c is not None and np.isfinite(c) for c in ci):
+        text += f" [{format(ci[0], spec)}, {format(ci[1], spec)}]"
+    return text
+
+
+def summary_line(label: str, m: dict) -> str:
+    return (
+        f"{label}: positions R2 {_fmt(m, 'positions_r2', '.3f')}, colour grid "
+        f"{_fmt(m, 'grid_colour_acc', '.1%')} (majority {m['grid_colour_majority']:.1%}), shape "
+        f"grid {_fmt(m, 'grid_shape_acc', '.1%')}, count {_fmt(m, 'count_acc', '.1%')}, motion R2 "
+        f"{_fmt(m, 'motion_r2', '.3f')}"
+    )
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="crobo eval probe", description=__doc__.split("\n\n")[0])
-    add_encoder_args(parser)
+    parser.add_argument(
+        "--encoder",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="run folder, checkpoint, .safetensors, DINOv2/MAE file or random:<size>[:<seed>]; "
+        "repeatable",
+    )
+    parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    parser.add_argument(
+        "--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)"
+    )
     parser.add_argument("--data", required=True, help="a `crobo data clevr` output folder")
     parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument(
+        "--controls",
+        action="store_true",
+        help="add a supervised ceiling and a random floor per architecture, and pooled pixels",
+    )
+    parser.add_argument(
+        "--arch",
+        action="append",
+        default=[],
+        metavar="SIZE/PATCH@SIDE",
+        help=f"controls for this architecture too (default without --encoder: {ctl.DEFAULT_ARCH})",
+    )
+    parser.add_argument(
+        "--probe",
+        default="ridge",
+        help=f"probes, comma-separated: {', '.join(PROBES)}; the first gives the flat figures",
+    )
+    parser.add_argument(
+        "--resolution",
+        type=int,
+        default=None,
+        help="input side for every encoder (default: each encoder's own training side)",
+    )
+    parser.add_argument(
+        "--ceiling-dir", default=None, help="where ceilings are cached (default: DATA/ceilings)"
+    )
+    parser.add_argument(
+        "--ceiling-epochs",
+        type=float,
+        default=CeilingRecipe.epochs,
+        help="passes over the fit frames when a ceiling is trained (part of its cache key)",
+    )
     parser.add_argument(
         "--grid", type=int, default=3, help="cells per side of the what-is-where grid"
     )
@@ -350,19 +295,40 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.grid < 1 or args.stride < 1:
         raise CroboError("--grid and --stride must be >= 1")
+    archs = [ctl.parse_arch(a) for a in args.arch]
+    if args.controls and not args.encoder and not archs:
+        archs = [ctl.parse_arch(ctl.DEFAULT_ARCH)]
+    probes = tuple(p.strip() for p in args.probe.split(",") if p.strip())
+    try:
+        recipe = CeilingRecipe(epochs=args.ceiling_epochs)
+    except ValueError as err:
+        raise CroboError(f"--ceiling-epochs: {err}") from None
     out = prepare_out(args.out, args.force)
-    encoders = load_encoders(args.encoder, args.device, args.threads)
-    res = run(encoders, args.data, out, args.grid, args.stride, args.gap, args.max_videos)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    encoders = load_encoders(args.encoder, args.device, args.threads) if args.encoder else []
+    res = run(
+        encoders,
+        args.data,
+        out,
+        args.grid,
+        args.stride,
+        args.gap,
+        args.max_videos,
+        controls=args.controls,
+        archs=tuple(archs),
+        probes=probes,
+        resolution=args.resolution,
+        ceiling_dir=args.ceiling_dir,
+        recipe=recipe,
+    )
     for label, m in res["results"].items():
-        line = (
-            f"{label}: positions R2 {m['positions']['r2']:.3f} ({m['positions']['error_px']:.1f} "
-            "px), "
-            f"colour grid {m['grid_color']['accuracy']:.1%}, shape grid "
-            f"{m['grid_shape']['accuracy']:.1%}, "
-            f"count {m['count']['accuracy']:.1%}"
-        )
-        if "motion" in m:
-            line += f", motion R2 {m['motion']['r2']:.3f} ({m['motion']['error_px']:.1f} px)"
-        print(line)
-    print(f"wrote {out / 'results.json'}")
+        print(summary_line(label, m))
+    t = res["timing"]
+    print(
+        f"wrote {out / 'results.json'} (features {t['features_seconds']:.0f} s, probes "
+        f"{t['probe_seconds']:.0f} s"
+        + (f", controls {t['controls_seconds']:.0f} s" if "controls_seconds" in t else "")
+        + ")"
+    )
     return 0

@@ -2,12 +2,15 @@
 
     crobo eval recon --encoder runs/crobo --videos clip.mp4 --out out/recon --samples 8
 
-The training setup at inference (SPEC §4.3): the reference (global) view is encoded whole, the
-target crop is encoded from its visible patches (90% removed by default), and the run's own
-decoder reconstructs the target from `[reference CLS ; visible target tokens]`. Needs a crobo
-pre-training checkpoint (encoder + decoder). One figure per sample (reference | masked target |
-reconstruction | ground truth) with its masked-patch error, a grid of all samples and results.json.
-Sample i draws its frame, crops, flip and mask from np.random.default_rng([seed, i]).
+The training setup at inference (the paper's reconstruction analysis): the reference (global)
+view is encoded whole, the target crop is encoded from its visible patches (90% removed by
+default), and the run's own decoder reconstructs the target from `[reference CLS ; visible target
+tokens]`. The context gain (`context_gain`) is measured on `--gain-pairs` pairs: the masked-patch
+loss with another clip's reference minus the loss with the pair's own; > 0 means the decoder uses
+the reference [CLS]. Needs a crobo pre-training checkpoint (encoder + decoder). One figure per
+sample (reference | masked target | reconstruction | ground truth) with its masked-patch error, a
+grid of all samples and results.json. Sample i draws its frame, crops, flip and mask from
+np.random.default_rng([seed, i]).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
 from crobo.encoders import PRETRAIN_FORMAT
 from crobo.errors import CheckpointError, ConfigError, CroboError
+from crobo.evaluation import context_gain
 from crobo.evaluation.clips import Clip, find_clips, frames_at, image_clips
 from crobo.models.pretrain import PretrainModel
 from crobo.training.checkpoint import read_checkpoint
@@ -142,8 +146,11 @@ def run(
     global_scale=None,
     local_scale=None,
     flip_prob: float | None = None,
+    gain_pairs: int = 256,
 ) -> dict:
-    """Reconstruct `samples` view pairs; write figures and results.json under `out`."""
+    """Reconstruct `samples` view pairs; measure the context gain on `gain_pairs` pairs (the
+    first `samples` of them are the figure's; 0: no gain); write figures and results.json under
+    `out`."""
     model, cfg, name = load_pretrain_model(spec)
     out.mkdir(parents=True, exist_ok=True)
     cfg = override_config(cfg, mask_ratio, target, global_scale, local_scale, flip_prob)
@@ -154,12 +161,21 @@ def run(
             "reference [CLS] to reconstruct from"
         )
     vit = cfg.model.vit
-    pairs = sample_pairs(
-        clips, ViewSampler(cfg.views, vit.img_size), samples, vit.num_patches, seed
+    every = sample_pairs(
+        clips, ViewSampler(cfg.views, vit.img_size), max(samples, gain_pairs), vit.num_patches, seed
     )
-    src = normalize_uint8(torch.from_numpy(np.stack([p["source"] for p in pairs])))  # (B, 3, S, S)
-    tgt = normalize_uint8(torch.from_numpy(np.stack([p["target"] for p in pairs])))
-    noise = torch.from_numpy(np.stack([p["noise"] for p in pairs]))  # (B, N)
+    src_all = normalize_uint8(torch.from_numpy(np.stack([p["source"] for p in every])))
+    tgt_all = normalize_uint8(torch.from_numpy(np.stack([p["target"] for p in every])))
+    noise_all = torch.from_numpy(np.stack([p["noise"] for p in every]))  # (n, N)
+    gain = None
+    if gain_pairs:
+        names = [p["clip"] for p in every[:gain_pairs]]
+        per_pair = context_gain.losses(
+            model, src_all[:gain_pairs], tgt_all[:gain_pairs], noise_all[:gain_pairs], names
+        )
+        gain = context_gain.summarise(per_pair, names)
+    pairs = every[:samples]
+    src, tgt, noise = src_all[:samples], tgt_all[:samples], noise_all[:samples]  # (B, 3, S, S)
     _, pred, mask = model(src, tgt, noise)
     errors = masked_patch_error(tgt, pred, mask, vit.patch_size, cfg.model.norm_pix_loss).tolist()
     figures, rows = {}, []
@@ -209,6 +225,7 @@ def run(
         "error_space": "per-patch normalised pixels"
         if cfg.model.norm_pix_loss
         else "ImageNet-normalised pixels",
+        "context_gain": gain,
         "samples": rows,
         "figures": figures,
     }
@@ -233,9 +250,18 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--samples", type=int, default=8, help="view pairs to reconstruct")
+    parser.add_argument(
+        "--gain-pairs",
+        type=int,
+        default=256,
+        help="view pairs for the context gain (own vs another clip's source; 0 = skip)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--mask-ratio", type=float, default=0.9, help="share of target patches removed (SPEC: 0.9)"
+        "--mask-ratio",
+        type=float,
+        default=0.9,
+        help="share of target patches removed (the paper: 0.9)",
     )
     parser.add_argument(
         "--target",
@@ -249,8 +275,8 @@ def main(argv: list[str]) -> int:
         "--force", action="store_true", help="replace an earlier results.json in --out"
     )
     args = parser.parse_args(argv)
-    if args.samples < 1:
-        raise CroboError("--samples must be >= 1")
+    if args.samples < 1 or args.gain_pairs < 0:
+        raise CroboError("--samples must be >= 1 and --gain-pairs >= 0")
     clips = image_clips(args.images) if args.images else find_clips(args.videos)
     out = prepare_out(args.out, args.force)
     res = run(
@@ -264,7 +290,18 @@ def main(argv: list[str]) -> int:
         args.global_scale,
         args.local_scale,
         args.flip_prob,
+        args.gain_pairs,
     )
+    g = res["context_gain"]
+    if g is not None:
+        ci = g["gain_ci95"]
+        print(
+            f"{res['encoder']['name']}: context gain {g['gain']:.4f}"
+            + (f" [{ci[0]:.4f}, {ci[1]:.4f}]" if ci else "")
+            + f" (masked-patch MSE own source {g['loss_own']:.4f}, another clip's "
+            f"{g['loss_other']:.4f}, zeros {g['loss_zeros']:.4f}; {g['pairs']} pairs from "
+            f"{g['clips']} clips)"
+        )
     print(
         f"{res['encoder']['name']}: masked-patch MSE {res['masked_mse']['mean']:.4f} over "
         f"{args.samples} samples "

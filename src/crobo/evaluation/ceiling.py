@@ -1,0 +1,365 @@
+"""The probe's supervised ceiling: the encoder's own ViT architecture trained on the set's labels.
+
+    vit, info = ceiling_vit(data, ViTConfig(size="tiny", img_size=64, patch_size=8), cache_root)
+
+Linear heads on the [CLS] after the final norm are trained, with the ViT, to predict the probe's
+targets in every frame of the set's fit videos (the first 80% of its training videos; the test
+videos are never read, the last 20% give the training curve):
+- positions: each colour slot's pixel centre, (x / W - 0.5) / 0.25 (about unit variance), mean
+  squared error over the slots that are visible;
+- grid colour, grid shape (per cell) and the object count: cross-entropy.
+Frames are fed whole, resized to the architecture's input side (as the probe feeds them);
+`flip` mirrors a frame and its labels (x -> W - x, grid columns reversed). AdamW, linear
+warm-up then cosine decay, bf16 autocast on CPUs (about 1.8x faster than fp32 here).
+
+Because the heads are linear in the [CLS], a linear probe on the trained [CLS] can read the same
+targets; what the probe then measures is what this architecture can be made to hold at this
+resolution on this set: the ceiling. Training and the cache are in `ceiling_cache`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
+from crobo.errors import DataError
+from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets
+from crobo.evaluation.clips import iter_chunks, prefetch
+from crobo.models.vit import VisionTransformer
+
+POSITION_SCALE = 0.25  # normalised coordinates in [0, 1] -> (p - 0.5) / 0.25
+
+
+@dataclass(frozen=True)
+class CeilingRecipe:
+    """How the ceiling is trained (every field is part of the cache key).
+
+    Args:
+        epochs: passes over the fit frames.
+        batch: frames per step.
+        lr, min_lr: peak and final learning rate (linear warm-up, cosine decay).
+        warmup: share of the steps spent warming up.
+        weight_decay: AdamW's, on weights (not on biases, norms, tokens).
+        flip: mirror half the frames, labels with them.
+        precision: bf16 (autocast) or fp32.
+        seed: initialisation, frame order and flips.
+    """
+
+    epochs: float = 30.0
+    batch: int = 128
+    lr: float = 1e-3
+    min_lr: float = 1e-5
+    warmup: float = 0.05
+    weight_decay: float = 0.05
+    flip: bool = True
+    precision: str = "bf16"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.epochs <= 0 or self.batch < 1 or self.lr <= 0 or not 0 <= self.warmup < 1:
+            raise ValueError(
+                f"ceiling recipe needs epochs > 0, batch >= 1, lr > 0, 0 <= warmup < 1 ({self})"
+            )
+        if self.precision not in ("bf16", "fp32"):
+            raise ValueError(f"ceiling precision must be bf16 or fp32, got {self.precision!r}")
+
+
+class CeilingHeads(nn.Module):
+    """Linear read-outs of the [CLS]: (B, D) -> positions (B, 2S), grid colour (B, G*G, C+1),
+    grid shape (B, G*G, H+1), count (B, K)."""
+
+    def __init__(self, dim: int, slots: int, cells: int, colours: int, shapes: int, counts: int):
+        super().__init__()
+        self.cells, self.colours, self.shapes = cells, colours, shapes
+        self.positions = nn.Linear(dim, 2 * slots)
+        self.grid_colour = nn.Linear(dim, cells * colours)
+        self.grid_shape = nn.Linear(dim, cells * shapes)
+        self.count = nn.Linear(dim, counts)
+
+    def forward(self, z: torch.Tensor) -> dict[str, torch.Tensor]:
+        B = len(z)
+        return {
+            "positions": self.positions(z),
+            "grid_colour": self.grid_colour(z).reshape(B, self.cells, self.colours),
+            "grid_shape": self.grid_shape(z).reshape(B, self.cells, self.shapes),
+            "count": self.count(z),
+        }
+
+
+def heads_for(data: ClevrSet, dim: int) -> CeilingHeads:
+    return CeilingHeads(
+        dim,
+        data.slots,
+        data.grid**2,
+        len(data.colors) + 1,
+        len(data.shapes) + 1,
+        data.max_objects + 1,
+    )
+
+
+@dataclass
+class Frames:
+    """Every frame of some videos, resized, with its targets (n frames)."""
+
+    images: torch.Tensor  # (n, 3, S, S) uint8
+    positions: torch.Tensor  # (n, 2S) float, normalised as POSITION_SCALE says, 0 where absent
+    valid: torch.Tensor  # (n, 2S) bool
+    grid_colour: torch.Tensor  # (n, G*G) int64
+    grid_shape: torch.Tensor  # (n, G*G) int64
+    count: torch.Tensor  # (n,) int64
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+def resize_frames(stack: np.ndarray, side: int) -> torch.Tensor:
+    """(T, H, W, 3) uint8 -> (T, 3, side, side) uint8: the whole frame, bicubic with antialiasing
+    (FrozenEncoder's resize with crop = resize = side, rounded back to uint8)."""
+    x = torch.from_numpy(np.ascontiguousarray(stack)).permute(0, 3, 1, 2).float() / 255.0
+    x = F.interpolate(x, size=(side, side), mode="bicubic", align_corners=False, antialias=True)
+    return (x.clamp(0, 1) * 255).round().to(torch.uint8)
+
+
+def load_frames(data: ClevrSet, videos: list[VideoTargets], side: int) -> Frames:
+    """Decode every frame of the videos (a loader thread) and gather their targets."""
+    clips = [v.clip for v in videos]
+    images: list[torch.Tensor] = [torch.zeros(0, 3, side, side, dtype=torch.uint8)]
+    parts: list[torch.Tensor] = []
+    skipped: list[tuple[str, str]] = []
+    chunks = iter_chunks(clips, 0, 64, 0, lambda s: {"x": resize_frames(s, side)}, skipped)
+    for chunk in prefetch(chunks):
+        if len(chunk.frames):
+            parts.append(chunk.extra["x"])
+        if chunk.last:
+            v = videos[chunk.clip]
+            got = sum(len(p) for p in parts)
+            if got != len(v.count):
+                raise DataError(
+                    f"{v.clip.path}: {got} frames decoded, its labels describe {len(v.count)}; "
+                    "regenerate the set with `crobo data clevr`"
+                )
+            images += parts
+            parts = []
+    if skipped:
+        raise DataError(f"{skipped[0][0]} could not be read ({skipped[0][1]})")
+    W, H = data.width, data.height
+    pix = np.concatenate([v.pixels for v in videos]) / np.array([W, H])  # (n, S, 2) in [0, 1]
+    valid = np.concatenate([v.valid for v in videos])  # (n, S)
+    pos = np.where(valid[..., None], (np.nan_to_num(pix) - 0.5) / POSITION_SCALE, 0.0)
+    return Frames(
+        torch.cat(images),
+        torch.from_numpy(pos.reshape(len(pos), -1)).float(),
+        torch.from_numpy(np.repeat(valid, 2, axis=1)),
+        torch.from_numpy(np.concatenate([v.cell_color for v in videos])),
+        torch.from_numpy(np.concatenate([v.cell_shape for v in videos])),
+        torch.from_numpy(np.concatenate([v.count for v in videos])),
+    )
+
+
+def flip_batch(x: torch.Tensor, t: dict[str, torch.Tensor], grid: int, which: torch.Tensor):
+    """Mirror the frames `which` (B,) bool left-right with their labels: x -> W - x (normalised:
+    -x), grid column c -> G-1-c."""
+    x = torch.where(which[:, None, None, None], x.flip(-1), x)
+    pos = t["positions"].clone()  # (B, 2S) x, y per slot
+    pos[which, 0::2] = -pos[which, 0::2]
+    cols = torch.arange(grid * grid).reshape(grid, grid).flip(1).reshape(-1)  # mirrored cells
+    out = dict(t, positions=pos)
+    for key in ("grid_colour", "grid_shape"):
+        out[key] = torch.where(which[:, None], t[key][:, cols], t[key])
+    return x, out
+
+
+def normalise(images: torch.Tensor) -> torch.Tensor:
+    """(B, 3, S, S) uint8 -> ImageNet-normalised float."""
+    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    return (images.float() / 255.0 - mean) / std
+
+
+def loss_terms(out: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    m = t["valid"].float()
+    return {
+        "positions": ((out["positions"].float() - t["positions"]) ** 2 * m).sum()
+        / m.sum().clamp(min=1),
+        "grid_colour": F.cross_entropy(
+            out["grid_colour"].float().flatten(0, 1), t["grid_colour"].flatten()
+        ),
+        "grid_shape": F.cross_entropy(
+            out["grid_shape"].float().flatten(0, 1), t["grid_shape"].flatten()
+        ),
+        "count": F.cross_entropy(out["count"].float(), t["count"]),
+    }
+
+
+def targets(frames: Frames, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+    return {
+        "positions": frames.positions[idx],
+        "valid": frames.valid[idx],
+        "grid_colour": frames.grid_colour[idx],
+        "grid_shape": frames.grid_shape[idx],
+        "count": frames.count[idx],
+    }
+
+
+@torch.no_grad()
+def evaluate(
+    vit: VisionTransformer,
+    heads: CeilingHeads,
+    frames: Frames,
+    precision: str,
+    reference: torch.Tensor,
+) -> dict:
+    """The heads' own figures on held-out frames: positions R^2 about `reference` (2S,) (the fit
+    frames' mean position; the probe's figure is computed the same way), accuracies, losses."""
+    vit.eval(), heads.eval()
+    sums: dict[str, float] = {}
+    sse = sst = hit_c = hit_n = 0.0
+    for idx in torch.arange(len(frames)).split(256):
+        t = targets(frames, idx)
+        with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
+            out = heads(vit(normalise(frames.images[idx])).float())
+        for k, v in loss_terms(out, t).items():
+            sums[k] = sums.get(k, 0.0) + float(v) * len(idx)
+        m = t["valid"].float()
+        sse += float(((out["positions"].float() - t["positions"]) ** 2 * m).sum())
+        sst += float(((t["positions"] - reference) ** 2 * m).sum())
+        hit_c += float((out["grid_colour"].argmax(-1) == t["grid_colour"]).float().mean()) * len(
+            idx
+        )
+        hit_n += float((out["count"].argmax(-1) == t["count"]).float().mean()) * len(idx)
+    n = len(frames)
+    return {
+        "val_loss": sum(sums.values()) / n,
+        **{f"val_{k}_loss": v / n for k, v in sums.items()},
+        "val_positions_r2": 1 - sse / sst if sst else float("nan"),
+        "val_grid_colour_acc": hit_c / n,
+        "val_count_acc": hit_n / n,
+    }
+
+
+def lr_at(step: int, total: int, r: CeilingRecipe) -> float:
+    warm = int(r.warmup * total)
+    if step < warm:
+        return r.lr * (step + 1) / warm
+    progress = (step - warm) / max(1, total - warm)
+    return r.min_lr + 0.5 * (r.lr - r.min_lr) * (1 + math.cos(math.pi * progress))
+
+
+def param_groups(modules: list[nn.Module], weight_decay: float) -> list[dict]:
+    """Weight decay on matrices only (MAE's rule: no decay on biases, norms, tokens)."""
+    decay, plain = [], []
+    for module in modules:
+        for p in module.parameters():
+            (decay if p.ndim >= 2 and p.shape[0] > 1 else plain).append(p)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": plain, "weight_decay": 0.0}]
+
+
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        print(text, file=sys.stderr, flush=True)
+
+
+def train(
+    vit: VisionTransformer,
+    heads: CeilingHeads,
+    fit: Frames,
+    val: Frames,
+    recipe: CeilingRecipe,
+    grid: int,
+    state: dict | None = None,
+    save: Callable[[dict], None] | None = None,
+    save_every_s: float = 120.0,
+    evals: int = 10,
+    label: str = "ceiling",
+    progress: bool = True,
+) -> dict:
+    """Train, or resume from `state` (what `save` was given), and return the final state:
+    {step, steps, seconds, curve, optimizer}. `save(state)` runs every `save_every_s` seconds.
+
+    Step s of epoch e takes rows [s*B, (s+1)*B) of a permutation drawn from
+    np.random.default_rng([seed, e]) (flips too), so a resumed run sees the same batches."""
+    per_epoch = math.ceil(len(fit) / recipe.batch)
+    total = max(1, round(recipe.epochs * per_epoch))
+    opt = torch.optim.AdamW(param_groups([vit, heads], recipe.weight_decay), lr=recipe.lr)
+    state = state or {"step": 0, "seconds": 0.0, "curve": []}
+    if "optimizer" in state:
+        opt.load_state_dict(state["optimizer"])
+    m = fit.valid.float()
+    reference = (fit.positions * m).sum(0) / m.sum(0).clamp(min=1)  # (2S,) fit mean position
+    eval_at = {round(total * (i + 1) / evals) for i in range(evals)}
+    step, curve = state["step"], state["curve"]
+    start = last_save = last_print = time.perf_counter()
+    first, run_loss, run_n, order = step, 0.0, 0, {}
+    bf16 = recipe.precision == "bf16"
+
+    def snapshot() -> dict:
+        seconds = state["seconds"] + time.perf_counter() - start
+        return {
+            "step": step,
+            "steps": total,
+            "seconds": seconds,
+            "curve": curve,
+            "optimizer": opt.state_dict(),
+        }
+
+    while step < total:
+        epoch, b = divmod(step, per_epoch)
+        if epoch not in order:
+            rng = np.random.default_rng([recipe.seed, epoch])
+            perm, flips = rng.permutation(len(fit)), rng.random(len(fit)) < 0.5
+            order = {epoch: (torch.from_numpy(perm), torch.from_numpy(flips))}
+        perm, flips = order[epoch]
+        idx = perm[b * recipe.batch : (b + 1) * recipe.batch]
+        x, t = normalise(fit.images[idx]), targets(fit, idx)
+        if recipe.flip:
+            x, t = flip_batch(x, t, grid, flips[idx])
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, total, recipe)
+        vit.train(), heads.train()
+        with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+            out = heads(vit(x).float())
+        loss = sum(loss_terms(out, t).values())
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+        run_loss, run_n = run_loss + loss.item(), run_n + 1
+        now = time.perf_counter()
+        if step in eval_at:
+            row = {
+                "step": step,
+                "epoch": round(step / per_epoch, 3),
+                "seconds": round(snapshot()["seconds"], 1),
+                "train_loss": run_loss / run_n,
+                **evaluate(vit, heads, val, recipe.precision, reference),
+            }
+            curve.append(row)
+            run_loss, run_n = 0.0, 0
+            _say(
+                progress,
+                f"{label}: step {step}/{total}, train loss {row['train_loss']:.3f}, "
+                f"val loss {row['val_loss']:.3f}, val positions R2 (heads) "
+                f"{row['val_positions_r2']:.3f}, colour grid {row['val_grid_colour_acc']:.1%}",
+            )
+        if now - last_print > 30:
+            rate = (step - first) * recipe.batch / (now - start)
+            _say(
+                progress,
+                f"{label}: step {step}/{total} ({step / total:.0%}), loss "
+                f"{loss.item():.3f}, {rate:.0f} frames/s, ETA "
+                f"{(total - step) * recipe.batch / rate / 60:.1f} min",
+            )
+            last_print = now
+        if save is not None and now - last_save > save_every_s and step < total:
+            save(snapshot())
+            last_save = now
+    return snapshot()

@@ -1,0 +1,80 @@
+"""Ridge probes: closed-form linear least squares with an L2 penalty chosen on validation videos.
+
+Features are standardised; the penalty with the lowest validation error (or the highest validation
+accuracy) among ALPHAS is refit on training + validation rows. Classifiers are ridge regressions
+on one-hot targets with an argmax per label column.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6)
+
+
+class Ridge:
+    """Linear least squares with an L2 penalty; targets may be missing (mask) per entry."""
+
+    def __init__(self, alpha: float):
+        self.alpha = alpha
+
+    def fit(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray | None = None) -> Ridge:
+        """X (n, D), Y (n, K), mask (n, K) bool or None (all present)."""
+        X = np.asarray(X, np.float64)
+        Y = np.asarray(Y, np.float64)
+        self.mu, self.sd = X.mean(0), X.std(0) + 1e-8
+        Xs = (X - self.mu) / self.sd
+        D, K = X.shape[1], Y.shape[1]
+        self.W, self.b = np.zeros((D, K)), np.zeros(K)
+        groups = {None: list(range(K))} if mask is None else {}
+        if mask is not None:
+            for k in range(K):
+                groups.setdefault(mask[:, k].tobytes(), []).append(k)
+        for key, cols in groups.items():
+            rows = slice(None) if key is None else mask[:, cols[0]]
+            Xr, Yr = Xs[rows], Y[rows][:, cols]
+            if len(Xr) == 0:
+                continue
+            xm, ym = Xr.mean(0), Yr.mean(0)  # centre on the rows this group is fitted on
+            # W = (Xc^T Xc + a I)^-1 Xc^T Yc = V diag(s / (s^2 + a)) U^T Yc, cheap for n << D too
+            U, sv, Vt = np.linalg.svd(Xr - xm, full_matrices=False)
+            self.W[:, cols] = Vt.T @ ((sv / (sv**2 + self.alpha))[:, None] * (U.T @ (Yr - ym)))
+            self.b[cols] = ym - xm @ self.W[:, cols]
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return ((np.asarray(X, np.float64) - self.mu) / self.sd) @ self.W + self.b
+
+
+def fit_regression(Xtr, Ytr, Mtr, Xva, Yva, Mva, alphas=ALPHAS) -> Ridge:
+    """The penalty with the lowest validation error, refit on train + validation."""
+
+    def err(a: float) -> float:
+        p = Ridge(a).fit(Xtr, Ytr, Mtr).predict(Xva)
+        return float(np.nanmean(np.where(Mva, (p - Yva) ** 2, np.nan)))
+
+    best = min(alphas, key=err)
+    return Ridge(best).fit(
+        np.concatenate([Xtr, Xva]), np.concatenate([Ytr, Yva]), np.concatenate([Mtr, Mva])
+    )
+
+
+def one_hot(labels: np.ndarray, classes: int) -> np.ndarray:
+    """(n, C) int -> (n, C*classes)."""
+    return np.eye(classes)[labels].reshape(len(labels), -1)
+
+
+def predict_classes(model: Ridge, X: np.ndarray, classes: int) -> np.ndarray:
+    """(n, C) labels: the argmax over each column's `classes` outputs."""
+    return model.predict(X).reshape(len(X), -1, classes).argmax(-1)
+
+
+def fit_classifier(Xtr, ytr, Xva, yva, classes: int, alphas=ALPHAS) -> Ridge:
+    """Ridge on one-hot targets (several label columns at once), argmax per column to predict."""
+
+    def acc(model: Ridge, X, y) -> float:
+        return float((predict_classes(model, X, classes) == y).mean())
+
+    Ttr = one_hot(ytr, classes)
+    best = max(alphas, key=lambda a: acc(Ridge(a).fit(Xtr, Ttr), Xva, yva))
+    return Ridge(best).fit(np.concatenate([Xtr, Xva]), one_hot(np.concatenate([ytr, yva]), classes))
