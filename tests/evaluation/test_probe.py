@@ -100,3 +100,59 @@ def test_probe_cli_on_a_tiny_set(tmp_path):
         check=False,
     )
     assert bad.returncode == 1 and "meta.json" in bad.stderr
+
+
+def test_controls_go_through_the_same_probe_at_the_encoders_own_side(tmp_path):
+    from analysis_inputs import write_tiny_run
+
+    root = write_clevr_set(tmp_path / "clevr", videos=8, frames=4, size=32, test=2)
+    run = write_tiny_run(tmp_path / "run")  # a tiny ViT/16 trained at 32 px
+    out = tmp_path / "out"
+    args = ["eval", "probe", "--encoder", str(run), "--data", str(root), "--out", str(out)]
+    args += ["--controls", "--arch", "tiny/8@16", "--ceiling-epochs", "1", "--stride", "1"]
+    proc = run_cli(*args, "--gap", "2", "--probe", "ridge,mlp", "--threads", "1")
+    res = json.loads((out / "results.json").read_text())
+    assert res["controls"] == {
+        "ceiling": {"tiny/16@32": "ceiling tiny/16@32", "tiny/8@16": "ceiling tiny/8@16"},
+        "random": {"tiny/16@32": "random tiny/16@32", "tiny/8@16": "random tiny/8@16"},
+        "pixels": "pixels 8x8",
+    }
+    enc = res["results"]["crobo@0"]
+    assert enc["role"] == "encoder" and enc["architecture"] == "tiny/16@32"
+    assert enc["resolution"] == 32 and res["results"]["ceiling tiny/8@16"]["resolution"] == 16
+    for label, m in res["results"].items():
+        for key in ("positions_r2", "grid_colour_acc", "grid_shape_acc", "count_acc", "motion_r2"):
+            lo, hi = m[f"{key}_ci95"]
+            assert lo <= m[key] <= hi, (label, key)
+        assert set(m["by_probe"]) == {"ridge", "mlp"} and m["probe"] == "ridge"
+        assert m["positions_r2"] == m["by_probe"]["ridge"]["positions_r2"]
+    assert set(res["ceilings"]) == {"tiny/16@32", "tiny/8@16"}
+    assert all(c["trained_now"] for c in res["ceilings"].values())
+    assert "ceiling tiny/8@16: positions R2" in proc.stdout
+    again = run_cli(*args[:7], str(tmp_path / "out2"), *args[8:], "--gap", "2", "--threads", "1")
+    assert "reusing" in again.stderr
+    assert not any(
+        c["trained_now"]
+        for c in json.loads((tmp_path / "out2" / "results.json").read_text())["ceilings"].values()
+    )
+
+
+def test_bad_probe_inputs_fail_clearly(tmp_path):
+    root = write_clevr_set(tmp_path / "clevr", videos=4, frames=4, size=32, test=1)
+    base = ["eval", "probe", "--out", str(tmp_path / "o")]
+    cases = [
+        (["--data", str(tmp_path / "nowhere"), "--controls"], "meta.json: no such file"),
+        (["--data", str(root), "--controls", "--arch", "tiny/7@16"], "not divisible"),
+        (["--data", str(root), "--controls", "--arch", "huge/8@64"], "SIZE/PATCH@SIDE"),
+        (["--data", str(root), "--encoder", "random:tiny", "--probe", "svm"], "choose from"),
+        (["--data", str(root)], "nothing to probe"),
+        (["--data", str(root), "--controls", "--ceiling-epochs", "0"], "--ceiling-epochs"),
+    ]
+    for extra, message in cases:
+        proc = run_cli(*base, *extra, check=False)
+        assert proc.returncode == 1 and message in proc.stderr, (extra, proc.stderr)
+    meta = json.loads((root / "meta.json").read_text())
+    (root / "meta.json").write_text(json.dumps({**meta, "complete": False}))
+    proc = run_cli(*base, "--data", str(root), "--controls", check=False)
+    assert proc.returncode == 1 and "unfinished" in proc.stderr
+    assert not (tmp_path / "o" / "results.json").exists()

@@ -50,6 +50,8 @@ class CeilingRecipe:
         warmup: share of the steps spent warming up.
         weight_decay: AdamW's, on weights (not on biases, norms, tokens).
         flip: mirror half the frames, labels with them.
+        dense: weight of the patch-token loss (each patch token names the colour of the object
+            centred in it, or none); 0 = [CLS] heads only.
         precision: bf16 (autocast) or fp32.
         seed: initialisation, frame order and flips.
     """
@@ -61,6 +63,7 @@ class CeilingRecipe:
     warmup: float = 0.05
     weight_decay: float = 0.05
     flip: bool = True
+    dense: float = 1.0
     precision: str = "bf16"
     seed: int = 0
 
@@ -74,8 +77,9 @@ class CeilingRecipe:
 
 
 class CeilingHeads(nn.Module):
-    """Linear read-outs of the [CLS]: (B, D) -> positions (B, 2S), grid colour (B, G*G, C+1),
-    grid shape (B, G*G, H+1), count (B, K)."""
+    """Linear read-outs of the tokens (B, 1+N, D): from the [CLS] positions (B, 2S), grid colour
+    (B, G*G, C+1), grid shape (B, G*G, H+1), count (B, K); from each patch token the colour
+    centred in it (B, N, C+1)."""
 
     def __init__(self, dim: int, slots: int, cells: int, colours: int, shapes: int, counts: int):
         super().__init__()
@@ -84,10 +88,12 @@ class CeilingHeads(nn.Module):
         self.grid_colour = nn.Linear(dim, cells * colours)
         self.grid_shape = nn.Linear(dim, cells * shapes)
         self.count = nn.Linear(dim, counts)
+        self.patch_colour = nn.Linear(dim, colours)
 
-    def forward(self, z: torch.Tensor) -> dict[str, torch.Tensor]:
-        B = len(z)
+    def forward(self, tokens: torch.Tensor) -> dict[str, torch.Tensor]:
+        z, B = tokens[:, 0], len(tokens)  # (B, D) the [CLS]
         return {
+            "patch_colour": self.patch_colour(tokens[:, 1:]),  # (B, N, C+1)
             "positions": self.positions(z),
             "grid_colour": self.grid_colour(z).reshape(B, self.cells, self.colours),
             "grid_shape": self.grid_shape(z).reshape(B, self.cells, self.shapes),
@@ -116,6 +122,7 @@ class Frames:
     grid_colour: torch.Tensor  # (n, G*G) int64
     grid_shape: torch.Tensor  # (n, G*G) int64
     count: torch.Tensor  # (n,) int64
+    patch_colour: torch.Tensor  # (n, N) int64, 0 = no object centred in the patch, 1 + colour
 
     def __len__(self) -> int:
         return len(self.images)
@@ -129,7 +136,20 @@ def resize_frames(stack: np.ndarray, side: int) -> torch.Tensor:
     return (x.clamp(0, 1) * 255).round().to(torch.uint8)
 
 
-def load_frames(data: ClevrSet, videos: list[VideoTargets], side: int) -> Frames:
+def centre_cells(pixels: np.ndarray, valid: np.ndarray, grid: int, width: int, height: int):
+    """(n, S, 2) slot centres, (n, S) valid -> (n, grid*grid) int: 1 + the slot (colour) of the
+    object centred in each cell (the lowest slot where several are), 0 for none."""
+    n, S = valid.shape
+    col = np.clip((np.nan_to_num(pixels[..., 0]) / width * grid).astype(int), 0, grid - 1)
+    row = np.clip((np.nan_to_num(pixels[..., 1]) / height * grid).astype(int), 0, grid - 1)
+    out = np.zeros((n, grid * grid), np.int64)
+    for k in reversed(range(S)):  # lower slots written last win
+        rows = np.flatnonzero(valid[:, k])
+        out[rows, row[rows, k] * grid + col[rows, k]] = k + 1
+    return out
+
+
+def load_frames(data: ClevrSet, videos: list[VideoTargets], side: int, patch: int) -> Frames:
     """Decode every frame of the videos (a loader thread) and gather their targets."""
     clips = [v.clip for v in videos]
     images: list[torch.Tensor] = [torch.zeros(0, 3, side, side, dtype=torch.uint8)]
@@ -162,19 +182,28 @@ def load_frames(data: ClevrSet, videos: list[VideoTargets], side: int) -> Frames
         torch.from_numpy(np.concatenate([v.cell_color for v in videos])),
         torch.from_numpy(np.concatenate([v.cell_shape for v in videos])),
         torch.from_numpy(np.concatenate([v.count for v in videos])),
+        torch.from_numpy(
+            centre_cells(np.concatenate([v.pixels for v in videos]), valid, side // patch, W, H)
+        ),
     )
+
+
+def mirrored(grid: int) -> torch.Tensor:
+    """Cell indices of a row-major grid mirrored left-right (column c -> grid-1-c)."""
+    return torch.arange(grid * grid).reshape(grid, grid).flip(1).reshape(-1)
 
 
 def flip_batch(x: torch.Tensor, t: dict[str, torch.Tensor], grid: int, which: torch.Tensor):
     """Mirror the frames `which` (B,) bool left-right with their labels: x -> W - x (normalised:
-    -x), grid column c -> G-1-c."""
+    -x), grid and patch columns c -> G-1-c."""
     x = torch.where(which[:, None, None, None], x.flip(-1), x)
     pos = t["positions"].clone()  # (B, 2S) x, y per slot
     pos[which, 0::2] = -pos[which, 0::2]
-    cols = torch.arange(grid * grid).reshape(grid, grid).flip(1).reshape(-1)  # mirrored cells
     out = dict(t, positions=pos)
-    for key in ("grid_colour", "grid_shape"):
-        out[key] = torch.where(which[:, None], t[key][:, cols], t[key])
+    for key in ("grid_colour", "grid_shape", "patch_colour"):
+        if key in t:
+            cells = mirrored(grid if key != "patch_colour" else round(t[key].shape[1] ** 0.5))
+            out[key] = torch.where(which[:, None], t[key][:, cells], t[key])
     return x, out
 
 
@@ -197,7 +226,15 @@ def loss_terms(out: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict
             out["grid_shape"].float().flatten(0, 1), t["grid_shape"].flatten()
         ),
         "count": F.cross_entropy(out["count"].float(), t["count"]),
+        "patch_colour": F.cross_entropy(
+            out["patch_colour"].float().flatten(0, 1), t["patch_colour"].flatten()
+        ),
     }
+
+
+def total_loss(terms: dict[str, torch.Tensor], dense: float) -> torch.Tensor:
+    """The [CLS] terms plus `dense` times the patch-token term."""
+    return sum(v for k, v in terms.items() if k != "patch_colour") + dense * terms["patch_colour"]
 
 
 def targets(frames: Frames, idx: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -207,6 +244,7 @@ def targets(frames: Frames, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         "grid_colour": frames.grid_colour[idx],
         "grid_shape": frames.grid_shape[idx],
         "count": frames.count[idx],
+        "patch_colour": frames.patch_colour[idx],
     }
 
 
@@ -226,7 +264,7 @@ def evaluate(
     for idx in torch.arange(len(frames)).split(256):
         t = targets(frames, idx)
         with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
-            out = heads(vit(normalise(frames.images[idx])).float())
+            out = heads(vit.forward_features(normalise(frames.images[idx])).float())
         for k, v in loss_terms(out, t).items():
             sums[k] = sums.get(k, 0.0) + float(v) * len(idx)
         m = t["valid"].float()
@@ -238,7 +276,7 @@ def evaluate(
         hit_n += float((out["count"].argmax(-1) == t["count"]).float().mean()) * len(idx)
     n = len(frames)
     return {
-        "val_loss": sum(sums.values()) / n,
+        "val_loss": sum(v for k, v in sums.items() if k != "patch_colour") / n,  # [CLS] terms
         **{f"val_{k}_loss": v / n for k, v in sums.items()},
         "val_positions_r2": 1 - sse / sst if sst else float("nan"),
         "val_grid_colour_acc": hit_c / n,
@@ -326,8 +364,8 @@ def train(
             g["lr"] = lr_at(step, total, recipe)
         vit.train(), heads.train()
         with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
-            out = heads(vit(x).float())
-        loss = sum(loss_terms(out, t).values())
+            out = heads(vit.forward_features(x).float())
+        loss = total_loss(loss_terms(out, t), recipe.dense)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -110,6 +110,7 @@ def ceiling_vit(
     root: str | Path | None = None,
     recipe: ceiling.CeilingRecipe | None = None,
     progress: bool = True,
+    save_every_s: float = 120.0,
 ) -> tuple[VisionTransformer, dict]:
     """The cached ceiling for (set, architecture, recipe), trained first if there is none.
 
@@ -145,8 +146,8 @@ def ceiling_vit(
             f"{label}: training on {len(fit)} fit videos (curve on {len(val)}), cache {folder}",
             file=sys.stderr,
         )
-    fit_frames = ceiling.load_frames(data, fit, cfg.img_size)
-    val_frames = ceiling.load_frames(data, val, cfg.img_size)
+    fit_frames = ceiling.load_frames(data, fit, cfg.img_size, cfg.patch_size)
+    val_frames = ceiling.load_frames(data, val, cfg.img_size, cfg.patch_size)
     base = {"version": VERSION, "arch": asdict(cfg), "fingerprint": key}
     base["recipe"] = asdict(recipe)
 
@@ -171,6 +172,7 @@ def ceiling_vit(
         data.grid,
         state,
         save,
+        save_every_s=save_every_s,
         label=label,
         progress=progress,
     )
