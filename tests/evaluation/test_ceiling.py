@@ -49,6 +49,8 @@ def test_a_changed_set_or_architecture_trains_another_ceiling(toy_set):
     other_arch = ViTConfig(size="tiny", img_size=24, patch_size=8)
     assert ceiling_cache.fingerprint(data, other_arch, RECIPE) != key
     assert ceiling_cache.fingerprint(data, TOY, CeilingRecipe(epochs=3)) != key
+    same = CeilingRecipe(epochs=2.0, batch=8, precision="fp32", dense=1)  # 2 == 2.0 epochs
+    assert ceiling_cache.fingerprint(data, TOY, same) == key
     assert ceiling_cache.fingerprint(load_clevr_set(toy_set, grid=2), TOY, RECIPE) != key
     labels = toy_set / "labels" / "clevr_00000.json"  # a fit video's labels change
     doc = json.loads(labels.read_text())

@@ -7,10 +7,14 @@ targets in every frame of the set's fit videos (the first 80% of its training vi
 videos are never read, the last 20% give the training curve):
 - positions: each colour slot's pixel centre, (x / W - 0.5) / 0.25 (about unit variance), mean
   squared error over the slots that are visible;
-- grid colour, grid shape (per cell) and the object count: cross-entropy.
-Frames are fed whole, resized to the architecture's input side (as the probe feeds them);
-`flip` mirrors a frame and its labels (x -> W - x, grid columns reversed). AdamW, linear
-warm-up then cosine decay, bf16 autocast on CPUs (about 1.8x faster than fp32 here).
+- grid colour, grid shape (per cell) and the object count: cross-entropy;
+and a linear head on every patch token names the colour of the object centred in that patch (or
+none), cross-entropy weighted by `dense`. The patch term gives 64 labels a frame instead of one
+set: on the 4000-scene set it lifted the heads' validation positions R^2 after one epoch from
+0.07 to 0.47 (docs/ANALYSIS.md). Frames are fed whole, resized to the architecture's input side
+(as the probe feeds them); `flip` mirrors a frame and its labels (x -> W - x, grid and patch
+columns reversed). AdamW, linear warm-up then cosine decay, bf16 autocast on CPUs (about 1.8x
+faster than fp32 here).
 
 Because the heads are linear in the [CLS], a linear probe on the trained [CLS] can read the same
 targets; what the probe then measures is what this architecture can be made to hold at this
@@ -19,6 +23,7 @@ resolution on this set: the ceiling. Training and the cache are in `ceiling_cach
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -56,8 +61,8 @@ class CeilingRecipe:
         seed: initialisation, frame order and flips.
     """
 
-    epochs: float = 30.0
-    batch: int = 128
+    epochs: float = 10.0
+    batch: int = 64
     lr: float = 1e-3
     min_lr: float = 1e-5
     warmup: float = 0.05
@@ -68,6 +73,10 @@ class CeilingRecipe:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        # one canonical type per field, so 10 and 10.0 epochs give the same cache key
+        for f in dataclasses.fields(self):
+            kind = {"float": float, "int": int, "bool": bool, "str": str}[str(f.type)]
+            object.__setattr__(self, f.name, kind(getattr(self, f.name)))
         if self.epochs <= 0 or self.batch < 1 or self.lr <= 0 or not 0 <= self.warmup < 1:
             raise ValueError(
                 f"ceiling recipe needs epochs > 0, batch >= 1, lr > 0, 0 <= warmup < 1 ({self})"
