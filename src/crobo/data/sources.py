@@ -8,7 +8,7 @@ A clip that cannot be read raises :class:`BadClipError` naming the file;
 from the same rng, warns once and counts it, and stops with a ``DataError`` only when the
 broken share passes ``max_bad_fraction``.
 
-    source = build_source("video_folder", "data/clevr")
+    source = build_source(DataConfig(source="video_folder", path="data/clevr"))
     [(frame, later)] = source.read(3, np.random.default_rng([0, 0, 3]), 1, (4, 48))
 """
 
@@ -18,49 +18,21 @@ import csv
 import os
 import warnings
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Literal
 
 import numpy as np
 
-from crobo.data.robust import BadDataWarning, RobustSource
-from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoInfo, draw_targets, sample_clip
+from crobo.data import manifest as index
+from crobo.data.clip_source import BadDataWarning, ClipSource, PathClips
+from crobo.data.files import list_files, need_dir
+from crobo.data.image_sources import GAP_UNITS, FrameFolderSource, ImageFolderSource
+from crobo.data.robust import RobustSource
+from crobo.data.video import VIDEO_EXTENSIONS, VideoInfo, sample_clip
 from crobo.errors import ConfigError, DataError
 
-IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp")
 SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images")
-GAP_UNITS = ("frames", "seconds")
-
-
-@runtime_checkable
-class ClipSource(Protocol):
-    def __len__(self) -> int: ...
-
-    def describe(self, index: int) -> str: ...
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]: ...
-
-
-def _files(root: Path, extensions: tuple[str, ...]) -> list[Path]:
-    """Files under ``root`` (recursive, sorted, hidden entries skipped) with these extensions."""
-    found = []
-    for folder, dirs, names in os.walk(root, followlinks=True):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        found += [
-            Path(folder) / n
-            for n in names
-            if not n.startswith(".") and n.lower().endswith(extensions)
-        ]
-    return sorted(found)
-
-
-def _need_dir(root: str | Path, what: str) -> Path:
-    root = Path(root).expanduser()
-    if not root.is_dir():
-        raise DataError(f"{what} folder {root} does not exist or is not a folder; check data.path")
-    return root
 
 
 def _warn_missing(missing: list[str], where: str) -> None:
@@ -73,7 +45,7 @@ def _warn_missing(missing: list[str], where: str) -> None:
         )
 
 
-class VideoFilesSource:
+class VideoFilesSource(PathClips):
     """Clips that are video files, given as a list of paths.
 
     Args:
@@ -113,12 +85,6 @@ class VideoFilesSource:
         self.gap_unit = gap_unit
         self.threads = threads
 
-    def __len__(self) -> int:
-        return len(self.paths)
-
-    def describe(self, index: int) -> str:
-        return self.paths[index]
-
     def read(
         self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
     ) -> list[tuple[np.ndarray, np.ndarray | None]]:
@@ -141,9 +107,9 @@ class VideoFolderSource(VideoFilesSource):
     """Every video file (mp4, avi, mkv, webm, mov) under ``root``, recursively, sorted."""
 
     def __init__(self, root: str | Path, **kwargs) -> None:
-        root = _need_dir(root, "video")
+        root = need_dir(root, "video")
         kwargs.setdefault("home", root)
-        super().__init__(_files(root, VIDEO_EXTENSIONS), where=str(root), **kwargs)
+        super().__init__(list_files(root, VIDEO_EXTENSIONS), where=str(root), **kwargs)
 
 
 class ListFileSource(VideoFilesSource):
@@ -236,7 +202,7 @@ class KineticsSource(VideoFilesSource):
         known_bad: dict[str, int] | None = None,
         **kwargs,
     ) -> None:
-        root = _need_dir(root, "Kinetics")
+        root = need_dir(root, "Kinetics")
         if annotations is None:
             guesses = [
                 root / "annotations" / f"{split or 'train'}.csv",
@@ -261,135 +227,100 @@ class KineticsSource(VideoFilesSource):
         )
 
 
-def _load_rgb(path: str) -> np.ndarray:
-    """An image file as (H, W, 3) uint8 RGB; BadClipError when it cannot be decoded."""
-    from PIL import Image, UnidentifiedImageError
+def apply_manifest(source: VideoFilesSource, manifest: str | Path, workers: int | None = None):
+    """A video source restricted to the files the index calls ok, with exact frame counts.
 
-    try:
-        with Image.open(path) as image:
-            return np.asarray(image.convert("RGB"))
-    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as err:
-        raise BadClipError(path, "unreadable_image", f"the image cannot be decoded: {err}") from err
-
-
-class FrameFolderSource:
-    """Clips stored as folders of numbered frames (DAVIS, MOSEv2 and the like).
-
-    ``root`` may be a DAVIS root (``JPEGImages/480p/<video>/00000.jpg``), a MOSE root
-    (``JPEGImages/<video>/00000.jpg``) or any folder whose sub-folders hold frames; each
-    folder that directly holds images is one clip, frames in file-name order.
+    ``manifest`` is ``auto`` (cached next to the data, in ``source.home``) or a file.
+    Broken files warn once each and are counted by reason in ``source.summary()``.
     """
-
-    def __init__(
-        self, root: str | Path, fps: float | None = None, gap_unit: str = "frames"
-    ) -> None:
-        root = _need_dir(root, "frame")
-        if gap_unit not in GAP_UNITS:
-            raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: {', '.join(GAP_UNITS)}")
-        if gap_unit == "seconds" and not fps:
-            raise ConfigError(
-                "frame folders have no frame rate, so a gap in seconds cannot be converted: "
-                "use gap_unit 'frames' (or FrameFolderSource(root, fps=...) from Python)"
-            )
-        base = next(
-            (b for b in (root / "JPEGImages" / "480p", root / "JPEGImages") if b.is_dir()), root
+    out = (
+        index.default_path(source.home) if str(manifest) == "auto" else Path(manifest).expanduser()
+    )
+    if str(manifest) == "auto" and not os.access(source.home, os.W_OK):
+        raise DataError(
+            f"the data folder {source.home} is read-only, so the index cannot be cached "
+            "there; set data.manifest to a file elsewhere (e.g. inside the run folder)"
         )
-        frames: dict[str, list[str]] = {}
-        for path in _files(base, IMAGE_EXTENSIONS):
-            frames.setdefault(str(path.parent), []).append(str(path))
-        if not frames:
-            raise DataError(
-                f"no frame folders (sub-folders of {', '.join(IMAGE_EXTENSIONS)} files) under "
-                f"{base}"
+    entries = index.build(source.paths, out, workers=workers)
+    ok = [p for p in source.paths if entries[p].status == "ok"]
+    known_bad = dict(source.known_bad)
+    for path in source.paths:
+        entry = entries[path]
+        if entry.status != "ok":
+            known_bad[entry.reason] = known_bad.get(entry.reason, 0) + 1
+            warnings.warn(
+                f"skipping a broken clip (index {out}): {entry.error}", BadDataWarning, stacklevel=2
             )
-        self.folders = sorted(frames)
-        self._frames = [sorted(frames[f]) for f in self.folders]
-        self.fps, self.gap_unit = fps, gap_unit
-
-    def __len__(self) -> int:
-        return len(self.folders)
-
-    def describe(self, index: int) -> str:
-        return self.folders[index]
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
-        files = self._frames[index]
-        if gap is not None and self.gap_unit == "seconds":
-            gap = (round(gap[0] * self.fps), round(gap[1] * self.fps))
-        pairs = draw_targets(len(files), rng, count, gap, self.folders[index])
-        loaded = {i: _load_rgb(files[i]) for pair in pairs for i in pair if i is not None}
-        return [(loaded[a], loaded[b] if b is not None else None) for a, b in pairs]
-
-    def summary(self) -> dict[str, int]:
-        return {"clips": len(self)}
+    return VideoFilesSource(
+        ok,
+        where=source.where,
+        infos={p: entries[p].info() for p in ok},
+        known_bad=known_bad,
+        gap_unit=source.gap_unit,
+        threads=source.threads,
+        home=source.home,
+    )
 
 
-class ImageFolderSource:
-    """Still images under ``root`` (recursive): for single-frame targets (crops) only."""
-
-    def __init__(self, root: str | Path) -> None:
-        root = _need_dir(root, "image")
-        self.paths = [str(p) for p in _files(root, IMAGE_EXTENSIONS)]
-        if not self.paths:
-            raise DataError(
-                f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {root}; check data.path"
-            )
-        self.root = root
-
-    def __len__(self) -> int:
-        return len(self.paths)
-
-    def describe(self, index: int) -> str:
-        return self.paths[index]
-
-    def read(
-        self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
-    ) -> list[tuple[np.ndarray, np.ndarray | None]]:
-        if gap is not None:
-            raise ConfigError(
-                f"the image source ({self.root}) holds still images: it has no later "
-                "frames, so it only serves single-frame targets (crop); use a video or "
-                "frame-folder source for time-based targets"
-            )
-        image = _load_rgb(self.paths[index])
-        # The same decoded image serves every repeated sample; views must not write into it.
-        image.flags.writeable = False
-        return [(image, None) for _ in range(count)]
-
-    def summary(self) -> dict[str, int]:
-        return {"clips": len(self)}
-
-
-def build_source(
-    kind: str,
-    path: str | Path,
-    *,
-    annotations: str | Path | None = None,
-    split: str | None = None,
-    manifest: str | Path | None = None,
-    max_bad_fraction: float = 0.1,
-    gap_unit: str = "frames",
-    index_workers: int | None = None,
-) -> RobustSource:
-    """The clip source a data config names, wrapped in :class:`RobustSource`.
+@dataclass(frozen=True)
+class DataConfig:
+    """Where frames come from and how they are loaded (`build_source(cfg)` reads the first six).
 
     Args:
-        kind: one of ``video_folder``, ``kinetics``, ``list``, ``frames``, ``images``.
-        path: the data folder (for ``list``: the list file).
-        annotations: Kinetics annotation CSV (default: looked up under ``path``).
-        split: Kinetics split to keep (``train``, ``val``, ...).
-        manifest: for video sources, ``auto`` (index cached next to the data) or a file to
-            cache the index in (e.g. inside the run folder when the data is read-only);
-            None probes each file when it is first read. Files the index marks broken are
-            left out and counted.
-        max_bad_fraction: the broken share at which reading stops with a DataError.
-        gap_unit: ``frames`` or ``seconds`` for the later-frame gap.
-        index_workers: processes for building the index (default: all cores).
+        source: video_folder | kinetics | list | frames | images.
+        path: the data root (for list: the list file). Required.
+        annotations: Kinetics annotation CSV (kinetics source; default: looked up under path).
+        split: Kinetics split name (train / val).
+        manifest: the video index: None probes each file when first read; "auto" caches the
+            index next to the data; a path caches it there (e.g. in the run folder when the
+            data folder is read-only). Files the index marks broken are left out and counted.
+        gap_unit: frames | seconds, the unit of views.frame_gap (seconds suit collections with
+            mixed frame rates).
+        max_bad_fraction: stop with an error once this share of clips is unreadable.
+        num_workers: DataLoader worker processes per training process.
+        repeats: repeated sampling: view pairs drawn per clip visit (RSP / ToBo: 2).
     """
-    if kind not in SOURCE_KINDS:
-        raise ConfigError(f"data source '{kind}' is not known; valid: {', '.join(SOURCE_KINDS)}")
+
+    source: Literal["video_folder", "kinetics", "list", "frames", "images"] = "video_folder"
+    path: str = ""
+    annotations: str | None = None
+    split: str | None = None
+    manifest: str | None = None
+    gap_unit: Literal["frames", "seconds"] = "frames"
+    max_bad_fraction: float = 0.1
+    num_workers: int = 8
+    repeats: int = 2
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCE_KINDS:
+            raise ConfigError(
+                f"data.source '{self.source}' is not known; valid: {', '.join(SOURCE_KINDS)}"
+            )
+        if self.gap_unit not in GAP_UNITS:
+            raise ConfigError(
+                f"data.gap_unit '{self.gap_unit}' is not one of {', '.join(GAP_UNITS)}"
+            )
+        if self.repeats < 1:
+            raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
+        if self.num_workers < 0:
+            raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+        if not 0.0 <= self.max_bad_fraction <= 1.0:
+            raise ConfigError(
+                f"data.max_bad_fraction must lie in [0, 1], got {self.max_bad_fraction}"
+            )
+
+
+def build_source(cfg: DataConfig, index_workers: int | None = None) -> RobustSource:
+    """The clip source `cfg` names, wrapped in :class:`RobustSource`.
+
+    `index_workers`: processes for building a manifest (default: all cores).
+    """
+    if not cfg.path:
+        raise ConfigError(
+            "data.path is required: the data folder (for data.source=list, the list file), "
+            "e.g. data.path=/data/k400"
+        )
+    kind, path, gap_unit, manifest = cfg.source, cfg.path, cfg.gap_unit, cfg.manifest
     if kind in ("frames", "images"):
         if manifest is not None:
             raise ConfigError(
@@ -400,15 +331,15 @@ def build_source(
             if kind == "frames"
             else ImageFolderSource(path)
         )
-        return RobustSource(inner, max_bad_fraction)
+        return RobustSource(inner, cfg.max_bad_fraction)
     if kind == "video_folder":
         inner = VideoFolderSource(path, gap_unit=gap_unit)
     elif kind == "kinetics":
-        inner = KineticsSource(path, annotations=annotations, split=split, gap_unit=gap_unit)
+        inner = KineticsSource(
+            path, annotations=cfg.annotations, split=cfg.split, gap_unit=gap_unit
+        )
     else:
         inner = ListFileSource(path, gap_unit=gap_unit)
     if manifest is not None:
-        from crobo.data.manifest import apply_manifest
-
         inner = apply_manifest(inner, manifest, workers=index_workers)
-    return RobustSource(inner, max_bad_fraction)
+    return RobustSource(inner, cfg.max_bad_fraction)
