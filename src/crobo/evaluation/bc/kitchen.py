@@ -1,4 +1,6 @@
-"""The Franka Kitchen BC suite (R3M protocol; see docs/kitchen.md and EVAL-PROTOCOLS.md).
+"""The Franka Kitchen BC suite: R3M's protocol (facebookresearch/r3m, eval branch,
+`evaluation/r3meval/core/train_loop.py`, `utils/behavior_cloning.py`, `core/config/BC_config.yaml`;
+see docs/kitchen.md).
 
 Input: the frozen encoder's embedding of the current frame ++ the 9 robot joint positions.
 Policy: BatchNorm1d -> Linear 256 -> tanh -> Linear 256 -> tanh -> Linear 9, last layer x 1e-2
