@@ -2,6 +2,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import run_cli
 
@@ -134,3 +135,64 @@ def test_two_suites_in_one_command(reacher_demos, tmp_path, monkeypatch):
     assert summary["table"]["py:standin_encoder:make"]["sdoor_open"]["n"] == 2  # 2 cameras
     assert "| model | Sdoor | reacher/easy |" in (out / "summary.md").read_text()
     assert "action_repeat 2" in " ".join(summary["notes"])
+
+
+class _StillExpert:
+    """Holds the arm still; stands in for the kitchen experts (the planned ones take minutes)."""
+
+    def __init__(self, env, cache=None) -> None:
+        self.env = env
+
+    def reset(self) -> None:
+        pass
+
+    def act(self) -> np.ndarray:
+        return np.zeros(9)
+
+
+@pytest.mark.slow
+def test_nine_tasks_three_encoders_and_compare(tmp_path, monkeypatch, video_folder):
+    # The issue's "Done when" path at toy size (13 min on 2 shared cores at load 8): one
+    # still-arm demo per kitchen task and camera (kept as if successful: the path is tested,
+    # not the experts), one 30-step expert demo per DMC task, a tiny crobo run; then eval bc
+    # --suite all with state, a random ViT and that run, and crobo compare --bc on its output.
+    from crobo.envs.kitchen import CAMERAS, TASKS
+    from crobo.evaluation.bc import dmc_demos, kitchen_demos
+    from crobo.evaluation.report import main as compare
+
+    record_episode = kitchen_demos.record_episode
+
+    def kept(env, expert, seed):
+        episode = record_episode(env, expert, seed)
+        episode.success = True
+        return episode
+
+    monkeypatch.setattr("crobo.envs.kitchen.experts.make_expert", _StillExpert)
+    monkeypatch.setattr(kitchen_demos, "record_episode", kept)
+    root = tmp_path / "demos"
+    for task in TASKS:
+        for camera in CAMERAS:
+            kitchen_demos.record(
+                task, camera, 1, root / f"{task}_{camera}", size=32, progress=False
+            )
+    for task in ("walker/stand", "walker/walk", "reacher/easy", "finger/spin"):
+        dmc_demos.record(task, 1, root / task.replace("/", "_"), size=32, max_steps=30)
+    run = tmp_path / "run"
+    run_cli("pretrain", "--config", "tiny_test", f"data.path={video_folder}", f"run.out_dir={run}")
+
+    out = tmp_path / "bc"
+    encoders = ["state", "random:tiny", str(run)]
+    args = ["--suite", "all", "--encoders", *encoders, "--demos", str(root), "--out", str(out)]
+    tiny = ["--max-demos", "1", "--steps", "2", "--epochs", "2", "--eval-every", "2"]
+    assert main([*args, "--budget", "quick", *tiny, "--rollouts", "1", "--seeds", "0"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["tasks"]) == 9 and summary["tasks"][0] == "knob1_on"
+    assert all(len(summary["table"][spec]) == 9 for spec in ("state", "random:tiny"))
+    header = "| Knob | Light | Sdoor | Ldoor | Micro | walker/stand | walker/walk | reacher/easy |"
+    assert header in (out / "summary.md").read_text()
+
+    report = tmp_path / "report"
+    argv = ["--encoders", str(run), "random:tiny", "--analyses", "none", "--bc", str(out)]
+    assert compare([*argv, "--out", str(report)]) == 0
+    doc = (report / "report.html").read_text()
+    assert all(name in doc for name in ("Ldoor", "Micro", "finger/spin"))
