@@ -105,7 +105,21 @@ def choose_suites(args: argparse.Namespace) -> dict[str, tuple[Suite, list[str]]
     for flag, unit in (("--epochs", "epoch"), ("--steps", "step")):
         if getattr(args, flag[2:]) is not None and unit not in units:
             raise ConfigError(f"{flag} applies to suites trained in {unit}s, not '{args.suite}'")
+    known = {v for suite, tasks in chosen.values() for t in tasks for v in suite.variants(t)}
+    for variant in args.variants or []:
+        if variant not in known:
+            raise ConfigError(
+                f"--variants {variant}: the chosen tasks' variants are "
+                f"{', '.join(sorted(v for v in known if v)) or 'none'}"
+            )
     return {name: (suite, tasks) for name, (suite, tasks) in chosen.items() if tasks}
+
+
+def chosen_variants(suite, task: str, wanted: list[str] | None) -> list[str]:
+    """The task's variants ('' for a task without), narrowed to --variants where it has them."""
+    variants = list(suite.variants(task))
+    picked = [v for v in variants if not wanted or v in wanted]
+    return picked or variants
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -116,6 +130,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         help=f"one of {', '.join(SUITES)}, several joined by commas, or all (the nine tasks)",
     )
     p.add_argument("--tasks", nargs="+", default=None, help="default: every task of the suites")
+    p.add_argument(
+        "--variants",
+        nargs="+",
+        default=None,
+        help="only these variants of tasks that have them (kitchen cameras: left_cap2, "
+        "right_cap2); default: all, as the protocol pools them",
+    )
     p.add_argument(
         "--encoders",
         nargs="+",
@@ -226,7 +247,7 @@ def main(argv: list[str]) -> int:
         name: {
             (task, v): suite.open_demos(task, args.demos, budgets[name].demos, v)
             for task in tasks
-            for v in suite.variants(task)
+            for v in chosen_variants(suite, task, args.variants)
         }
         for name, (suite, tasks) in chosen.items()
     }

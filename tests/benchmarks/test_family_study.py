@@ -1,0 +1,45 @@
+"""The family study end to end at toy size: every stage, the JSON's contract, the report, and a
+second run that reuses every finished stage."""
+
+import json
+import subprocess
+import sys
+
+from conftest import REPO
+
+KEYS = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2", "curvature_deg")
+
+
+def _study(tmp_path, *extra):
+    return subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "family_study.py"), "--toy",
+         "--work", str(tmp_path / "work"), "--results", str(tmp_path / "out"),
+         "--docs", str(tmp_path / "docs"), "--methods", "crobo_cpu,mask90", *extra],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+
+
+def test_family_study_toy_end_to_end_and_resumes(tmp_path):
+    proc = _study(tmp_path)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    study = json.loads((tmp_path / "out" / "family_study.json").read_text())
+    assert set(study) >= {"recipe", "controls", "runs"}
+    for role in ("ceiling", "random", "pixels"):
+        m = study["controls"][role]
+        assert all(k in m for k in KEYS), (role, sorted(m))
+        assert "context_gain" not in m
+        assert 0.0 <= m["curvature_deg"] <= 180.0
+    assert set(study["controls"]["state"]["bc"]) == {"reacher/easy", "sdoor_open"}
+    assert set(study["runs"]) == {"crobo_cpu", "mask90"}
+    (run,) = study["runs"]["crobo_cpu"]
+    assert all(run[k] is not None for k in (*KEYS, "context_gain"))
+    assert run["seed"] == 0 and set(run["bc"]) == {"reacher/easy", "sdoor_open"}
+    assert study["runs"]["mask90"] == study["runs"]["crobo_cpu"]  # the recipe is the 90% run
+    report = (tmp_path / "docs" / "STUDY.md").read_text()
+    assert "CroBo (Crop)" in report and "Crop > Time > Time+Crop" in report
+    assert (tmp_path / "docs" / "study_positions.png").stat().st_size > 1000
+    again = _study(tmp_path)
+    assert again.returncode == 0, again.stderr[-3000:]
+    stages = [ln for ln in again.stdout.splitlines() if ln.startswith("[study ")]
+    assert stages and all("reused" in ln for ln in stages), stages
+    assert "$ crobo" not in again.stdout
