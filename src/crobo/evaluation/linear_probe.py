@@ -8,8 +8,25 @@ on one-hot targets with an argmax per label column.
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 ALPHAS = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5, 1e6)
+
+
+def gram_eigh(Xc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (D,) >= 0 and eigenvectors (D, D) of Xc^T Xc for centred rows Xc (n, D).
+
+    Through torch: the (D, D) eigensolver on one thread takes ~50 ms for D = 384 where the
+    multi-threaded BLAS numpy ships took 3 s on 2 busy cores."""
+    X = torch.from_numpy(np.ascontiguousarray(Xc, dtype=np.float64))
+    G = X.T @ X  # (D, D)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        lam, V = torch.linalg.eigh(G)
+    finally:
+        torch.set_num_threads(threads)
+    return lam.clamp_min(0.0).numpy(), V.numpy()  # round-off can leave tiny negatives
 
 
 class Ridge:
@@ -36,9 +53,12 @@ class Ridge:
             if len(Xr) == 0:
                 continue
             xm, ym = Xr.mean(0), Yr.mean(0)  # centre on the rows this group is fitted on
-            # W = (Xc^T Xc + a I)^-1 Xc^T Yc = V diag(s / (s^2 + a)) U^T Yc, cheap for n << D too
-            U, sv, Vt = np.linalg.svd(Xr - xm, full_matrices=False)
-            self.W[:, cols] = Vt.T @ ((sv / (sv**2 + self.alpha))[:, None] * (U.T @ (Yr - ym)))
+            # W = (Xc^T Xc + a I)^-1 Xc^T Yc = V diag(1 / (l + a)) V^T Xc^T Yc from the
+            # eigenvectors of the (D, D) Gram matrix: an SVD of the tall (n, D) rows costs
+            # seconds per fit (measured 15 s for 12,000 x 384 on 2 cores), this milliseconds
+            Xc = Xr - xm
+            lam, V = gram_eigh(Xc)  # (D,), (D, D)
+            self.W[:, cols] = V @ ((V.T @ (Xc.T @ (Yr - ym))) / (lam + self.alpha)[:, None])
             self.b[cols] = ym - xm @ self.W[:, cols]
         return self
 
