@@ -7,8 +7,9 @@ forward.
 
 Measured in one run, on the same encoder and frames:
 - bare: the ViT alone on preprocessed (B, 3, 224, 224) batches already in memory;
-- pipeline: `embed_clips` as `crobo eval straightness` runs it (PyAV decode, resize 256 + centre
-  crop 224 and the pixel-curvature baseline in a loader thread, the encoder in the main thread);
+- pipeline: `straightness.trajectories` as `crobo eval straightness` runs it (PyAV decode,
+  resize 256 + centre crop 224 and the pixel-curvature baseline in a loader thread, the encoder
+  in the main thread);
 - serial: the same steps one after another in one thread (what the loader thread saves);
 - loader alone: decode + transform + pixel curvature without the encoder (the overlap's ceiling).
 The measurements are interleaved over rounds and medians reported (the machine is shared).
@@ -25,7 +26,7 @@ import torch
 
 from crobo.encoders import load_encoder
 from crobo.evaluation.clips import Clip, iter_chunks, read_frames
-from crobo.evaluation.straightness import RunningCurvature, embed_clips
+from crobo.evaluation.straightness import RunningCurvature, trajectories
 
 
 def real_clip() -> Clip:
@@ -94,7 +95,7 @@ def main() -> None:
     rows = []
     for _ in range(args.rounds):
         bare = bare_rate(enc, clip, args.frames, args.batch)
-        traj = embed_clips([enc], [clip], args.frames, 0, args.batch, progress=False)
+        traj, _ = trajectories([enc], [clip], args.frames, 0, args.batch, progress=False)
         pipe = traj.frames / traj.seconds
         serial = serial_rate(enc, clip, args.frames, args.batch)
         rows.append((bare, pipe, serial))

@@ -21,7 +21,7 @@ from crobo.errors import CroboError  # a tiny module: importing it keeps --help 
 COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     "pretrain": ("crobo.training.command:main", "pre-train an encoder (any preset)"),
     "export": (
-        "crobo.encoders:export_main",
+        "crobo.command:export_main",
         "write a run's encoder alone as safetensors (timm keys)",
     ),
     "data": {
@@ -45,14 +45,20 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
             "behavior cloning with a frozen encoder (dmc / kitchen)",
         ),
         "straightness": (
-            "crobo.evaluation.straightness:main",
+            "crobo.evaluation.command:straightness_main",
             "perceptual straightness of [CLS] trajectories",
         ),
-        "recon": ("crobo.evaluation.recon:main", "reconstructions from the reference [CLS]"),
-        "probe": ("crobo.evaluation.probe:main", "linear what-is-where probes on CLEVR-style data"),
+        "recon": (
+            "crobo.evaluation.command:recon_main",
+            "reconstructions from the reference [CLS]",
+        ),
+        "probe": (
+            "crobo.evaluation.command:probe_main",
+            "linear what-is-where probes on CLEVR-style data",
+        ),
     },
     "compare": (
-        "crobo.evaluation.report:main",
+        "crobo.evaluation.command:compare_main",
         "run analyses for several encoders, write one HTML report",
     ),
 }

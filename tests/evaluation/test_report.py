@@ -86,7 +86,7 @@ def test_analyses_are_checked():
 
 def test_compare_includes_bc_results(tmp_path):
     from crobo.evaluation.bc.summary import plot_curves, summarize, write_summary
-    from crobo.evaluation.report import main
+    from crobo.evaluation.command import compare_main
 
     bc = tmp_path / "bc_dmc"
     bc.mkdir()
@@ -111,7 +111,7 @@ def test_compare_includes_bc_results(tmp_path):
     )
     out = tmp_path / "report"
     assert (
-        main(
+        compare_main(
             ["--encoders", "random:tiny", "--analyses", "none", "--bc", str(bc), "--out", str(out)]
         )
         == 0
@@ -124,7 +124,7 @@ def test_compare_includes_bc_results(tmp_path):
         and "base64," in doc
     )
     with pytest.raises(CroboError, match="--out of `crobo eval bc`"):
-        main(
+        compare_main(
             [
                 "--encoders",
                 "random:tiny",

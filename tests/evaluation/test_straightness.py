@@ -6,7 +6,7 @@ from conftest import run_cli
 from straightness_inputs import frames_folder
 
 from crobo.evaluation.clips import find_clips, iter_chunks, prefetch
-from crobo.evaluation.straightness import RunningCurvature, curvature, mean_ci, pca_2d
+from crobo.evaluation.straightness import RunningCurvature, curvature, pca_2d
 
 
 def test_straight_trajectory_has_zero_curvature():
@@ -46,10 +46,7 @@ def test_running_curvature_matches_the_batch_one_chunk_by_chunk():
     np.testing.assert_allclose(run.angles, curvature(frames.astype(np.float64)), atol=1e-6)
 
 
-def test_mean_ci_and_pca():
-    s = mean_ci([1.0, 2.0, 3.0])
-    assert s["mean"] == 2.0 and s["n"] == 3 and abs(s["ci95"] - 4.303 * 1.0 / np.sqrt(3)) < 1e-2
-    assert mean_ci([5.0])["ci95"] is None
+def test_pca():
     xy, share = pca_2d(np.outer(np.arange(10.0), np.ones(7)))
     assert xy.shape == (10, 2) and share[0] > 0.999
 

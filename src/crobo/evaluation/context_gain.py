@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from crobo.errors import CroboError
-from crobo.evaluation.straightness import mean_ci
+from crobo.evaluation.common import mean_ci
 from crobo.models.masking import random_masking
 from crobo.models.pretrain import PretrainModel, patch_targets
 
@@ -87,9 +87,9 @@ def summarise(per_pair: dict[str, np.ndarray], clips: list[str]) -> dict:
     per-pair gain, with a 95% t-interval over clips."""
     res: dict = {f"loss_{k}": float(v.mean()) for k, v in per_pair.items()}
     for key, other in (("gain", "other"), ("blank_gain", "zeros")):
-        stats = mean_ci(_by_clip(per_pair[other] - per_pair["own"], clips))
-        res[key], half = stats["mean"], stats["ci95"]
-        res[f"{key}_ci95"] = None if half is None else [res[key] - half, res[key] + half]
+        ci = mean_ci(_by_clip(per_pair[other] - per_pair["own"], clips))
+        res[key], half = ci.mean, ci.half_width
+        res[f"{key}_ci95"] = [ci.mean - half, ci.mean + half] if ci.n > 1 else None
     res["pairs"], res["clips"] = len(clips), len(set(clips))
     res["unit"] = "masked-patch MSE in the loss's target space; gain = other clip - own source"
     return res

@@ -15,37 +15,25 @@ flat figures positions_r2, grid_colour_acc, grid_shape_acc, count_acc, motion_r2
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from crobo.errors import CroboError
 from crobo.evaluation import controls as ctl
 from crobo.evaluation.ceiling import CeilingRecipe
 from crobo.evaluation.ceiling_cache import arch_label
 from crobo.evaluation.clevr_targets import load_clevr_set
+from crobo.evaluation.common import embed_clips, labels_for, write_json
 from crobo.evaluation.intervals import BOOTSTRAP, LEVEL
 from crobo.evaluation.probe_metrics import PROBES, flat_metrics, probe_features
-from crobo.evaluation.straightness import (
-    _save,
-    embed_clips,
-    labels_for,
-    load_encoders,
-    prepare_out,
-)
+from crobo.figures import pyplot, save_figure
 
 
 def plot_predictions(preds: dict[str, dict], key: str, title: str, path: Path) -> Path:
     """Predicted against true x and y (test frames, valid slots), one panel per encoder."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(preds), figsize=(3.2 * len(preds), 3.2), squeeze=False)
     for ax, (label, p) in zip(axes[0], preds.items()):
         y, pred, valid = p[key]
@@ -67,7 +55,7 @@ def plot_predictions(preds: dict[str, dict], key: str, title: str, path: Path) -
         ax.legend(fontsize=6)
     fig.suptitle(title, fontsize=9, y=1.04)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def with_controls(encoders, data, device, archs, ceiling_dir, recipe, progress) -> tuple:
@@ -132,7 +120,6 @@ def run(
         0,
         0,
         batch=32,
-        pixels=False,
         progress=progress,
         stride=stride,
         desc="probe features",
@@ -193,7 +180,7 @@ def run(
         "timing": timing,
         "figures": figures,
     }
-    (out / "results.json").write_text(json.dumps(res, indent=1))
+    write_json(out / "results.json", res)
     return res
 
 
@@ -229,106 +216,3 @@ def summary_line(label: str, m: dict) -> str:
         f"grid {_fmt(m, 'grid_shape_acc', '.1%')}, count {_fmt(m, 'count_acc', '.1%')}, motion R2 "
         f"{_fmt(m, 'motion_r2', '.3f')}"
     )
-
-
-def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="crobo eval probe", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--encoder",
-        action="append",
-        default=[],
-        metavar="SPEC",
-        help="run folder, checkpoint, .safetensors, DINOv2/MAE file or random:<size>[:<seed>]; "
-        "repeatable",
-    )
-    parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
-    parser.add_argument(
-        "--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)"
-    )
-    parser.add_argument("--data", required=True, help="a `crobo data clevr` output folder")
-    parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument(
-        "--controls",
-        action="store_true",
-        help="add a supervised ceiling and a random floor per architecture, and pooled pixels",
-    )
-    parser.add_argument(
-        "--arch",
-        action="append",
-        default=[],
-        metavar="SIZE/PATCH@SIDE",
-        help=f"controls for this architecture too (default without --encoder: {ctl.DEFAULT_ARCH})",
-    )
-    parser.add_argument(
-        "--probe",
-        default="ridge",
-        help=f"probes, comma-separated: {', '.join(PROBES)}; the first gives the flat figures",
-    )
-    parser.add_argument(
-        "--resolution",
-        type=int,
-        default=None,
-        help="input side for every encoder (default: each encoder's own training side)",
-    )
-    parser.add_argument(
-        "--ceiling-dir", default=None, help="where ceilings are cached (default: DATA/ceilings)"
-    )
-    parser.add_argument(
-        "--ceiling-epochs",
-        type=float,
-        default=CeilingRecipe.epochs,
-        help="passes over the fit frames when a ceiling is trained (part of its cache key)",
-    )
-    parser.add_argument(
-        "--grid", type=int, default=3, help="cells per side of the what-is-where grid"
-    )
-    parser.add_argument("--stride", type=int, default=2, help="use every N-th frame")
-    parser.add_argument(
-        "--gap", type=int, default=4, help="frames between the two frames of the motion probe"
-    )
-    parser.add_argument(
-        "--max-videos", type=int, default=0, help="use the first N videos of each split (0 = all)"
-    )
-    parser.add_argument(
-        "--force", action="store_true", help="replace an earlier results.json in --out"
-    )
-    args = parser.parse_args(argv)
-    if args.grid < 1 or args.stride < 1:
-        raise CroboError("--grid and --stride must be >= 1")
-    archs = [ctl.parse_arch(a) for a in args.arch]
-    if args.controls and not args.encoder and not archs:
-        archs = [ctl.parse_arch(ctl.DEFAULT_ARCH)]
-    probes = tuple(p.strip() for p in args.probe.split(",") if p.strip())
-    try:
-        recipe = CeilingRecipe(epochs=args.ceiling_epochs)
-    except ValueError as err:
-        raise CroboError(f"--ceiling-epochs: {err}") from None
-    out = prepare_out(args.out, args.force)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    encoders = load_encoders(args.encoder, args.device, args.threads) if args.encoder else []
-    res = run(
-        encoders,
-        args.data,
-        out,
-        args.grid,
-        args.stride,
-        args.gap,
-        args.max_videos,
-        controls=args.controls,
-        archs=tuple(archs),
-        probes=probes,
-        resolution=args.resolution,
-        ceiling_dir=args.ceiling_dir,
-        recipe=recipe,
-    )
-    for label, m in res["results"].items():
-        print(summary_line(label, m))
-    t = res["timing"]
-    print(
-        f"wrote {out / 'results.json'} (features {t['features_seconds']:.0f} s, probes "
-        f"{t['probe_seconds']:.0f} s"
-        + (f", controls {t['controls_seconds']:.0f} s" if "controls_seconds" in t else "")
-        + ")"
-    )
-    return 0

@@ -15,9 +15,7 @@ np.random.default_rng([seed, i]).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +26,8 @@ from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
 from crobo.errors import CheckpointError, ConfigError, CroboError
 from crobo.evaluation import context_gain
-from crobo.evaluation.clips import Clip, find_clips, frames_at, image_clips
+from crobo.evaluation.clips import Clip, frames_at
+from crobo.evaluation.common import write_json
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import masked_patch_error, save_reconstruction_figure
 from crobo.runs import load_pretrain
@@ -211,83 +210,5 @@ def run(
         "samples": rows,
         "figures": figures,
     }
-    (out / "results.json").write_text(json.dumps(results, indent=1))
+    write_json(out / "results.json", results)
     return results
-
-
-def main(argv: list[str]) -> int:
-    from crobo.evaluation.straightness import prepare_out
-
-    parser = argparse.ArgumentParser(prog="crobo eval recon", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--encoder",
-        required=True,
-        metavar="RUN",
-        help="crobo run folder or pre-training checkpoint",
-    )
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--images", nargs="+", metavar="PATH", help="image files or folders")
-    src.add_argument(
-        "--videos", nargs="+", metavar="PATH", help="video files, frame folders or a DAVIS root"
-    )
-    parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--samples", type=int, default=8, help="view pairs to reconstruct")
-    parser.add_argument(
-        "--gain-pairs",
-        type=int,
-        default=256,
-        help="view pairs for the context gain (own vs another clip's source; 0 = skip)",
-    )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--mask-ratio",
-        type=float,
-        default=None,
-        help="share of target patches removed (default: the run's own model.mask_ratio)",
-    )
-    parser.add_argument(
-        "--target",
-        default=None,
-        help="views.target override (crop, later_crop, frame, later_frame)",
-    )
-    parser.add_argument("--global-scale", type=float, nargs=2, default=None, metavar=("LO", "HI"))
-    parser.add_argument("--local-scale", type=float, nargs=2, default=None, metavar=("LO", "HI"))
-    parser.add_argument("--flip-prob", type=float, default=None)
-    parser.add_argument(
-        "--force", action="store_true", help="replace an earlier results.json in --out"
-    )
-    args = parser.parse_args(argv)
-    if args.samples < 1 or args.gain_pairs < 0:
-        raise CroboError("--samples must be >= 1 and --gain-pairs >= 0")
-    clips = image_clips(args.images) if args.images else find_clips(args.videos)
-    out = prepare_out(args.out, args.force)
-    res = run(
-        args.encoder,
-        clips,
-        out,
-        args.samples,
-        args.seed,
-        args.mask_ratio,
-        args.target,
-        args.global_scale,
-        args.local_scale,
-        args.flip_prob,
-        args.gain_pairs,
-    )
-    g = res["context_gain"]
-    if g is not None:
-        ci = g["gain_ci95"]
-        print(
-            f"{res['encoder']['name']}: context gain {g['gain']:.4f}"
-            + (f" [{ci[0]:.4f}, {ci[1]:.4f}]" if ci else "")
-            + f" (masked-patch MSE own source {g['loss_own']:.4f}, another clip's "
-            f"{g['loss_other']:.4f}, zeros {g['loss_zeros']:.4f}; {g['pairs']} pairs from "
-            f"{g['clips']} clips)"
-        )
-    print(
-        f"{res['encoder']['name']}: masked-patch MSE {res['masked_mse']['mean']:.4f} over "
-        f"{args.samples} samples "
-        f"(mask {res['mask_ratio']:.0%}); wrote {out / 'reconstructions.png'} and "
-        f"{len(res['figures'])} figures"
-    )
-    return 0

@@ -12,7 +12,6 @@ curves of finished `crobo eval bc` runs (one section per output folder).
 
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import json
@@ -23,6 +22,7 @@ from crobo.errors import CheckpointError, CroboError
 from crobo.evaluation import probe, recon, straightness
 from crobo.evaluation.bc.summary import table_cells
 from crobo.evaluation.clips import find_clips, image_clips
+from crobo.evaluation.common import labels_for, load_encoders, write_json
 
 ANALYSES = ("straightness", "probe", "recon")
 
@@ -244,116 +244,77 @@ def parse_analyses(text: str) -> list[str]:
     return names
 
 
-def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="crobo compare", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--encoders",
-        nargs="+",
-        required=True,
-        metavar="SPEC",
-        help="encoder specs (as crobo eval takes)",
-    )
-    parser.add_argument(
-        "--out", required=True, help="output folder (report.html and one folder per analysis)"
-    )
-    parser.add_argument(
-        "--analyses",
-        default="straightness,probe,recon",
-        help=f"comma-separated, of {', '.join(ANALYSES)}; or none (e.g. only --bc results)",
-    )
-    parser.add_argument(
-        "--videos",
-        nargs="+",
-        metavar="PATH",
-        help="videos for straightness (and recon without --images)",
-    )
-    parser.add_argument("--data", help="CLEVR-style set for the probe (`crobo data clevr` output)")
-    parser.add_argument("--images", nargs="+", metavar="PATH", help="images for recon")
-    parser.add_argument(
-        "--frames", type=int, default=50, help="straightness: first frames per video"
-    )
-    parser.add_argument(
-        "--min-frames",
-        type=int,
-        default=None,
-        help="straightness: skip shorter videos (default --frames)",
-    )
-    parser.add_argument(
-        "--max-videos",
-        type=int,
-        default=0,
-        help="straightness and probe: at most N videos (0 = all)",
-    )
-    parser.add_argument("--plots", type=int, default=4, help="PCA plots shown in the report")
-    parser.add_argument("--stride", type=int, default=2, help="probe: every N-th frame")
-    parser.add_argument("--gap", type=int, default=4, help="probe: frames between the motion pair")
-    parser.add_argument("--grid", type=int, default=3, help="probe: grid cells per side")
-    parser.add_argument("--samples", type=int, default=6, help="recon: view pairs per encoder")
-    parser.add_argument(
-        "--mask-ratio", type=float, default=0.9, help="recon: share of target patches removed"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="recon: sample seed")
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument(
-        "--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)"
-    )
-    parser.add_argument("--force", action="store_true", help="replace an earlier report in --out")
-    parser.add_argument(
-        "--bc",
-        nargs="+",
-        default=[],
-        metavar="DIR",
-        help="`crobo eval bc` output folders to include (their tables and curves)",
-    )
-    args = parser.parse_args(argv)
-    analyses = [] if args.analyses == "none" else parse_analyses(args.analyses)
-    for folder in args.bc:
+def compare(
+    specs: list[str],
+    out: Path,
+    analyses: list[str],
+    videos: list[str] | None = None,
+    data: str | None = None,
+    images: list[str] | None = None,
+    bc: tuple[str, ...] = (),
+    frames: int = 50,
+    min_frames: int | None = None,
+    max_videos: int = 0,
+    plots: int = 4,
+    stride: int = 2,
+    gap: int = 4,
+    grid: int = 3,
+    samples: int = 6,
+    mask_ratio: float = 0.9,
+    seed: int = 0,
+    device: str = "cpu",
+    threads: int = 0,
+    force: bool = False,
+) -> Path:
+    """Run `analyses` for the encoders of `specs` and write out/report.html and summary.json.
+
+    Inputs: straightness reads `videos`, the probe the CLEVR-style set `data`, recon `images` or
+    else `videos`; `bc` are finished `crobo eval bc` folders. Everything is checked before an
+    encoder is loaded or a file written."""
+    for folder in bc:
         if not (Path(folder) / "summary.json").is_file():
             raise CroboError(
                 f"--bc {folder}: no summary.json; it should be the --out of `crobo eval bc`"
             )
-    needs = {"straightness": args.videos, "probe": args.data, "recon": args.videos or args.images}
+    needs = {"straightness": videos, "probe": data, "recon": videos or images}
     missing = [a for a in analyses if not needs[a]]
     if missing:
         raise CroboError(
             f"analyses {', '.join(missing)} need inputs: straightness --videos, probe --data, "
             "recon --images or --videos"
         )
-    out = Path(args.out)
-    if (out / "report.html").exists() and not args.force:
+    if (out / "report.html").exists() and not force:
         raise CroboError(
             f"{out}/report.html exists; choose another --out or pass --force to replace it"
         )
     start = time.time()
-    encoders = straightness.load_encoders(args.encoders, args.device, args.threads)
-    labels = straightness.labels_for(encoders)
+    encoders = load_encoders(specs, device, threads)
+    labels = labels_for(encoders)
     sections = [section_encoders(labels, encoders)]
-    summary: dict = {"encoders": dict(zip(labels, args.encoders))}
+    summary: dict = {"encoders": dict(zip(labels, specs))}
     if "straightness" in analyses:
         print("== straightness")
         res = straightness.run(
             encoders,
-            args.videos,
+            videos,
             out / "straightness",
-            args.frames,
-            args.min_frames,
-            max_videos=args.max_videos,
-            plots=args.plots,
+            frames,
+            min_frames,
+            max_videos=max_videos,
+            plots=plots,
         )
-        sections.append(section_straightness(res, out / "straightness", args.plots))
+        sections.append(section_straightness(res, out / "straightness", plots))
         summary["straightness"] = {k: v["mean"] for k, v in res["summary"].items()}
     if "probe" in analyses:
         print("== probe")
-        res = probe.run(
-            encoders, args.data, out / "probe", args.grid, args.stride, args.gap, args.max_videos
-        )
+        res = probe.run(encoders, data, out / "probe", grid, stride, gap, max_videos)
         sections.append(section_probe(res, out / "probe"))
         summary["probe"] = {k: v["positions"]["r2"] for k, v in res["results"].items()}
     if "recon" in analyses:
         print("== recon")
-        clips = image_clips(args.images) if args.images else find_clips(args.videos)
+        clips = image_clips(images) if images else find_clips(videos)
         recs: dict[str, dict | str] = {}
-        for i, (lb, spec) in enumerate(zip(labels, args.encoders)):
+        for i, (lb, spec) in enumerate(zip(labels, specs)):
             sub = out / "recon" / f"{i:02d}"
             try:
                 recon.load_pretrain_model(spec)
@@ -363,19 +324,18 @@ def main(argv: list[str]) -> int:
             sub.mkdir(parents=True, exist_ok=True)
             try:
                 recs[lb] = {
-                    **recon.run(spec, clips, sub, args.samples, args.seed, args.mask_ratio),
+                    **recon.run(spec, clips, sub, samples, seed, mask_ratio),
                     "dir": sub.name,
                 }
             except CroboError as err:  # e.g. an MAE-style run without a source view
                 recs[lb] = str(err)
         sections.append(section_recon(recs, out))
-    for folder in args.bc:
+    for folder in bc:
         sections.append(section_bc(Path(folder)))
         summary.setdefault("bc", {})[str(folder)] = json.loads(
             (Path(folder) / "summary.json").read_text()
         )["table"]
     meta = {"analyses": analyses, "seconds": round(time.time() - start, 1), "crobo": "compare"}
     path = write_report(out, "crobo: encoders compared", sections, meta)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(f"wrote {path}")
-    return 0
+    write_json(out / "summary.json", summary)
+    return path

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from crobo.data.transforms import denormalize
+from crobo.figures import pyplot, save_figure
 from crobo.models.pretrain import patchify, unpatchify
 
 
@@ -60,11 +61,7 @@ def save_reconstruction_figure(
 ) -> Path:
     """One row per sample: reference | masked target | reconstruction | ground truth. PNG at
     `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     masked, recon = reconstruct(target, pred, mask, patch_size, norm_pix)
     cols = [denormalize(source), denormalize(masked), denormalize(recon), denormalize(target)]
     names = [
@@ -92,10 +89,4 @@ def save_reconstruction_figure(
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)
