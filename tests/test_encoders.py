@@ -241,7 +241,7 @@ def test_dinov2_file_that_does_not_fit_is_refused_with_the_reason(tmp_path, two_
 
 
 def test_exported_dinov2_round_trips_and_crobo_layout_is_unchanged(tmp_path, two_block_small):
-    from crobo.encoders import export_main
+    from crobo.command import export_main
 
     torch.save(dinov2_state(4), tmp_path / "d.pth")
     assert export_main([str(tmp_path / "d.pth"), "--out", str(tmp_path / "d.safetensors")]) == 0
@@ -256,7 +256,7 @@ def test_exported_dinov2_round_trips_and_crobo_layout_is_unchanged(tmp_path, two
 def test_a_run_below_224_px_is_evaluated_at_its_own_resolution(tmp_path):
     from evaluation.analysis_inputs import write_tiny_run
 
-    from crobo.encoders import export_main
+    from crobo.command import export_main
 
     run = write_tiny_run(tmp_path / "run")  # tiny_test: 32 px, patch 16
     enc = load_encoder(run)

@@ -1,4 +1,4 @@
-"""Frozen encoders for downstream use, and `crobo export`.
+"""Frozen encoders for downstream use, and the export of a run's encoder (`crobo export`).
 
     # run folder, .pt, .safetensors, random:small
     enc = crobo.load_encoder("runs/demo/pretrain")
@@ -23,9 +23,7 @@ The loader logs which keys it used and returns the same facts as `FrozenEncoder.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
-import json
 import logging
 import re
 from dataclasses import asdict
@@ -359,20 +357,15 @@ def load_encoder(
     return enc
 
 
-def export_main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(
-        prog="crobo export", description="Write a run's encoder alone (timm keys) as safetensors."
-    )
-    parser.add_argument("source", help="run folder or checkpoint")
-    parser.add_argument("--out", required=True, help="FILE.safetensors")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing file")
-    args = parser.parse_args(argv)
-    out = Path(args.out)
+def export_encoder(source: str | Path, out: str | Path, force: bool = False) -> dict:
+    """Write the encoder of a run or checkpoint alone (timm keys) to `out` (.safetensors), with
+    its architecture in the file's metadata; returns that metadata with `out` and `keys`."""
+    out = Path(out)
     if out.suffix != ".safetensors":
         raise CroboError(f"--out {out} must end in .safetensors")
-    if out.exists() and not args.force:
+    if out.exists() and not force:
         raise CroboError(f"{out} exists; pass --force to overwrite it")
-    vit, name, info = load_vit(args.source)
+    vit, name, info = load_vit(source)
     from safetensors.torch import save_file
 
     cfg = vit.cfg
@@ -389,5 +382,4 @@ def export_main(argv: list[str]) -> int:
     tmp = out.with_name(f".{out.name}.tmp")
     save_file({k: v.contiguous() for k, v in vit.state_dict().items()}, str(tmp), metadata=meta)
     tmp.replace(out)
-    print(json.dumps({"out": str(out), "keys": len(vit.state_dict()), **meta}))
-    return 0
+    return {"out": str(out), "keys": len(vit.state_dict()), **meta}

@@ -6,7 +6,7 @@ import torch
 from analysis_inputs import write_images, write_tiny_run
 from conftest import run_cli
 
-from crobo.encoders import export_main
+from crobo.command import export_main
 from crobo.errors import CheckpointError, ConfigError
 from crobo.evaluation import recon
 from crobo.evaluation.clips import image_clips
