@@ -21,8 +21,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco
 import numpy as np
 
-from crobo.data import clevr_scene as scene
-from crobo.data.clevr import generate, shadow_map_size
+from crobo.datasets.clevr import scene
+from crobo.datasets.clevr.generate import generate, shadow_map_size
 
 
 def render_fps(

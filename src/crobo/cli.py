@@ -26,7 +26,7 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
     ),
     "data": {
         "clevr": (
-            "crobo.data.clevr:main",
+            "crobo.datasets.clevr.command:main",
             "generate CLEVR-style videos with labels (MuJoCo, no download)",
         ),
         "prepare": ("crobo.data.command:prepare_main", "re-encode videos for fast sampling"),

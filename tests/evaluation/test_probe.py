@@ -154,5 +154,5 @@ def test_bad_probe_inputs_fail_clearly(tmp_path):
     meta = json.loads((root / "meta.json").read_text())
     (root / "meta.json").write_text(json.dumps({**meta, "complete": False}))
     proc = run_cli(*base, "--data", str(root), "--controls", check=False)
-    assert proc.returncode == 1 and "unfinished" in proc.stderr
+    assert proc.returncode == 1 and "not finished" in proc.stderr
     assert not (tmp_path / "o" / "results.json").exists()

@@ -1,8 +1,5 @@
-"""Probe targets from a CLEVR-style set written by `crobo data clevr`.
-
-Reads the set's documented files directly (DIR/meta.json with `videos`, `vocabulary`, `width`,
-`height`; DIR/labels/<name>.json with per-frame objects carrying `id`, `shape`, `color`,
-`material`, `size`, `pixel` (x right, y down, pixels), `in_frame`, `visible`, `visible_pixels`).
+"""Probe targets from a CLEVR-style set written by `crobo data clevr`, read through its one
+reader (`crobo.datasets.clevr.labels`).
 
 One slot per colour of the vocabulary: slot c holds "the <colour c> object", a question the image
 answers and a linear probe can learn (a label id alone is arbitrary: no probe could know which
@@ -14,17 +11,14 @@ the frame and visible.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from crobo.datasets.clevr.labels import ObjectLabel, VideoEntry, load_labels, load_meta
 from crobo.errors import DataError
 from crobo.evaluation.clips import Clip
-
-META_FORMAT = "crobo-clevr"
-LABELS_FORMAT = "crobo-clevr-labels"
 
 
 @dataclass(frozen=True)
@@ -58,126 +52,76 @@ class ClevrSet:
         return [v for v in self.videos if v.split == name]
 
 
-def _json(path: Path, what: str) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(
-            f"{path}: no such file; expected the {what} of a `crobo data clevr` output"
-        ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise DataError(
-            f"{path}: cannot read it as JSON ({err}); regenerate the set with `crobo data clevr`"
-        ) from None
-    if not isinstance(data, dict):
-        raise DataError(f"{path}: expected a JSON object")
-    return data
-
-
-def colour_slots(objects: list[dict], colors: list[str]) -> dict[int, int]:
+def colour_slots(objects: tuple[ObjectLabel, ...], colors: tuple[str, ...]) -> dict[int, int]:
     """{object id: slot} with slot = colour index, the most visible object of each colour (then
     lowest id)."""
     best: dict[int, tuple[int, int]] = {}
     for obj in objects:
-        c = colors.index(obj["color"])
-        key = (int(obj["visible_pixels"]), -int(obj["id"]))
+        c = colors.index(obj.color)
+        key = (obj.visible_pixels, -obj.id)
         if c not in best or key > best[c]:
             best[c] = key
     return {-key[1]: c for c, key in best.items()}
 
 
 def video_targets(
-    entry: dict,
-    root: Path,
-    vocab: dict[str, list[str]],
-    slots: int,
+    entry: VideoEntry,
+    vocab: dict[str, tuple[str, ...]],
     grid: int,
     width: int,
     height: int,
 ) -> VideoTargets:
     """The targets of one listed video."""
-    path = root / entry["labels"]
-    labels = _json(path, "labels file")
-    if labels.get("format") != LABELS_FORMAT:
-        raise DataError(
-            f"{path}: not a `crobo data clevr` labels file (format {labels.get('format')!r})"
-        )
+    frames = load_labels(entry.labels).frames
+    colors, shapes = vocab["color"], vocab["shape"]
     try:
-        frames = labels["frames"]
-        slot_of = colour_slots(frames[0]["objects"], vocab["color"])
-        T = len(frames)
-        pixels = np.full((T, slots, 2), np.nan)
-        valid = np.zeros((T, slots), bool)
-        count = np.zeros(T, np.int64)
-        cell_color = np.zeros((T, grid * grid), np.int64)
-        cell_shape = np.zeros((T, grid * grid), np.int64)
-        for t, frame in enumerate(frames):
-            best = np.full(grid * grid, -1)
-            for obj in frame["objects"]:
-                x, y = map(float, obj["pixel"])
-                seen = (
-                    bool(obj["in_frame"])
-                    and bool(obj["visible"])
-                    and 0 <= x < width
-                    and 0 <= y < height
-                )
-                k = slot_of.get(int(obj["id"]))
-                if k is not None:
-                    pixels[t, k] = (x, y)
-                    valid[t, k] = seen
-                if not seen:
-                    continue
-                count[t] += 1
-                cell = min(int(y / height * grid), grid - 1) * grid + min(
-                    int(x / width * grid), grid - 1
-                )
-                if (
-                    int(obj["visible_pixels"]) > best[cell]
-                ):  # the most visible object names the cell
-                    best[cell] = int(obj["visible_pixels"])
-                    cell_color[t, cell] = 1 + vocab["color"].index(obj["color"])
-                    cell_shape[t, cell] = 1 + vocab["shape"].index(obj["shape"])
-    except (KeyError, IndexError, TypeError, ValueError) as err:
-        raise DataError(
-            f"{path}: malformed labels ({type(err).__name__}: {err}); regenerate the set"
-        ) from None
-    clip = Clip(entry["name"], root / entry["video"])
+        slot_of = colour_slots(frames[0].objects, colors)
+    except (IndexError, ValueError) as err:  # no frames, or a colour outside the vocabulary
+        raise DataError(f"{entry.labels}: {err}; regenerate the set") from None
+    T, slots = len(frames), len(colors)
+    pixels = np.full((T, slots, 2), np.nan)
+    valid = np.zeros((T, slots), bool)
+    count = np.zeros(T, np.int64)
+    cell_color = np.zeros((T, grid * grid), np.int64)
+    cell_shape = np.zeros((T, grid * grid), np.int64)
+    for t, frame in enumerate(frames):
+        best = np.full(grid * grid, -1)
+        for obj in frame.objects:
+            x, y = obj.pixel
+            seen = obj.in_frame and obj.visible and 0 <= x < width and 0 <= y < height
+            k = slot_of.get(obj.id)
+            if k is not None:
+                pixels[t, k] = (x, y)
+                valid[t, k] = seen
+            if not seen:
+                continue
+            count[t] += 1
+            cell = min(int(y / height * grid), grid - 1) * grid + min(
+                int(x / width * grid), grid - 1
+            )
+            if obj.visible_pixels > best[cell]:  # the most visible object names the cell
+                best[cell] = obj.visible_pixels
+                cell_color[t, cell] = 1 + colors.index(obj.color)
+                cell_shape[t, cell] = 1 + shapes.index(obj.shape)
+    clip = Clip(entry.name, entry.video)
     return VideoTargets(
-        entry["name"], entry["split"], clip, pixels, valid, count, cell_color, cell_shape, path
+        entry.name, entry.split, clip, pixels, valid, count, cell_color, cell_shape, entry.labels
     )
 
 
 def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> ClevrSet:
     """All listed videos' targets; `max_videos` keeps the first N of each split."""
     root = Path(root)
-    meta = _json(root / "meta.json", "meta.json")
-    if meta.get("format") != META_FORMAT:
-        raise DataError(
-            f"{root}/meta.json is not a `crobo data clevr` meta file (format "
-            f"{meta.get('format')!r})"
-        )
-    if not meta.get("complete", False):
-        raise DataError(
-            f"{root}: the set is unfinished; run the same `crobo data clevr` command again to "
-            "complete it"
-        )
-    try:
-        vocab = {k: list(v) for k, v in meta["vocabulary"].items()}
-        entries = list(meta["videos"])
-        width, height = int(meta["width"]), int(meta["height"])
-        slots = len(vocab["color"])
-        max_objects = max(int(e["num_objects"]) for e in entries)
-    except (KeyError, TypeError, ValueError) as err:
-        raise DataError(
-            f"{root}/meta.json lacks {err}; regenerate the set with `crobo data clevr`"
-        ) from None
+    meta = load_meta(root)
+    entries = list(meta.videos)
+    if not entries or any(k not in meta.vocabulary for k in ("color", "shape")):
+        raise DataError(f"{root}/meta.json lists no videos or no colour and shape vocabulary")
     if max_videos:
         entries = [
-            e
-            for s in ("train", "test")
-            for e in [x for x in entries if x["split"] == s][:max_videos]
+            e for s in ("train", "test") for e in [x for x in entries if x.split == s][:max_videos]
         ]
-    videos = tuple(video_targets(e, root, vocab, slots, grid, width, height) for e in entries)
+    w, h = meta.width, meta.height
+    videos = tuple(video_targets(e, meta.vocabulary, grid, w, h) for e in entries)
     for split in ("train", "test"):
         if not any(v.split == split for v in videos):
             raise DataError(
@@ -185,12 +129,12 @@ def load_clevr_set(root: str | Path, grid: int = 3, max_videos: int = 0) -> Clev
             )
     return ClevrSet(
         root,
-        width,
-        height,
-        tuple(vocab["color"]),
-        tuple(vocab["shape"]),
-        slots,
-        max_objects,
+        w,
+        h,
+        meta.vocabulary["color"],
+        meta.vocabulary["shape"],
+        len(meta.vocabulary["color"]),
+        max(e.num_objects for e in entries),
         grid,
         videos,
     )

@@ -8,8 +8,9 @@ import pytest
 from conftest import run_cli
 from PIL import Image
 
-from crobo.data import clevr_scene as scene
-from crobo.data.clevr import generate, list_videos, load_labels, read_meta
+from crobo.datasets.clevr import scene
+from crobo.datasets.clevr.generate import generate
+from crobo.datasets.clevr.labels import list_videos, load_labels, read_meta
 from crobo.envs.gl import load_mujoco
 from crobo.errors import ConfigError, DataError
 
@@ -247,7 +248,7 @@ def test_bad_input_raises_clear_errors(tmp_path):
 
 
 def test_an_interrupted_run_keeps_the_videos_it_finished(tmp_path, monkeypatch):
-    import crobo.data.clevr as clevr
+    import crobo.datasets.clevr.generate as clevr
 
     real = clevr.render_video
 

@@ -2,7 +2,7 @@
 do with a folder that is already there (reuse, resume, replace, or refuse).
 
 Layout: DIR/meta.json, DIR/videos/<name>.mp4, DIR/labels/<name>.json, DIR/preview.png
-(see `crobo.data.clevr_labels` for the readers).
+(`crobo.datasets.clevr.labels` reads them).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pathlib import Path
 import av
 from PIL import Image, ImageDraw
 
-from crobo.data import clevr_scene as scene
-from crobo.data.clevr_labels import META_FORMAT, VERSION
+from crobo.datasets.clevr import scene
+from crobo.datasets.clevr.labels import META_FORMAT, VERSION
 from crobo.errors import ConfigError, DataError
 
 

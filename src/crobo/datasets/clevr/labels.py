@@ -1,6 +1,6 @@
 """Typed records of a generated CLEVR-style set and the readers for its files.
 
-Layout written by `crobo data clevr` (see `crobo.data.clevr`):
+Layout written by `crobo data clevr` (`crobo.datasets.clevr.generate`):
 
     DIR/meta.json              generator args, camera, image size, fps, videos and their split
     DIR/videos/<name>.mp4      h264, yuv420p
@@ -8,7 +8,7 @@ Layout written by `crobo data clevr` (see `crobo.data.clevr`):
                                position, visibility
     DIR/preview.png            first frames of the first videos, a cross on each labelled centre
 
-Pixel positions follow the convention in `crobo.data.clevr_scene`: (x, y) with x to the right,
+Pixel positions follow the convention in `crobo.datasets.clevr.scene`: (x, y) with x to the right,
 y downwards and (0, 0) the top-left corner of the image, so pixel row i, column j holds the point
 (j + 0.5, i + 0.5).
 """
@@ -128,23 +128,52 @@ def read_meta(out_dir: str | Path) -> dict:
     return meta
 
 
+@dataclass(frozen=True)
+class SetMeta:
+    """What a reader of a finished set needs from its meta.json."""
+
+    width: int
+    height: int
+    fps: float
+    vocabulary: dict[str, tuple[str, ...]]  # shape, color, material, size: their values in order
+    videos: tuple[VideoEntry, ...]  # in generation order
+
+
+def load_meta(out_dir: str | Path) -> SetMeta:
+    """The meta.json of a finished set as typed records (paths made absolute)."""
+    root = Path(out_dir)
+    meta = read_meta(root)
+    try:
+        videos = tuple(
+            VideoEntry(
+                name=v["name"],
+                video=root / v["video"],
+                labels=root / v["labels"],
+                split=v["split"],
+                frames=int(v["frames"]),
+                num_objects=int(v["num_objects"]),
+            )
+            for v in meta["videos"]
+        )
+        return SetMeta(
+            width=int(meta["width"]),
+            height=int(meta["height"]),
+            fps=float(meta["fps"]),
+            vocabulary={k: tuple(v) for k, v in meta["vocabulary"].items()},
+            videos=videos,
+        )
+    except (KeyError, TypeError, ValueError) as err:
+        raise DataError(
+            f"{root / 'meta.json'}: malformed ({type(err).__name__}: {err}); regenerate the set "
+            "with `crobo data clevr --force`"
+        ) from err
+
+
 def list_videos(out_dir: str | Path, split: str | None = None) -> list[VideoEntry]:
     """The videos of a finished set, in generation order; `split` keeps only train or test."""
     if split not in (None, "train", "test"):
         raise DataError(f"unknown split {split!r}; valid: 'train', 'test' or None for all")
-    root = Path(out_dir)
-    entries = [
-        VideoEntry(
-            name=v["name"],
-            video=root / v["video"],
-            labels=root / v["labels"],
-            split=v["split"],
-            frames=int(v["frames"]),
-            num_objects=int(v["num_objects"]),
-        )
-        for v in read_meta(root)["videos"]
-    ]
-    return [e for e in entries if split is None or e.split == split]
+    return [e for e in load_meta(out_dir).videos if split is None or e.split == split]
 
 
 def _object(raw: dict) -> ObjectLabel:

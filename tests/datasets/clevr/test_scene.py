@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from crobo.data import clevr_scene as scene
+from crobo.datasets.clevr import scene
 
 
 def test_arena_stays_in_view_with_the_tallest_object():

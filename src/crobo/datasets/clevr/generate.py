@@ -1,16 +1,7 @@
-"""`crobo data clevr`: CLEVR-style videos rendered with MuJoCo, with per-frame object labels.
+"""Simulate and render a CLEVR-style set: each video's physics, frames, mp4 and labels.
 
-Spheres, cubes and cylinders in CLEVR's colours and materials slide, roll and bounce on a gray
-floor, seen by a camera looking slightly down, like CLEVR. Nothing is downloaded.
-
-    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128
-    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128   # again: reused
-
-    from crobo.data.clevr import generate, list_videos, load_labels
+    from crobo.datasets.clevr.generate import generate
     root = generate("data/clevr", videos=24, frames=48, size=128, seed=0)
-    for entry in list_videos(root, split="test"):
-        # VideoLabels: frames -> objects -> pixel, position, ...
-        labels = load_labels(entry.labels)
 
 Video `i` depends only on (seed, i): its random draws come from `np.random.default_rng([seed, i])`,
 so the output does not depend on the number of workers and an interrupted run resumes.
@@ -18,9 +9,7 @@ so the output does not depend on the number of workers and an interrupted run re
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from fractions import Fraction
@@ -32,24 +21,12 @@ import av
 import numpy as np
 from tqdm import tqdm
 
-from crobo.data import clevr_scene as scene
-from crobo.data.clevr_labels import (  # noqa: F401  (re-exported: the module's public API)
-    LABELS_FORMAT,
-    META_FORMAT,
-    VERSION,
-    FrameLabels,
-    ObjectLabel,
-    VideoEntry,
-    VideoLabels,
-    list_videos,
-    load_labels,
-    read_meta,
-)
-from crobo.data.clevr_output import (  # noqa: F401
+from crobo.datasets.clevr import scene
+from crobo.datasets.clevr.labels import LABELS_FORMAT, VERSION
+from crobo.datasets.clevr.output import (
     ClevrArgs,
     entry_for,
     find_done,
-    split_of,
     video_name,
     write_json,
     write_meta,
@@ -289,62 +266,3 @@ def generate(
     write_meta(out, args, list(entries.values()), complete=True)
     write_preview(out, [entries[i] for i in sorted(entries)])
     return out
-
-
-def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(
-        prog="crobo data clevr",
-        description="Generate CLEVR-style videos (MuJoCo, no download) with per-frame object "
-        "labels: "
-        "DIR/videos/*.mp4, DIR/labels/*.json, DIR/meta.json.",
-    )
-    parser.add_argument(
-        "--out", required=True, type=Path, help="output folder (new, empty or an earlier clevr set)"
-    )
-    parser.add_argument("--videos", type=int, default=24)
-    parser.add_argument("--frames", type=int, default=48, help="frames per video")
-    parser.add_argument("--size", type=int, default=128, help="image side in pixels (even)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--fps", type=float, default=12.0)
-    parser.add_argument("--min-objects", type=int, default=3)
-    parser.add_argument("--max-objects", type=int, default=6)
-    parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster)")
-    parser.add_argument(
-        "--test-fraction", type=float, default=0.25, help="share of videos in the test split"
-    )
-    parser.add_argument(
-        "--workers", type=int, default=1, help="parallel processes (output does not depend on it)"
-    )
-    parser.add_argument(
-        "--force", action="store_true", help="write into a non-empty folder that is not a clevr set"
-    )
-    parser.add_argument("--no-progress", action="store_true")
-    a = parser.parse_args(argv)
-    start = time.perf_counter()
-    out = generate(
-        a.out,
-        videos=a.videos,
-        frames=a.frames,
-        size=a.size,
-        seed=a.seed,
-        fps=a.fps,
-        min_objects=a.min_objects,
-        max_objects=a.max_objects,
-        shadows=not a.no_shadows,
-        test_fraction=a.test_fraction,
-        workers=a.workers,
-        force=a.force,
-        progress=not a.no_progress,
-    )
-    meta = read_meta(out)
-    count = len(meta["videos"])
-    print(
-        f"{out}: {count} video{'s' if count != 1 else ''} ({len(meta['split']['train'])} train, "
-        f"{len(meta['split']['test'])} test), {a.frames} frames at {a.size}x{a.size}, "
-        f"{time.perf_counter() - start:.1f} s"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,1 @@
+"""Data sets crobo makes itself (simulated, nothing downloaded): `clevr`."""
