@@ -7,7 +7,7 @@ forward.
 
 Measured in one run, on the same encoder and frames:
 - bare: the ViT alone on preprocessed (B, 3, 224, 224) batches already in memory;
-- pipeline: `straightness.trajectories` as `crobo eval straightness` runs it (PyAV decode,
+- pipeline: `embed_clips` with the pixel tap as `crobo eval straightness` runs it (PyAV decode,
   resize 256 + centre crop 224 and the pixel-curvature baseline in a loader thread, the encoder
   in the main thread);
 - serial: the same steps one after another in one thread (what the loader thread saves);
@@ -26,7 +26,8 @@ import torch
 
 from crobo.encoders import load_encoder
 from crobo.evaluation.clips import Clip, iter_chunks, read_frames
-from crobo.evaluation.straightness import RunningCurvature, trajectories
+from crobo.evaluation.common import embed_clips
+from crobo.evaluation.straightness import PixelCurvatures, RunningCurvature
 
 
 def real_clip() -> Clip:
@@ -95,7 +96,8 @@ def main() -> None:
     rows = []
     for _ in range(args.rounds):
         bare = bare_rate(enc, clip, args.frames, args.batch)
-        traj, _ = trajectories([enc], [clip], args.frames, 0, args.batch, progress=False)
+        pixels = PixelCurvatures()
+        traj = embed_clips([enc], [clip], args.frames, 0, args.batch, False, tap=pixels)
         pipe = traj.frames / traj.seconds
         serial = serial_rate(enc, clip, args.frames, args.batch)
         rows.append((bare, pipe, serial))

@@ -23,6 +23,7 @@ import numpy as np
 
 from crobo.datasets.clevr import scene
 from crobo.datasets.clevr.generate import generate, shadow_map_size
+from crobo.datasets.clevr.output import ClevrArgs
 
 
 def render_fps(
@@ -89,16 +90,8 @@ def main() -> None:
             with tempfile.TemporaryDirectory() as tmp:
                 cpu_before = _cpu_seconds()
                 start = time.perf_counter()
-                generate(
-                    Path(tmp) / "set",
-                    videos=a.videos,
-                    frames=a.frames,
-                    size=a.size,
-                    seed=0,
-                    shadows=shadows,
-                    workers=workers,
-                    progress=False,
-                )
+                args = ClevrArgs(videos=a.videos, frames=a.frames, size=a.size, shadows=shadows)
+                generate(Path(tmp) / "set", args, workers=workers, progress=False)
                 wall = time.perf_counter() - start
                 cpu = _cpu_seconds() - cpu_before
             print(

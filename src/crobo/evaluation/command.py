@@ -56,6 +56,12 @@ def add_force_arg(parser: argparse.ArgumentParser, what: str = "results.json") -
     parser.add_argument("--force", action="store_true", help=f"replace an earlier {what} in --out")
 
 
+def _out_and_encoders(args: argparse.Namespace) -> tuple[Path, list]:
+    """--out checked (not created) before the --encoder specs are loaded."""
+    out = prepare_out(args.out, args.force)
+    return out, load_encoders(args.encoder, args.device, args.threads)
+
+
 def straightness_main(argv: list[str]) -> int:
     parser = _parser("crobo eval straightness", straightness)
     add_encoder_args(parser)
@@ -88,8 +94,7 @@ def straightness_main(argv: list[str]) -> int:
         raise CroboError(
             f"--frames {args.frames}: a curvature needs at least 3 frames (0 = all frames)"
         )
-    out = prepare_out(args.out, args.force)
-    encoders = load_encoders(args.encoder, args.device, args.threads)
+    out, encoders = _out_and_encoders(args)
     res = straightness.run(
         encoders,
         args.videos,
@@ -243,8 +248,7 @@ def probe_main(argv: list[str]) -> int:
         recipe = CeilingRecipe(epochs=args.ceiling_epochs)
     except ValueError as err:
         raise CroboError(f"--ceiling-epochs: {err}") from None
-    out = prepare_out(args.out, args.force)
-    encoders = load_encoders(args.encoder, args.device, args.threads)
+    out, encoders = _out_and_encoders(args)
     res = probe.run(
         encoders,
         args.data,

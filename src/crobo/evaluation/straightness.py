@@ -22,7 +22,7 @@ import torch
 from crobo.encoders import FrozenEncoder
 from crobo.errors import DataError
 from crobo.evaluation.clips import Chunk, Clip, find_clips
-from crobo.evaluation.common import Trajectories, embed_clips, mean_ci, write_json
+from crobo.evaluation.common import embed_clips, mean_ci, write_json
 from crobo.figures import pyplot, save_figure
 
 EPS = 1e-8
@@ -76,27 +76,19 @@ def pca_2d(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return coords, np.pad(share[:k], (0, 2 - k))
 
 
-def trajectories(
-    encoders: list[FrozenEncoder],
-    clips: list[Clip],
-    frames: int,
-    min_frames: int,
-    batch: int = 25,
-    progress: bool = True,
-) -> tuple[Trajectories, dict[str, np.ndarray]]:
-    """The clips' [CLS] trajectories and, per video embedded, the curvature angles of its raw
-    frames (accumulated in the loader thread, one frame held at a time)."""
-    running: dict[int, RunningCurvature] = {}
+class PixelCurvatures:
+    """The raw frames' curvature angles per clip: `embed_clips`' tap, fed chunk by chunk in the
+    loader thread, one frame held per clip."""
 
-    def pixels(chunk: Chunk) -> None:
-        running.setdefault(chunk.clip, RunningCurvature()).push(chunk.frames)
+    def __init__(self) -> None:
+        self.running: dict[int, RunningCurvature] = {}
 
-    traj = embed_clips(
-        encoders, clips, frames, min_frames, batch, progress, desc="straightness", tap=pixels
-    )
-    done = set(next(iter(traj.features.values()), {}))
-    angles = {clips[i].name: np.asarray(r.angles) for i, r in running.items()}
-    return traj, {name: a for name, a in angles.items() if name in done}
+    def __call__(self, chunk: Chunk) -> None:
+        self.running.setdefault(chunk.clip, RunningCurvature()).push(chunk.frames)
+
+    def angles(self, clips: list[Clip]) -> dict[str, np.ndarray]:
+        """{video name: (T-2,) angles in degrees} of the clips seen."""
+        return {clips[i].name: np.asarray(r.angles) for i, r in self.running.items()}
 
 
 def plot_trajectories(
@@ -159,7 +151,11 @@ def run(
     if max_videos:
         clips = clips[:max_videos]
     min_frames = frames if min_frames is None else min_frames
-    traj, pixel_angles = trajectories(encoders, clips, frames, min_frames, batch, progress)
+    pixels = PixelCurvatures()
+    traj = embed_clips(
+        encoders, clips, frames, min_frames, batch, progress, desc="straightness", tap=pixels
+    )
+    pixel_angles = pixels.angles(clips)
     used = list(next(iter(traj.features.values())).keys()) if traj.features else []
     for v in [v for v in used if len(pixel_angles[v]) < 1]:  # fewer than 3 frames
         used.remove(v)

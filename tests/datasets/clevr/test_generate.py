@@ -11,6 +11,7 @@ from PIL import Image
 from crobo.datasets.clevr import scene
 from crobo.datasets.clevr.generate import generate
 from crobo.datasets.clevr.labels import list_videos, load_labels, read_meta
+from crobo.datasets.clevr.output import ClevrArgs
 from crobo.envs.gl import load_mujoco
 from crobo.errors import ConfigError, DataError
 
@@ -37,7 +38,7 @@ FIELDS = {
 
 @pytest.fixture(scope="module")
 def clevr_dir(tmp_path_factory):
-    return generate(tmp_path_factory.mktemp("clevr") / "set", progress=False, **ARGS)
+    return generate(tmp_path_factory.mktemp("clevr") / "set", ClevrArgs(**ARGS), progress=False)
 
 
 def test_layout_meta_and_split(clevr_dir):
@@ -162,7 +163,7 @@ def test_objects_move_between_first_and_last_frame(clevr_dir):
 
 
 def test_same_seed_same_labels_and_videos_whatever_the_workers(clevr_dir, tmp_path):
-    again = generate(tmp_path / "again", progress=False, workers=2, **ARGS)
+    again = generate(tmp_path / "again", ClevrArgs(**ARGS), workers=2, progress=False)
     for name in ("clevr_00000", "clevr_00001"):
         assert (again / "labels" / f"{name}.json").read_text() == (
             clevr_dir / "labels" / f"{name}.json"
@@ -170,7 +171,9 @@ def test_same_seed_same_labels_and_videos_whatever_the_workers(clevr_dir, tmp_pa
         assert (again / "videos" / f"{name}.mp4").read_bytes() == (
             clevr_dir / "videos" / f"{name}.mp4"
         ).read_bytes()
-    other = generate(tmp_path / "other", progress=False, **{**ARGS, "videos": 1, "seed": 4})
+    other = generate(
+        tmp_path / "other", ClevrArgs(**{**ARGS, "videos": 1, "seed": 4}), progress=False
+    )
     assert (other / "labels/clevr_00000.json").read_text() != (
         clevr_dir / "labels/clevr_00000.json"
     ).read_text()
@@ -222,23 +225,25 @@ def test_cli_reuses_a_finished_set_and_refuses_foreign_folders(clevr_dir, tmp_pa
 
 
 def test_missing_videos_are_redone_and_changed_args_replace_the_set(tmp_path):
-    out = generate(tmp_path / "s", videos=2, frames=4, size=32, seed=0, progress=False)
+    out = generate(tmp_path / "s", ClevrArgs(videos=2, frames=4, size=32, seed=0), progress=False)
     first = (out / "labels/clevr_00000.json").stat().st_mtime_ns
     (out / "labels/clevr_00001.json").unlink()  # as if the run had stopped before video 1 finished
-    generate(out, videos=2, frames=4, size=32, seed=0, progress=False)
+    generate(out, ClevrArgs(videos=2, frames=4, size=32, seed=0), progress=False)
     assert (out / "labels/clevr_00000.json").stat().st_mtime_ns == first  # kept, not redone
     assert (out / "labels/clevr_00001.json").is_file()
     assert len(list_videos(out)) == 2
-    generate(out, videos=1, frames=4, size=32, seed=1, progress=False)
+    generate(out, ClevrArgs(videos=1, frames=4, size=32, seed=1), progress=False)
     assert sorted(p.name for p in (out / "videos").iterdir()) == ["clevr_00000.mp4"]
     assert read_meta(out)["args"]["seed"] == 1
 
 
 def test_bad_input_raises_clear_errors(tmp_path):
     with pytest.raises(ConfigError, match="--size"):
-        generate(tmp_path / "x", videos=1, frames=4, size=33)
+        generate(tmp_path / "x", ClevrArgs(videos=1, frames=4, size=33))
     with pytest.raises(ConfigError, match="--min-objects"):
-        generate(tmp_path / "x", videos=1, frames=4, size=32, min_objects=4, max_objects=2)
+        generate(
+            tmp_path / "x", ClevrArgs(videos=1, frames=4, size=32, min_objects=4, max_objects=2)
+        )
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(DataError, match="bad.json"):
@@ -259,12 +264,12 @@ def test_an_interrupted_run_keeps_the_videos_it_finished(tmp_path, monkeypatch):
 
     monkeypatch.setattr(clevr, "render_video", stop_at_second)
     with pytest.raises(KeyboardInterrupt):
-        generate(tmp_path / "s", videos=2, frames=4, size=32, progress=False)
+        generate(tmp_path / "s", ClevrArgs(videos=2, frames=4, size=32), progress=False)
     assert not (tmp_path / "s/labels/clevr_00001.json").exists()
     with pytest.raises(DataError, match="not finished"):
         list_videos(tmp_path / "s")
     kept = (tmp_path / "s/labels/clevr_00000.json").stat().st_mtime_ns
     monkeypatch.setattr(clevr, "render_video", real)
-    generate(tmp_path / "s", videos=2, frames=4, size=32, progress=False)
+    generate(tmp_path / "s", ClevrArgs(videos=2, frames=4, size=32), progress=False)
     assert (tmp_path / "s/labels/clevr_00000.json").stat().st_mtime_ns == kept
     assert len(list_videos(tmp_path / "s")) == 2

@@ -5,7 +5,8 @@ floor, seen by a camera looking slightly down, like CLEVR. Nothing is downloaded
 
     from crobo.datasets.clevr.generate import generate
     from crobo.datasets.clevr.labels import list_videos, load_labels
-    root = generate("data/clevr", videos=24, frames=48, size=128, seed=0)
+    from crobo.datasets.clevr.output import ClevrArgs
+    root = generate("data/clevr", ClevrArgs(videos=24, frames=48, size=128, seed=0))
     for entry in list_videos(root, split="test"):
         labels = load_labels(entry.labels)  # VideoLabels: frames -> objects -> pixel, position
 

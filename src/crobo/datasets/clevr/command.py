@@ -14,6 +14,7 @@ from pathlib import Path
 
 from crobo.datasets.clevr.generate import generate
 from crobo.datasets.clevr.labels import read_meta
+from crobo.datasets.clevr.output import ClevrArgs
 
 
 def main(argv: list[str]) -> int:
@@ -26,16 +27,17 @@ def main(argv: list[str]) -> int:
     parser.add_argument(
         "--out", required=True, type=Path, help="output folder (new, empty or an earlier clevr set)"
     )
-    parser.add_argument("--videos", type=int, default=24)
-    parser.add_argument("--frames", type=int, default=48, help="frames per video")
-    parser.add_argument("--size", type=int, default=128, help="image side in pixels (even)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--fps", type=float, default=12.0)
-    parser.add_argument("--min-objects", type=int, default=3)
-    parser.add_argument("--max-objects", type=int, default=6)
+    d = ClevrArgs()  # the defaults
+    parser.add_argument("--videos", type=int, default=d.videos)
+    parser.add_argument("--frames", type=int, default=d.frames, help="frames per video")
+    parser.add_argument("--size", type=int, default=d.size, help="image side in pixels (even)")
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--fps", type=float, default=d.fps)
+    parser.add_argument("--min-objects", type=int, default=d.min_objects)
+    parser.add_argument("--max-objects", type=int, default=d.max_objects)
     parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster)")
     parser.add_argument(
-        "--test-fraction", type=float, default=0.25, help="share of videos in the test split"
+        "--test-fraction", type=float, default=d.test_fraction, help="share of test videos"
     )
     parser.add_argument(
         "--workers", type=int, default=1, help="parallel processes (output does not depend on it)"
@@ -46,8 +48,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--no-progress", action="store_true")
     a = parser.parse_args(argv)
     start = time.perf_counter()
-    out = generate(
-        a.out,
+    args = ClevrArgs(
         videos=a.videos,
         frames=a.frames,
         size=a.size,
@@ -57,10 +58,8 @@ def main(argv: list[str]) -> int:
         max_objects=a.max_objects,
         shadows=not a.no_shadows,
         test_fraction=a.test_fraction,
-        workers=a.workers,
-        force=a.force,
-        progress=not a.no_progress,
     )
+    out = generate(a.out, args, a.workers, a.force, progress=not a.no_progress)
     meta = read_meta(out)
     count = len(meta["videos"])
     print(

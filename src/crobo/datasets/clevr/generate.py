@@ -1,7 +1,8 @@
 """Simulate and render a CLEVR-style set: each video's physics, frames, mp4 and labels.
 
     from crobo.datasets.clevr.generate import generate
-    root = generate("data/clevr", videos=24, frames=48, size=128, seed=0)
+    from crobo.datasets.clevr.output import ClevrArgs
+    root = generate("data/clevr", ClevrArgs(videos=24, frames=48, size=128, seed=0))
 
 Video `i` depends only on (seed, i): its random draws come from `np.random.default_rng([seed, i])`,
 so the output does not depend on the number of workers and an interrupted run resumes.
@@ -180,15 +181,7 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
 
 def generate(
     out_dir: str | Path,
-    videos: int = 24,
-    frames: int = 48,
-    size: int = 128,
-    seed: int = 0,
-    fps: float = 12.0,
-    min_objects: int = 3,
-    max_objects: int = 6,
-    shadows: bool = True,
-    test_fraction: float = 0.25,
+    args: ClevrArgs | None = None,
     workers: int = 1,
     force: bool = False,
     progress: bool = True,
@@ -198,27 +191,12 @@ def generate(
     Args:
         out_dir: new or empty folder, or the folder of an earlier `generate` (same args: reused or
             resumed; other args: its files are replaced). Any other non-empty folder needs force.
-        videos, frames, size: number of videos, frames per video, image side in pixels (even).
-        seed: video i depends only on (seed, i).
-        fps: frame rate of the videos and of the simulation's sampling.
-        min_objects, max_objects: objects per video, drawn uniformly.
-        shadows: render the key light's shadows (the RGB pass is ~3x slower with them on a CPU).
-        test_fraction: share of videos in the fixed test split.
+        args: what the set is (number of videos, frames, size, seed, ...); None: the defaults.
         workers: processes rendering videos in parallel (1: in this process).
         force: write into a non-empty folder that is not a clevr output.
         progress: show a tqdm bar over videos.
     """
-    args = ClevrArgs(
-        videos=videos,
-        frames=frames,
-        size=size,
-        seed=seed,
-        fps=float(fps),
-        min_objects=min_objects,
-        max_objects=max_objects,
-        shadows=shadows,
-        test_fraction=test_fraction,
-    )
+    args = args or ClevrArgs()
     args.check()
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1 (got {workers})")
@@ -226,8 +204,8 @@ def generate(
     done, state = find_done(out, args, force)
     if state == "reuse":
         print(
-            f"{out}: already holds this clevr set ({videos} videos x {frames} frames at {size}px, "
-            f"seed {seed}); reusing it"
+            f"{out}: already holds this clevr set ({args.videos} videos x {args.frames} frames at "
+            f"{args.size}px, seed {args.seed}); reusing it"
         )
         return out
     if state != "new":
@@ -238,8 +216,10 @@ def generate(
     write_meta(
         out, args, list(entries.values()), complete=False
     )  # marks the folder as ours at once
-    todo = [i for i in range(videos) if i not in done]
-    bar = tqdm(total=videos, initial=len(done), unit="video", desc="clevr", disable=not progress)
+    todo = [i for i in range(args.videos) if i not in done]
+    bar = tqdm(
+        total=args.videos, initial=len(done), unit="video", desc="clevr", disable=not progress
+    )
     start = time.perf_counter()
     if workers == 1 or len(todo) <= 1:
         results = (render_video(args, i, out) for i in todo)
@@ -257,7 +237,7 @@ def generate(
             )  # an interrupted run resumes here
             bar.update(1)
             bar.set_postfix(
-                rendering=f"{count * frames / (time.perf_counter() - start):.0f} frames/s"
+                rendering=f"{count * args.frames / (time.perf_counter() - start):.0f} frames/s"
             )
     finally:
         bar.close()

@@ -111,6 +111,14 @@ def _read_json(path: Path, what: str) -> dict:
     return data
 
 
+def _malformed(path: Path, err: Exception, what: str = "") -> DataError:
+    """A missing key or a value of the wrong type in one of the set's files."""
+    return DataError(
+        f"{path}: malformed {what or 'file'} ({type(err).__name__}: {err}); regenerate the set "
+        "with `crobo data clevr --force`"
+    )
+
+
 def read_meta(out_dir: str | Path) -> dict:
     """The meta.json of a finished set, as a dict (keys: format, version, complete, args, camera,
     width, height, fps, videos, split)."""
@@ -163,10 +171,7 @@ def load_meta(out_dir: str | Path) -> SetMeta:
             videos=videos,
         )
     except (KeyError, TypeError, ValueError) as err:
-        raise DataError(
-            f"{root / 'meta.json'}: malformed ({type(err).__name__}: {err}); regenerate the set "
-            "with `crobo data clevr --force`"
-        ) from err
+        raise _malformed(root / "meta.json", err) from err
 
 
 def list_videos(out_dir: str | Path, split: str | None = None) -> list[VideoEntry]:
@@ -221,7 +226,4 @@ def load_labels(path: str | Path) -> VideoLabels:
             frames=frames,
         )
     except (KeyError, TypeError, ValueError) as err:
-        raise DataError(
-            f"{path}: malformed labels ({type(err).__name__}: {err}); regenerate the set "
-            "with `crobo data clevr --force`"
-        ) from err
+        raise _malformed(path, err, "labels") from err

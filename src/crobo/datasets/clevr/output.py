@@ -24,7 +24,8 @@ from crobo.errors import ConfigError, DataError
 
 @dataclass(frozen=True)
 class ClevrArgs:
-    """Everything that determines the generated set (the worker count does not)."""
+    """Everything that determines the generated set (the worker count does not); the defaults
+    are `crobo data clevr`'s."""
 
     videos: int = 24
     frames: int = 48
