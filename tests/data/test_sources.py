@@ -64,6 +64,13 @@ def test_build_source_rejects_unknown_kind_listing_valid_ones(tmp_path: Path) ->
         assert kind in str(err.value)
 
 
+def test_an_unset_data_path_is_refused_not_read_as_the_current_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_video(tmp_path / "here.mp4", frames=12)  # a video the current folder would offer
+    with pytest.raises(ConfigError, match="data.path is required"):
+        build_source(DataConfig(source="video_folder"))
+
+
 def test_empty_or_missing_folder_fails_with_the_path(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="no readable video files"):
         build_source(DataConfig(source="video_folder", path=str(tmp_path)))
