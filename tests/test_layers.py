@@ -13,8 +13,7 @@ LAYERS = [
     {"config"},
     {"runs"},
     {"encoders", "training"},
-    {"evaluation.bc"},
-    {"evaluation"},
+    {"evaluation"},  # with its bc sub-package: report shows BC tables, BC may use common's helpers
     {"command"},
     {"cli"},  # routes to the command modules by name, importing them when a command runs
     {"__main__"},
@@ -52,8 +51,6 @@ def group(module: str) -> str:
     parts = module.split(".")[1:]
     if not parts:
         return "crobo"
-    if parts[:2] == ["evaluation", "bc"]:
-        return "evaluation.bc"
     return parts[0]
 
 
