@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.demos import (
     FORMAT,
@@ -33,6 +33,7 @@ from crobo.evaluation.bc.demos import (
     save_episode,
     write_index,
 )
+from crobo.evaluation.bc.pickles import load_paths
 
 
 def record_episode(
@@ -81,7 +82,7 @@ def record(
     episodes: int,
     out: Path,
     size: int = 256,
-    action_repeat: int = 1,
+    action_repeat: int = DEFAULT_ACTION_REPEAT,
     seed: int = 0,
     workers: int = 1,
     max_steps: int | None = None,
@@ -190,18 +191,9 @@ class PickleDemo:
 
 
 def read_pickle(path: Path) -> list:
-    """The list of paths in a CortexBench pickle (only open pickles you trust: pickle runs code)."""
-    try:
-        with open(path, "rb") as f:
-            paths = pickle.load(f)
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as err:
-        raise DataError(f"cannot read demonstration pickle {path} ({err})") from err
-    if not isinstance(paths, list) or not all(isinstance(p, dict) for p in paths):
-        raise DataError(
-            f"{path} should hold a list of path dicts (CortexBench layout), got "
-            f"{type(paths).__name__}"
-        )
-    return paths
+    """The list of paths in a CortexBench pickle (read with `pickles.load_paths`: only arrays
+    and plain containers, so the file cannot run code)."""
+    return load_paths(path, "demonstration pickle", "CortexBench")
 
 
 def load_demos(path: Path, count: int | None = None) -> list[DemoRef]:
@@ -238,7 +230,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--size", type=int, default=256, help="rendered frame size in pixels (square)")
-    p.add_argument("--action-repeat", type=int, default=1)
+    p.add_argument(
+        "--action-repeat",
+        type=int,
+        default=DEFAULT_ACTION_REPEAT,
+        help=f"physics control steps per action (default {DEFAULT_ACTION_REPEAT}, CortexBench's)",
+    )
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument(
