@@ -25,74 +25,12 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import torch
-from torch.utils.flop_counter import FlopCounterMode
+from _step import matmul_rate, measure
 
 from crobo.config import load_config
-from crobo.models.flops import pretrain_step_flops
-from crobo.models.pretrain import PretrainModel
-from crobo.training.optim import build_optimizer
-
-
-def matmul_rate(dtype: torch.dtype, n: int = 2048, reps: int = 10) -> float:
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    for _ in range(2):
-        a @ b
-    t = time.perf_counter()
-    for _ in range(reps):
-        a @ b
-    return 2 * n**3 * reps / (time.perf_counter() - t)
-
-
-def make_step(preset: str, batch: int, precision: str, compile_model: bool):
-    """A closure running one training step on fixed synthetic views, and the model config."""
-    cfg = load_config(preset)
-    torch.manual_seed(0)
-    model = PretrainModel(cfg.model)
-    opt = build_optimizer(model, cfg.optim)
-    forward = torch.compile(model) if compile_model else model
-    S = cfg.model.img_size
-    src, tgt = torch.randn(batch, 3, S, S), torch.randn(batch, 3, S, S)
-    noise = torch.rand(batch, cfg.model.vit.num_patches)
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
-
-    def one() -> None:
-        with torch.autocast("cpu", dtype=dtype, enabled=precision == "bf16"):
-            loss, _, _ = forward(src, tgt, noise)
-        loss.backward()
-        opt.step()
-        opt.zero_grad(set_to_none=True)
-
-    return one, cfg.model
-
-
-def counted_flops(one) -> float:
-    with FlopCounterMode(display=False) as counter:
-        one()
-    return float(counter.get_total_flops())
-
-
-def measure(preset: str, batch: int, steps: int, precision: str, compile_model: bool) -> dict:
-    one, model_cfg = make_step(preset, batch, precision, compile_model)
-    t = time.perf_counter()
-    one()
-    first = time.perf_counter() - t
-    one()
-    times = []
-    for _ in range(steps):
-        t = time.perf_counter()
-        one()
-        times.append(time.perf_counter() - t)
-    step = statistics.median(times)
-    return {
-        "pairs_s": batch / step,
-        "first_step_s": first,
-        "counted": counted_flops(one) / batch if not compile_model else None,
-        "analytic": pretrain_step_flops(model_cfg),
-    }
 
 
 def real_run(preset: str, data: str, steps: int) -> float:
