@@ -6,27 +6,44 @@ import sys
 from conftest import REPO
 
 
-def test_gpu_pretrain_benchmark_runs_small_on_cpu():
+def test_gpu_pretrain_benchmark_runs_small_on_cpu(video_folder):
     proc = subprocess.run(
         [
             sys.executable,
             str(REPO / "benchmarks" / "gpu_pretrain.py"),
             "--device",
             "cpu",
-            "--sizes",
-            "tiny",
+            "--presets",
+            "tiny_test",
             "--batches",
             "2",
             "--steps",
             "1",
+            "--no-compile",
+            "--videos",
+            str(video_folder),
+            "--workers",
+            "1",
+            "--loader-batches",
+            "2",
         ],
         capture_output=True,
         text=True,
         timeout=300,
-        env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin"},
+        # one thread: two spinning OpenMP threads on a busy 2-core machine take minutes
+        env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"},
     )
     assert proc.returncode == 0, proc.stderr
-    assert "bf16 matmul" in proc.stdout and "ViT-T/16" in proc.stdout
+    assert "bf16 matmul" in proc.stdout
+    rows = [line.split("|")[1:-1] for line in proc.stdout.splitlines() if "| tiny_test |" in line]
+    step, loader = (
+        (r for r in rows if r[2].strip() == "no"),
+        (r for r in rows if r[2].strip() == "1"),
+    )
+    preset, batch, comp, pairs_s, gflop, share, peak, compile_s = next(step)
+    assert float(pairs_s) > 0 and all(float(g) > 0 for g in gflop.split("/"))
+    preset, videos, workers, rate, per_worker, consumes, needed = next(loader)
+    assert float(per_worker) == float(rate) > 0 and int(needed) >= 1
 
 
 def test_bc_kitchen_benchmark_runs_small(tmp_path):
