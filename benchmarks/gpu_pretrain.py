@@ -19,7 +19,8 @@ torch.cuda.max_memory_allocated (on a CPU: peak RSS growth, a proxy).
 The loader is crobo's (the preset's views, repeats and micro-batch; the loop's DataLoader
 settings) over --videos, or over --clips clips it cuts from the iscc-samples video
 (benchmarks/video_loader.py; 340x256 download-like files and their `crobo data prepare` form);
-workers needed = the fastest step's pairs/s over one worker's.
+presets with the same views share one measurement; workers needed = the fastest step's pairs/s
+over the per-worker rate of the fewest workers measured.
 """
 
 from __future__ import annotations
@@ -83,11 +84,18 @@ def loader_rows(args, best: dict[str, float], folders: dict[str, str]) -> None:
     print("| preset | videos | workers | loader pairs/s | per worker | step consumes "
           "| workers needed |")  # fmt: skip
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    rates: dict[tuple, float] = {}  # presets that make the same views share one measurement
     for preset in args.presets:
+        cfg = load_config(preset)
+        views = (repr(cfg.views), cfg.model.img_size, cfg.data.repeats)
         for name, folder in folders.items():
             one = None
             for workers in args.workers:
-                rate = loader_rate(preset, folder, workers, args.loader_batches * max(1, workers))
+                key = (views, folder, workers)
+                if key not in rates:
+                    batches = args.loader_batches * max(1, workers)
+                    rates[key] = loader_rate(preset, folder, workers, batches)
+                rate = rates[key]
                 per = rate / max(1, workers)
                 one = one or per  # the first (fewest) workers' rate per worker
                 need = f"{math.ceil(best[preset] / one)}" if preset in best else "-"
