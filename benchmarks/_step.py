@@ -7,6 +7,7 @@ memory); and the view pairs/s crobo's own data loader makes from a folder of vid
 
 from __future__ import annotations
 
+import gc
 import resource
 import statistics
 import time
@@ -101,6 +102,8 @@ def measure(
     (None when compiled: the counter sees the compiled graph's calls, count the eager model)
     and analytic; peak memory: torch.cuda.max_memory_allocated on a GPU, the growth of the
     process's peak RSS on a CPU (a proxy, 0 once an earlier measurement went higher)."""
+    torch._dynamo.reset()  # an earlier compiled model's graphs would hold its memory
+    gc.collect()
     if device.type == "cuda":
         torch.cuda.empty_cache()
         torch.cuda.reset_peak_memory_stats(device)
