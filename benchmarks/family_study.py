@@ -401,10 +401,12 @@ ORDERINGS = (
 
 def over_seeds(runs: list[dict], key: str) -> dict:
     """Mean and 95% t-interval half-width over a method's seeds."""
-    from crobo.evaluation.straightness import mean_ci
+    from crobo.evaluation.common import mean_ci
 
     values = [r[key] for r in runs if r.get(key) is not None]
-    return mean_ci(values)
+    if not values:
+        return {"mean": None, "ci95": None, "n": 0}
+    return mean_ci(values).as_dict()
 
 
 def verdict(stats: dict, methods: tuple[str, ...], higher: bool) -> str:

@@ -158,7 +158,7 @@ def test_nine_tasks_three_encoders_and_compare(tmp_path, monkeypatch, video_fold
     # --suite all with state, a random ViT and that run, and crobo compare --bc on its output.
     from crobo.envs.kitchen import CAMERAS, TASKS
     from crobo.evaluation.bc import dmc_demos, kitchen_demos
-    from crobo.evaluation.report import main as compare
+    from crobo.evaluation.command import compare_main as compare
 
     record_episode = kitchen_demos.record_episode
 
