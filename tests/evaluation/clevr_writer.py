@@ -8,16 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-COLORS = {
-    "gray": (87, 87, 87),
-    "red": (173, 35, 35),
-    "blue": (42, 75, 215),
-    "green": (29, 105, 20),
-    "brown": (129, 74, 25),
-    "purple": (129, 38, 192),
-    "cyan": (41, 208, 208),
-    "yellow": (255, 238, 51),
-}
+from crobo.datasets.clevr.scene import COLORS  # the generator's palette, not a copy
+
 SHAPES = ("sphere", "cube", "cylinder")
 
 
