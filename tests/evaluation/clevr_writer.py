@@ -8,16 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-COLORS = {
-    "gray": (87, 87, 87),
-    "red": (173, 35, 35),
-    "blue": (42, 75, 215),
-    "green": (29, 105, 20),
-    "brown": (129, 74, 25),
-    "purple": (129, 38, 192),
-    "cyan": (41, 208, 208),
-    "yellow": (255, 238, 51),
-}
+from crobo.datasets.clevr.scene import COLORS  # the generator's palette, not a copy
+
 SHAPES = ("sphere", "cube", "cylinder")
 
 
@@ -68,7 +60,12 @@ def write_clevr_set(
                             "color": str(colors[k]),
                             "material": "rubber",
                             "size": "small",
+                            "radius": 0.35,
+                            "position": [0.0, 0.0, 0.35],
+                            "quaternion": [1.0, 0.0, 0.0, 0.0],
+                            "velocity": [0.0, 0.0, 0.0],
                             "pixel": [float(x), float(y)],
+                            "depth": 1.0,
                             "in_frame": True,
                             "visible": True,
                             "visible_pixels": int(cover.sum()),

@@ -1,16 +1,8 @@
-"""`crobo data clevr`: CLEVR-style videos rendered with MuJoCo, with per-frame object labels.
+"""Simulate and render a CLEVR-style set: each video's physics, frames, mp4 and labels.
 
-Spheres, cubes and cylinders in CLEVR's colours and materials slide, roll and bounce on a gray
-floor, seen by a camera looking slightly down, like CLEVR. Nothing is downloaded.
-
-    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128
-    crobo data clevr --out data/clevr --videos 24 --frames 48 --size 128   # again: reused
-
-    from crobo.data.clevr import generate, list_videos, load_labels
-    root = generate("data/clevr", videos=24, frames=48, size=128, seed=0)
-    for entry in list_videos(root, split="test"):
-        # VideoLabels: frames -> objects -> pixel, position, ...
-        labels = load_labels(entry.labels)
+    from crobo.datasets.clevr.generate import generate
+    from crobo.datasets.clevr.output import ClevrArgs
+    root = generate("data/clevr", ClevrArgs(videos=24, frames=48, size=128, seed=0))
 
 Video `i` depends only on (seed, i): its random draws come from `np.random.default_rng([seed, i])`,
 so the output does not depend on the number of workers and an interrupted run resumes.
@@ -18,9 +10,7 @@ so the output does not depend on the number of workers and an interrupted run re
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from fractions import Fraction
@@ -32,24 +22,12 @@ import av
 import numpy as np
 from tqdm import tqdm
 
-from crobo.data import clevr_scene as scene
-from crobo.data.clevr_labels import (  # noqa: F401  (re-exported: the module's public API)
-    LABELS_FORMAT,
-    META_FORMAT,
-    VERSION,
-    FrameLabels,
-    ObjectLabel,
-    VideoEntry,
-    VideoLabels,
-    list_videos,
-    load_labels,
-    read_meta,
-)
-from crobo.data.clevr_output import (  # noqa: F401
+from crobo.datasets.clevr import scene
+from crobo.datasets.clevr.labels import LABELS_FORMAT, VERSION
+from crobo.datasets.clevr.output import (
     ClevrArgs,
     entry_for,
     find_done,
-    split_of,
     video_name,
     write_json,
     write_meta,
@@ -203,15 +181,7 @@ def render_video(args: ClevrArgs, index: int, out_dir: Path) -> dict:
 
 def generate(
     out_dir: str | Path,
-    videos: int = 24,
-    frames: int = 48,
-    size: int = 128,
-    seed: int = 0,
-    fps: float = 12.0,
-    min_objects: int = 3,
-    max_objects: int = 6,
-    shadows: bool = True,
-    test_fraction: float = 0.25,
+    args: ClevrArgs | None = None,
     workers: int = 1,
     force: bool = False,
     progress: bool = True,
@@ -221,27 +191,12 @@ def generate(
     Args:
         out_dir: new or empty folder, or the folder of an earlier `generate` (same args: reused or
             resumed; other args: its files are replaced). Any other non-empty folder needs force.
-        videos, frames, size: number of videos, frames per video, image side in pixels (even).
-        seed: video i depends only on (seed, i).
-        fps: frame rate of the videos and of the simulation's sampling.
-        min_objects, max_objects: objects per video, drawn uniformly.
-        shadows: render the key light's shadows (the RGB pass is ~3x slower with them on a CPU).
-        test_fraction: share of videos in the fixed test split.
+        args: what the set is (number of videos, frames, size, seed, ...); None: the defaults.
         workers: processes rendering videos in parallel (1: in this process).
         force: write into a non-empty folder that is not a clevr output.
         progress: show a tqdm bar over videos.
     """
-    args = ClevrArgs(
-        videos=videos,
-        frames=frames,
-        size=size,
-        seed=seed,
-        fps=float(fps),
-        min_objects=min_objects,
-        max_objects=max_objects,
-        shadows=shadows,
-        test_fraction=test_fraction,
-    )
+    args = args or ClevrArgs()
     args.check()
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1 (got {workers})")
@@ -249,8 +204,8 @@ def generate(
     done, state = find_done(out, args, force)
     if state == "reuse":
         print(
-            f"{out}: already holds this clevr set ({videos} videos x {frames} frames at {size}px, "
-            f"seed {seed}); reusing it"
+            f"{out}: already holds this clevr set ({args.videos} videos x {args.frames} frames at "
+            f"{args.size}px, seed {args.seed}); reusing it"
         )
         return out
     if state != "new":
@@ -261,8 +216,10 @@ def generate(
     write_meta(
         out, args, list(entries.values()), complete=False
     )  # marks the folder as ours at once
-    todo = [i for i in range(videos) if i not in done]
-    bar = tqdm(total=videos, initial=len(done), unit="video", desc="clevr", disable=not progress)
+    todo = [i for i in range(args.videos) if i not in done]
+    bar = tqdm(
+        total=args.videos, initial=len(done), unit="video", desc="clevr", disable=not progress
+    )
     start = time.perf_counter()
     if workers == 1 or len(todo) <= 1:
         results = (render_video(args, i, out) for i in todo)
@@ -280,7 +237,7 @@ def generate(
             )  # an interrupted run resumes here
             bar.update(1)
             bar.set_postfix(
-                rendering=f"{count * frames / (time.perf_counter() - start):.0f} frames/s"
+                rendering=f"{count * args.frames / (time.perf_counter() - start):.0f} frames/s"
             )
     finally:
         bar.close()
@@ -289,62 +246,3 @@ def generate(
     write_meta(out, args, list(entries.values()), complete=True)
     write_preview(out, [entries[i] for i in sorted(entries)])
     return out
-
-
-def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(
-        prog="crobo data clevr",
-        description="Generate CLEVR-style videos (MuJoCo, no download) with per-frame object "
-        "labels: "
-        "DIR/videos/*.mp4, DIR/labels/*.json, DIR/meta.json.",
-    )
-    parser.add_argument(
-        "--out", required=True, type=Path, help="output folder (new, empty or an earlier clevr set)"
-    )
-    parser.add_argument("--videos", type=int, default=24)
-    parser.add_argument("--frames", type=int, default=48, help="frames per video")
-    parser.add_argument("--size", type=int, default=128, help="image side in pixels (even)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--fps", type=float, default=12.0)
-    parser.add_argument("--min-objects", type=int, default=3)
-    parser.add_argument("--max-objects", type=int, default=6)
-    parser.add_argument("--no-shadows", action="store_true", help="render without shadows (faster)")
-    parser.add_argument(
-        "--test-fraction", type=float, default=0.25, help="share of videos in the test split"
-    )
-    parser.add_argument(
-        "--workers", type=int, default=1, help="parallel processes (output does not depend on it)"
-    )
-    parser.add_argument(
-        "--force", action="store_true", help="write into a non-empty folder that is not a clevr set"
-    )
-    parser.add_argument("--no-progress", action="store_true")
-    a = parser.parse_args(argv)
-    start = time.perf_counter()
-    out = generate(
-        a.out,
-        videos=a.videos,
-        frames=a.frames,
-        size=a.size,
-        seed=a.seed,
-        fps=a.fps,
-        min_objects=a.min_objects,
-        max_objects=a.max_objects,
-        shadows=not a.no_shadows,
-        test_fraction=a.test_fraction,
-        workers=a.workers,
-        force=a.force,
-        progress=not a.no_progress,
-    )
-    meta = read_meta(out)
-    count = len(meta["videos"])
-    print(
-        f"{out}: {count} video{'s' if count != 1 else ''} ({len(meta['split']['train'])} train, "
-        f"{len(meta['split']['test'])} test), {a.frames} frames at {a.size}x{a.size}, "
-        f"{time.perf_counter() - start:.1f} s"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
