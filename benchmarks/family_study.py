@@ -28,7 +28,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from study_plan import ALIASES, MASK_ABLATION, METHODS, RECIPE, StudyRun, study_runs  # noqa: E402
+from study_plan import (  # noqa: E402
+    ALIASES,
+    BC_TASKS,
+    MASK_ABLATION,
+    METHODS,
+    RECIPE,
+    StudyRun,
+    study_runs,
+)
+from study_report import write_report  # noqa: E402
+
+from crobo.evaluation.common import write_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 METRICS = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2")
@@ -126,14 +137,6 @@ def crobo(*argv: str) -> None:
         raise SystemExit(f"family study: `crobo {' '.join(argv)}` exited with {code}")
 
 
-def write_json(path: Path, obj) -> None:
-    """Written under a temporary name and renamed, so a stage is done only when complete."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
-
-
 @dataclass(frozen=True)
 class Paths:
     work: Path
@@ -156,9 +159,6 @@ class Paths:
 
     def run(self, name: str) -> Path:
         return self.work / "runs" / name
-
-
-BC_TASKS = (("dmc", "reacher/easy", ""), ("kitchen", "sdoor_open", "left_cap2"))
 
 
 def make_data(scale: Scale, paths: Paths, progress: Progress) -> None:
@@ -230,8 +230,13 @@ def run_bc(scale: Scale, paths: Paths, encoders: list[str], out: Path) -> None:
     )  # fmt: skip
 
 
-def curvature_videos(paths: Paths) -> list[str]:
-    return [str(paths.curve / "videos")]
+def curve_sets(scale: Scale, paths: Paths) -> tuple:
+    """(key, metric prefix, videos, frames) of the two curvature measurements: held-out CLEVR
+    videos and the real iscc-samples clip."""
+    return (
+        ("clevr", "curvature", [str(paths.curve / "videos")], scale.curve_frames),
+        ("iscc", "curvature_iscc", [iscc_clip()], scale.iscc_frames),
+    )
 
 
 def iscc_clip() -> str:
@@ -265,10 +270,7 @@ def measure_controls(scale: Scale, paths: Paths, arch: str, progress: Progress) 
         ceil, _ = ctl.ceiling(data, cfg, "cpu", None, recipe, progress=False)
         encs = [ceil, ctl.floor(cfg, "cpu")]
         got = {}
-        for key, videos, frames in (
-            ("clevr", curvature_videos(paths), scale.curve_frames),
-            ("iscc", [iscc_clip()], scale.iscc_frames),
-        ):
+        for key, _, videos, frames in curve_sets(scale, paths):
             r = straightness.run(encs, videos, out / f"curve_{key}", frames, plots=2)
             labels = list(r["summary"])
             got[key] = {"ceiling": r["summary"][labels[0]], "random": r["summary"][labels[1]],
@@ -295,8 +297,8 @@ def measure_controls(scale: Scale, paths: Paths, arch: str, progress: Progress) 
     controls = {}
     for role, label in labels.items():
         m = probe_metrics(res["results"][label])
-        m.update(curvature_metrics(cur["clevr"], role, "curvature"))
-        m.update(curvature_metrics(cur["iscc"], role, "curvature_iscc"))
+        for key, prefix, _, _ in curve_sets(scale, paths):
+            m.update(curvature_metrics(cur[key], role, prefix))
         if role in bcs:
             m["bc"] = bcs[role]
         controls[role] = m
@@ -330,11 +332,10 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
             "--out", root / "probe", "--force", *scale.probe_args,
         ),
     )  # fmt: skip
-    test_videos = [
-        str(paths.probe / e["video"])
-        for e in json.loads((paths.probe / "meta.json").read_text())["videos"]
-        if e["split"] == "test"
-    ][: scale.gain_videos]
+    from crobo.datasets.clevr.labels import load_meta
+
+    test_videos = [str(v.video) for v in load_meta(paths.probe).videos if v.split == "test"]
+    test_videos = test_videos[: scale.gain_videos]
     gain = stage(
         progress,
         f"{run.name}: context gain",
@@ -345,10 +346,7 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
         ),
     )  # fmt: skip
     curves = {}
-    for key, videos, frames in (
-        ("clevr", curvature_videos(paths), scale.curve_frames),
-        ("iscc", [iscc_clip()], scale.iscc_frames),
-    ):
+    for key, _, videos, frames in curve_sets(scale, paths):
         curves[key] = stage(
             progress,
             f"{run.name}: curvature ({key})",
@@ -368,167 +366,11 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
     m = probe_metrics(res["results"][label])
     g = gain["context_gain"]
     m["context_gain"], m["context_gain_ci95"] = g["gain"], g["gain_ci95"]
-    for key, prefix in (("clevr", "curvature"), ("iscc", "curvature_iscc")):
+    for key, prefix, _, _ in curve_sets(scale, paths):
         summary = curves[key]["summary"]
         m.update(curvature_metrics(summary, next(k for k in summary if k != "pixels"), prefix))
     m.update(seed=run.seed, bc=bcs, pretrain_seconds=took["seconds"])
     return m
-
-
-# ---- the study's results: family_study.json, docs/STUDY.md and its figure ----
-
-SHOWN = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2", "context_gain",
-         "curvature_deg", "curvature_iscc_deg")  # fmt: skip
-LABELS = {
-    "crobo_cpu": "CroBo (Crop)", "time": "Time", "timecrop": "Time+Crop", "tobo": "ToBo",
-    "mae": "MAE", "siammae": "SiamMAE", "cropmae": "CropMAE", "mask75": "CroBo mask 75%",
-    "mask90": "CroBo mask 90%", "mask95": "CroBo mask 95%",
-}  # fmt: skip
-# (claim, metric, methods from best to worst, True when higher is better)
-CROP_TIME = ("crobo_cpu", "time", "timecrop")
-MASKS = ("mask95", "mask90", "mask75")
-FAMILY = ("crobo_cpu", "tobo", "mae")
-ORDERINGS = (
-    ("Crop > Time > Time+Crop (positions R2)", "positions_r2", CROP_TIME, True),
-    ("mask 95 > 90 > 75 (positions R2)", "positions_r2", MASKS, True),
-    ("CroBo > ToBo > MAE on what-is-where (positions R2)", "positions_r2", FAMILY, True),
-    ("CroBo > ToBo > MAE on what-is-where (colour grid)", "grid_colour_acc", FAMILY, True),
-    ("CroBo straighter than MAE (curvature, CLEVR)", "curvature_deg", ("crobo_cpu", "mae"), False),
-    ("CroBo straighter than MAE (curvature, real clip)", "curvature_iscc_deg", ("crobo_cpu", "mae"),
-     False),
-)  # fmt: skip
-
-
-def over_seeds(runs: list[dict], key: str) -> dict:
-    """Mean and 95% t-interval half-width over a method's seeds."""
-    from crobo.evaluation.common import mean_ci
-
-    values = [r[key] for r in runs if r.get(key) is not None]
-    if not values:
-        return {"mean": None, "ci95": None, "n": 0}
-    return mean_ci(values).as_dict()
-
-
-def verdict(stats: dict, methods: tuple[str, ...], higher: bool) -> str:
-    """'holds' (means in order, adjacent intervals apart), 'in order, intervals overlap',
-    'does not hold', or 'not measured'."""
-    if any(stats.get(m) is None or stats[m]["mean"] is None for m in methods):
-        return "not measured"
-    sign = 1 if higher else -1
-    means = [sign * stats[m]["mean"] for m in methods]
-    if any(a <= b for a, b in zip(means, means[1:])):
-        return "does not hold"
-    halves = [stats[m]["ci95"] for m in methods]
-    if any(h is None for h in halves):
-        return "in order (one seed: no interval)"
-    apart = all(a - ha > b + hb for a, b, ha, hb in zip(means, means[1:], halves, halves[1:]))
-    return "holds" if apart else "in order, intervals overlap"
-
-
-def _cell(s: dict | None, spec: str) -> str:
-    if not s or s.get("mean") is None:
-        return "-"
-    text = format(s["mean"], spec)
-    return text + (f" ± {format(s['ci95'], spec)}" if s.get("ci95") is not None else "")
-
-
-def write_report(study: dict, docs: Path, seconds: float) -> Path:
-    """docs/STUDY.md: the table (mean ± 95% interval over seeds), the controls, the orderings,
-    and a figure of positions R2 per method between the floor and the ceiling."""
-    docs.mkdir(parents=True, exist_ok=True)
-    stats = {
-        method: {k: over_seeds(runs, k) for k in SHOWN} for method, runs in study["runs"].items()
-    }
-    bc_stats = {
-        method: {t: over_seeds([r["bc"] for r in runs], t) for _, t, _ in BC_TASKS}
-        for method, runs in study["runs"].items()
-    }
-    spec = {"positions_r2": ".3f", "motion_r2": ".3f", "grid_colour_acc": ".1%",
-            "count_acc": ".1%", "context_gain": ".4f", "curvature_deg": ".1f",
-            "curvature_iscc_deg": ".1f"}  # fmt: skip
-    tasks = [t for _, t, _ in BC_TASKS]
-    head = ["method", "seeds", *SHOWN, *(f"BC {t}" for t in tasks)]
-    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    for method, runs in study["runs"].items():
-        cells = [LABELS.get(method, method), str(len(runs))]
-        cells += [_cell(stats[method][k], spec[k]) for k in SHOWN]
-        cells += [_cell(bc_stats[method][t], ".1f") for t in tasks]
-        lines.append("| " + " | ".join(cells) + " |")
-    for role, m in study["controls"].items():
-        cells = [f"*{role}*", "-"]
-        for k in SHOWN:
-            v = m.get(k)
-            cells.append("-" if v is None else format(v, spec[k]))
-        cells += ["-" if m.get("bc", {}).get(t) is None else f"{m['bc'][t]:.1f}" for t in tasks]
-        lines.append("| " + " | ".join(cells) + " |")
-    order_lines = ["| claim (the paper) | here |", "| --- | --- |"]
-    for claim, key, methods, higher in ORDERINGS:
-        got = {m: stats[m][key] for m in methods if m in stats}
-        order_lines.append(f"| {claim} | {verdict(got, methods, higher)} |")
-    figure = plot_positions(study, stats, docs / "study_positions.png")
-    r = study["recipe"]
-    text = f"""# The family study
-
-Produced by `python benchmarks/family_study.py` (results in `{study["results_file"]}`; this page
-is rewritten by each run). Every method is pre-trained from its paper preset scaled onto the CPU
-recipe `{r["preset"]}` (benchmarks/study_plan.py) on the same {r["pre_videos"]} CLEVR-style
-videos ({r["pre_frames"]} frames, {r["size"]} px, seed 0), with the same budget of passes, and
-measured by the same instruments: the what-is-where probe on the {r["probe_videos"]}-scene set
-(seed 11; ridge probe on the [CLS]; figures with 95% intervals over test videos in the JSON),
-the decoder's context gain (own source [CLS] vs another clip's, held-out pairs), the curvature of
-[CLS] trajectories on {r["curve_videos"]} held-out CLEVR videos and on the iscc-samples clip, and
-quick BC on reacher/easy and sdoor_open (left camera). Cells: mean ± 95% t-interval over the
-pre-training seeds (seeds 0..n-1). Controls (one measurement each): *ceiling* = the same ViT
-trained with supervision on the probe set's training videos; *random* = a random ViT of the same
-architecture; *pixels* = raw pooled pixels (curvature: raw frames); *state* = BC on the
-simulator state.
-
-Scale: {r["scale"]}. Wall time of this run of the study: {seconds / 3600:.2f} h on
-{r["machine"]}.
-
-{chr(10).join(lines)}
-
-![positions R2 per method]({figure.name})
-
-## The paper's orderings, here
-
-A claim *holds* when the means are in the claimed order and neighbouring 95% intervals over
-seeds do not overlap; *in order, intervals overlap* means the seeds cannot separate them.
-
-{chr(10).join(order_lines)}
-"""
-    path = docs / "STUDY.md"
-    path.write_text(text + study.get("discussion", ""))
-    return path
-
-
-def plot_positions(study: dict, stats: dict, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    methods = list(study["runs"])
-    fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(methods), 3.2))
-    for i, method in enumerate(methods):
-        s = stats[method]["positions_r2"]
-        if s["mean"] is None:
-            continue
-        ax.bar(i, s["mean"], yerr=s["ci95"] or 0, color="tab:blue", alpha=0.8, capsize=3)
-        values = [r["positions_r2"] for r in study["runs"][method]]
-        ax.scatter([i] * len(values), values, color="k", s=8, zorder=3)
-    for role, style in (("ceiling", "g--"), ("random", "r:"), ("pixels", "k-.")):
-        v = study["controls"].get(role, {}).get("positions_r2")
-        if v is not None:
-            ax.axhline(v, linestyle=style[1:], color=style[0], lw=1, label=role)
-    ax.set_xticks(range(len(methods)), [LABELS.get(m, m) for m in methods], rotation=30,
-                  ha="right", fontsize=7)  # fmt: skip
-    ax.set_ylabel("positions R2 (test videos)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
 
 
 def main(argv: list[str] | None = None) -> int:

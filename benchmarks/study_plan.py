@@ -46,6 +46,8 @@ METHODS: dict[str, str] = {
     "mask95": "crobo_vits16_mask95",
 }
 MASK_ABLATION = ("mask75", "mask90", "mask95")
+# Quick BC of every run: (suite, task, variant); the kitchen task from the left camera only.
+BC_TASKS = (("dmc", "reacher/easy", ""), ("kitchen", "sdoor_open", "left_cap2"))
 
 
 @dataclass(frozen=True)
