@@ -31,6 +31,7 @@ import torch
 from _step import matmul_rate, measure
 
 from crobo.config import load_config
+from crobo.precision import resolve_precision
 
 
 def real_run(preset: str, data: str, steps: int) -> float:
@@ -81,8 +82,11 @@ def main() -> None:
         f"{cfg.vit.num_patches} visible, decoder {cfg.decoder_dim}x{cfg.decoder_depth}, batch "
         f"{args.batch} pairs"
     )
+    auto = resolve_precision(load_config(args.preset).run.precision, torch.device("cpu"))
+    print(f"the preset's run.precision here: {auto[0]} ({auto[1]})")
+    precisions = list(dict.fromkeys(args.precisions + ([auto[0]] if args.real else [])))
     rows = []
-    for precision in args.precisions:
+    for precision in precisions:
         for comp in (False, True) if args.compile else (False,):
             r = measure(args.preset, args.batch, args.steps, precision, comp)
             rows.append((precision, comp, r))
@@ -106,7 +110,7 @@ def main() -> None:
             f"{label:<16}{r['pairs_s']:9.2f}{counted / 1e9:12.2f} / {r['analytic'] / 1e9:6.2f}"
             f"{shares[0]:14.1%} / {shares[1]:6.1%}{r['first_step_s']:10.1f}"
         )
-        if precision == load_config(args.preset).run.precision and not comp:
+        if precision == auto[0] and not comp:
             bare = r["pairs_s"]
     if args.real:
         real = real_run(args.preset, args.real, args.real_steps)

@@ -21,6 +21,7 @@ from crobo.data.sources import DataConfig
 from crobo.data.views import ViewConfig
 from crobo.errors import ConfigError
 from crobo.models.pretrain import ModelConfig
+from crobo.precision import PRECISIONS
 
 PRESET_DIR = Path(__file__).resolve().parent / "configs"
 __all__ = ["DataConfig", "ModelConfig", "OptimConfig", "PretrainConfig", "RunConfig", "ViewConfig"]
@@ -84,7 +85,9 @@ class RunConfig:
     previews/).
     seed: seeds the model init and every data draw.
     device: auto | cpu | cuda.
-    precision: bf16 (autocast) | fp16 (autocast + loss scaler, GPU) | fp32.
+    precision: auto | bf16 (autocast) | fp16 (autocast + loss scaler, GPU) | fp32. auto: bf16 where
+        the device computes in it (bf16 GPUs, CPUs with AMX or AVX512-BF16), else fp32 (or fp16
+        on GPUs without bf16); see crobo.precision.
     compile: torch.compile the model.
     log_every: optimiser steps between progress lines.
     ckpt_every: steps between `checkpoints/last.pt` writes (always at the end).
@@ -96,7 +99,7 @@ class RunConfig:
     out_dir: str = "runs/crobo"
     seed: int = 0
     device: str = "auto"
-    precision: str = "bf16"
+    precision: str = "auto"
     compile: bool = False
     log_every: int = 20
     ckpt_every: int = 1000
@@ -107,8 +110,10 @@ class RunConfig:
     def __post_init__(self) -> None:
         if self.device not in ("auto", "cpu", "cuda"):
             raise ConfigError(f"run.device '{self.device}' is not one of auto, cpu, cuda")
-        if self.precision not in ("bf16", "fp16", "fp32"):
-            raise ConfigError(f"run.precision '{self.precision}' is not one of bf16, fp16, fp32")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(
+                f"run.precision '{self.precision}' is not one of {', '.join(PRECISIONS)}"
+            )
         if min(self.log_every, self.ckpt_every) < 1:
             raise ConfigError("run.log_every and run.ckpt_every must be >= 1")
         if self.threads < 0:

@@ -38,6 +38,6 @@ optim:
   betas: [0.9, 0.95]
 run:
   out_dir: runs/crobo_vits16
-  precision: bf16
+  precision: auto   # bf16 on bf16 GPUs and CPUs with AMX / AVX512-BF16, fp32 on other CPUs
   ckpt_every: 500
   preview_every: 2000

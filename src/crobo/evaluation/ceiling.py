@@ -13,8 +13,8 @@ none), cross-entropy weighted by `dense`. The patch term gives 64 labels a frame
 set: on the 4000-scene set it lifted the heads' validation positions R^2 after one epoch from
 0.07 to 0.47 (docs/ANALYSIS.md). Frames are fed whole, resized to the architecture's input side
 (as the probe feeds them); `flip` mirrors a frame and its labels (x -> W - x, grid and patch
-columns reversed). AdamW, linear warm-up then cosine decay, bf16 autocast on CPUs (about 1.8x
-faster than fp32 here).
+columns reversed). AdamW, linear warm-up then cosine decay, bf16 autocast on CPUs that compute in
+it (about 1.8x faster than fp32 on one with AMX), fp32 on others (`crobo.precision`).
 
 Because the heads are linear in the [CLS], a linear probe on the trained [CLS] can read the same
 targets; what the probe then measures is what this architecture can be made to hold at this
@@ -40,6 +40,7 @@ from crobo.errors import DataError
 from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets
 from crobo.evaluation.clips import iter_chunks, prefetch
 from crobo.models.vit import VisionTransformer
+from crobo.precision import resolve_precision
 
 POSITION_SCALE = 0.25  # normalised coordinates in [0, 1] -> (p - 0.5) / 0.25
 
@@ -57,7 +58,7 @@ class CeilingRecipe:
         flip: mirror half the frames, labels with them.
         dense: weight of the patch-token loss (each patch token names the colour of the object
             centred in it, or none); 0 = [CLS] heads only.
-        precision: bf16 (autocast) or fp32.
+        precision: auto (bf16 where the CPU has AMX or AVX512-BF16, else fp32), bf16 or fp32.
         seed: initialisation, frame order and flips.
     """
 
@@ -69,7 +70,7 @@ class CeilingRecipe:
     weight_decay: float = 0.05
     flip: bool = True
     dense: float = 1.0
-    precision: str = "bf16"
+    precision: str = "auto"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -81,8 +82,10 @@ class CeilingRecipe:
             raise ValueError(
                 f"ceiling recipe needs epochs > 0, batch >= 1, lr > 0, 0 <= warmup < 1 ({self})"
             )
-        if self.precision not in ("bf16", "fp32"):
-            raise ValueError(f"ceiling precision must be bf16 or fp32, got {self.precision!r}")
+        if self.precision not in ("auto", "bf16", "fp32"):
+            raise ValueError(
+                f"ceiling precision must be auto, bf16 or fp32, got {self.precision!r}"
+            )
 
 
 class CeilingHeads(nn.Module):
@@ -346,7 +349,7 @@ def train(
     step, curve = state["step"], state["curve"]
     start = last_save = last_print = time.perf_counter()
     first, run_loss, run_n, order = step, 0.0, 0, {}
-    bf16 = recipe.precision == "bf16"
+    bf16 = resolve_precision(recipe.precision, torch.device("cpu"))[0] == "bf16"
 
     def snapshot() -> dict:
         seconds = state["seconds"] + time.perf_counter() - start
@@ -387,7 +390,7 @@ def train(
                 "epoch": round(step / per_epoch, 3),
                 "seconds": round(snapshot()["seconds"], 1),
                 "train_loss": run_loss / run_n,
-                **evaluate(vit, heads, val, recipe.precision, reference),
+                **evaluate(vit, heads, val, "bf16" if bf16 else "fp32", reference),
             }
             curve.append(row)
             run_loss, run_n = 0.0, 0

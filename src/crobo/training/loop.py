@@ -24,6 +24,7 @@ from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import save_reconstruction_figure
+from crobo.precision import resolve_precision
 from crobo.runs import last_checkpoint, make_pretrain_checkpoint, save_atomic
 from crobo.training import distributed
 from crobo.training.logs import RunLog
@@ -71,6 +72,7 @@ def write_preview(
     step: int,
     device,
     out: Path,
+    precision: str,
 ) -> Path:
     """Reconstructions of the first clips' first view pairs (the same samples every time)."""
     n = min(4, len(dataset))
@@ -83,7 +85,7 @@ def write_preview(
     src, tgt, noise = to_device(batch, device)
     was_training = model.training
     model.eval()
-    with autocast(device, cfg.run.precision):
+    with autocast(device, precision):
         _, pred, mask = model(src, tgt, noise)
     model.train(was_training)
     path = out / "previews" / f"step_{step:07d}.png"
@@ -104,6 +106,7 @@ def write_preview(
 def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     """Runs (or continues, given a loaded checkpoint) pre-training; returns the run folder."""
     dist = distributed.setup(cfg.run.device)
+    precision, why = resolve_precision(cfg.run.precision, dist.device)
     out = Path(cfg.run.out_dir)
     if cfg.run.threads:
         torch.set_num_threads(cfg.run.threads)
@@ -139,9 +142,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         else model
     )
     forward = torch.compile(net) if cfg.run.compile else net
-    scaler = torch.amp.GradScaler(
-        enabled=cfg.run.precision == "fp16" and dist.device.type == "cuda"
-    )
+    scaler = torch.amp.GradScaler(enabled=precision == "fp16" and dist.device.type == "cuda")
 
     sampler = MicroBatchSampler(plan, cfg.run.seed, dist.rank, start_step, total_steps)
     workers = cfg.data.num_workers
@@ -164,7 +165,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         f"pairs per step = {dist.world_size} proc x {plan.micro_batch} clips x "
         f"{plan.accum_steps} accum, {cfg.model.num_visible}/{cfg.model.vit.num_patches} target "
         f"patches visible, peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, "
-        f"{cfg.run.precision}" + (f", resuming at step {start_step}" if start_step else "")
+        f"{precision} ({why})" + (f", resuming at step {start_step}" if start_step else "")
     )
     ckpt_path = last_checkpoint(out)
 
@@ -197,7 +198,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
             sync = micro == plan.accum_steps - 1 or not dist.distributed
             with (
                 contextlib.nullcontext() if sync else net.no_sync(),
-                autocast(dist.device, cfg.run.precision),
+                autocast(dist.device, precision),
             ):
                 loss, _, _ = forward(src, tgt, noise)
                 scaler.scale(loss / plan.accum_steps).backward()
@@ -238,11 +239,11 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
             and done % cfg.run.preview_every == 0
             and done < total_steps
         ):
-            write_preview(model, dataset, cfg, done, dist.device, out)
+            write_preview(model, dataset, cfg, done, dist.device, out, precision)
 
     save(total_steps)
     if dist.is_main:
-        fig = write_preview(model, dataset, cfg, total_steps, dist.device, out)
+        fig = write_preview(model, dataset, cfg, total_steps, dist.device, out, precision)
         log.info(f"done: {ckpt_path} and {fig}; {skipped_report(source, skipped_total)}")
     log.close()
     distributed.barrier()

@@ -1,0 +1,46 @@
+"""Which autocast precision a run computes in: `auto` picks bf16 only where the hardware has it.
+
+bf16 autocast pays on GPUs with bf16 units and on CPUs with AMX or AVX512-BF16. On other CPUs
+torch emulates bf16 matmuls in software and a bf16 step is slower than an fp32 one: measured on a
+2-core Xeon with AVX-512 but neither extension (benchmarks/pretrain_step.py, one run), matmul
+2048^3 at 30 GFLOP/s in bf16 against 105-120 in fp32, and the `crobo_cpu` step at 8.0 view
+pairs/s in bf16 against 19.5 in fp32. On the 2-core machine with AMX the project measured first,
+bf16 ran at 1,030 GFLOP/s.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from crobo.errors import ConfigError
+
+PRECISIONS: tuple[str, ...] = ("auto", "bf16", "fp16", "fp32")
+
+
+def cpu_has_native_bf16() -> bool:
+    """AMX tiles or AVX512-BF16 on this CPU (torch's own probes)."""
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+
+
+def resolve_precision(requested: str, device: torch.device) -> tuple[str, str]:
+    """(precision to compute in, why) for `requested` in PRECISIONS on `device`.
+
+    auto: bf16 on CUDA devices that support it (else fp16 with a loss scaler), bf16 on CPUs with
+    native bf16, fp32 elsewhere. Explicit values are kept, except fp16 on a CPU (autocast there
+    has no loss scaler), which is an error."""
+    if requested not in PRECISIONS:
+        raise ConfigError(f"precision '{requested}' is not one of {', '.join(PRECISIONS)}")
+    if requested != "auto":
+        if requested == "fp16" and device.type != "cuda":
+            raise ConfigError("precision fp16 needs a CUDA device; use bf16, fp32 or auto on CPU")
+        return requested, "as configured"
+    if device.type == "cuda":
+        if torch.cuda.is_bf16_supported():
+            return "bf16", "auto: the GPU supports bf16"
+        return "fp16", "auto: the GPU has no bf16, fp16 with a loss scaler"
+    if device.type == "cpu":
+        if cpu_has_native_bf16():
+            return "bf16", "auto: the CPU has AMX or AVX512-BF16"
+        return "fp32", "auto: the CPU has no native bf16 (AMX, AVX512-BF16), so fp32 is faster"
+    return "fp32", f"auto: fp32 on {device.type}"
