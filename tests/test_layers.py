@@ -8,8 +8,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # Bottom up: a module may import its own group and the groups of lower layers only.
 LAYERS = [
     # crobo: the package root, whose load_encoder is a lazy alias
-    {"errors", "figures", "precision", "crobo"},
-    {"data", "envs"},
+    {"errors", "figures", "crobo"},
+    {"data", "envs", "precision"},
     {"models", "datasets"},
     {"config"},
     {"runs"},
