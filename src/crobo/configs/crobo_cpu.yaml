@@ -1,5 +1,6 @@
 # CroBo on 2 CPU cores: ViT-Ti/8 at 64 px on CLEVR-style videos (crobo data clevr --videos 3000
-# --frames 12 --size 128 --seed 0). 1,860 steps of 64 view pairs, about 35 minutes on 2 idle cores.
+# --frames 12 --size 128 --seed 0). 1,860 steps of 64 view pairs, about 35 minutes on 2 idle cores
+# with AMX bf16; about 100 minutes in fp32 on a 2-core CPU without it (19.5 pairs/s, docs/SPEED.md).
 # Measured (seed 0, docs/LEARNING.md): positions R2 0.346 [0.328, 0.364] on the 4000-scene probe
 # set against a random ViT's 0.250 and the supervised ceiling's 0.840; context gain 0.095. It
 # learns what-is-where, but only 16% of the way from the floor to the ceiling.
