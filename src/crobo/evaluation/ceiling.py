@@ -349,7 +349,8 @@ def train(
     step, curve = state["step"], state["curve"]
     start = last_save = last_print = time.perf_counter()
     first, run_loss, run_n, order = step, 0.0, 0, {}
-    bf16 = resolve_precision(recipe.precision, torch.device("cpu"))[0] == "bf16"
+    precision = resolve_precision(recipe.precision, torch.device("cpu"))[0]
+    bf16 = precision == "bf16"
 
     def snapshot() -> dict:
         seconds = state["seconds"] + time.perf_counter() - start
@@ -390,7 +391,7 @@ def train(
                 "epoch": round(step / per_epoch, 3),
                 "seconds": round(snapshot()["seconds"], 1),
                 "train_loss": run_loss / run_n,
-                **evaluate(vit, heads, val, "bf16" if bf16 else "fp32", reference),
+                **evaluate(vit, heads, val, precision, reference),
             }
             curve.append(row)
             run_loss, run_n = 0.0, 0

@@ -142,7 +142,7 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
         else model
     )
     forward = torch.compile(net) if cfg.run.compile else net
-    scaler = torch.amp.GradScaler(enabled=precision == "fp16" and dist.device.type == "cuda")
+    scaler = torch.amp.GradScaler(enabled=precision == "fp16")  # resolved fp16 is CUDA only
 
     sampler = MicroBatchSampler(plan, cfg.run.seed, dist.rank, start_step, total_steps)
     workers = cfg.data.num_workers
