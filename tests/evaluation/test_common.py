@@ -27,3 +27,33 @@ def test_results_are_strict_json_and_not_replaced_without_force(tmp_path):
         prepare_out(out, force=False)
     assert prepare_out(out, force=True) == out
     assert np.isfinite(mean_ci([1.0, 2.0]).half_width)
+
+
+def test_embed_clips_batches_across_clips_and_gives_each_clip_its_own_frames(tmp_path):
+    """Frames gathered across clips into one ViT batch come back to the right clip in order,
+    equal to encoding each clip alone; a broken clip between them is dropped, not mixed in."""
+    import torch
+
+    from crobo.encoders import load_encoder
+    from crobo.evaluation.clips import find_clips
+    from crobo.evaluation.common import embed_clips
+    from tests.evaluation.straightness_inputs import frames_folder
+
+    for i, n in enumerate((5, 3, 7)):
+        frames_folder(tmp_path / "clips" / f"c{i}", n, seed=i)
+    (tmp_path / "clips" / "c1b.mp4").write_bytes(b"not a video")  # sorts between c1 and c2
+    clips = find_clips([tmp_path / "clips"])
+    torch.manual_seed(0)
+    enc = load_encoder("random:tiny/8@32", device="cpu")
+    together = embed_clips([enc], clips, 0, 0, batch=4, progress=False, stride=2)
+    alone = {
+        c.name: embed_clips([enc], [c], 0, 0, batch=1, progress=False, stride=2)
+        for c in clips
+        if c.name != "c1b.mp4"
+    }
+    got = together.features[enc.name]
+    assert [n for n, _ in together.skipped] == ["c1b.mp4"]
+    assert sorted(got) == ["c0", "c1", "c2"] and together.frames == 3 + 2 + 4
+    for name, traj in alone.items():
+        assert got[name].shape == (len(range(0, {"c0": 5, "c1": 3, "c2": 7}[name], 2)), 192)
+        np.testing.assert_allclose(got[name], traj.features[enc.name][name], atol=1e-5)

@@ -149,9 +149,11 @@ def embed_clips(
     (every `stride`-th) with every encoder.
 
     Preprocessing happens in the loader thread once per distinct (crop, resize), so the main
-    thread only runs the ViTs. `tap(chunk)` also runs there, on every readable chunk in order
-    (straightness accumulates its pixel baseline so). Clips shorter than `min_frames` or
-    unreadable are left out and listed in `skipped`.
+    thread only runs the ViTs, on batches of up to `batch` frames gathered across clips (short
+    clips, such as a probe set's 4 frames a video, would otherwise give the ViT tiny batches).
+    `tap(chunk)` also runs in the loader thread, on every readable chunk in order (straightness
+    accumulates its pixel baseline so). Clips shorter than `min_frames` or unreadable are left
+    out and listed in `skipped`.
     """
     from tqdm import tqdm
 
@@ -163,7 +165,8 @@ def embed_clips(
 
     skipped: list[tuple[str, str]] = []
     feats: dict[str, dict[str, np.ndarray]] = {label: {} for label in labels}
-    parts: dict[str, list[torch.Tensor]] = {label: [] for label in labels}
+    parts: dict[int, dict[str, list[torch.Tensor]]] = {}  # clip -> label -> [(t, D)]
+    pending: list[Chunk] = []  # readable chunks waiting for a full batch, in order
     n_frames, start = 0, time.perf_counter()
     bar = tqdm(total=len(clips), unit="video", desc=desc, disable=not progress)
     chunks = iter_chunks(clips, frames, batch, min_frames, transform, skipped, stride)
@@ -174,21 +177,40 @@ def embed_clips(
                 tap(chunk)
             yield chunk
 
+    def flush() -> None:
+        """Encode the pending chunks as one batch per encoder and close the clips that ended."""
+        full = [c for c in pending if len(c.frames)]
+        sizes = [len(c.frames) for c in full]
+        with torch.inference_mode():
+            for label, enc in zip(labels, encoders) if full else ():
+                key = (enc.crop, enc.resize)
+                x = torch.cat([c.extra[key] for c in full]).to(enc.mean.device)  # (sum t, 3, S, S)
+                out = enc.vit(x).float().cpu()  # (sum t, D)
+                for c, part in zip(full, out.split(sizes)):
+                    parts.setdefault(c.clip, {}).setdefault(label, []).append(part)
+        for c in pending:
+            if c.last:
+                got = parts.pop(c.clip, {})
+                for label in labels:
+                    feats[label][clips[c.clip].name] = torch.cat(got[label]).numpy()  # (T, D)
+        pending.clear()
+
+    queued = 0  # frames in `pending`
     for chunk in prefetch(tapped(chunks)):
         if chunk.last:
             bar.update(1)
-        if chunk.extra.get("broken"):
-            parts = {label: [] for label in labels}
+        if chunk.extra.get("broken"):  # drop what was read of this clip, encoded or not
+            pending[:] = [c for c in pending if c.clip != chunk.clip]
+            queued = sum(len(c.frames) for c in pending)
+            parts.pop(chunk.clip, None)
             continue
-        with torch.inference_mode():
-            for label, enc in zip(labels, encoders) if len(chunk.frames) else ():
-                x = chunk.extra[(enc.crop, enc.resize)].to(enc.mean.device)
-                parts[label].append(enc.vit(x).float().cpu())  # (t, D)
+        pending.append(chunk)
+        queued += len(chunk.frames)
         n_frames += len(chunk.frames)
-        bar.set_postfix(fps=f"{n_frames / (time.perf_counter() - start):.1f}")
-        if chunk.last:
-            for label in labels:
-                feats[label][clips[chunk.clip].name] = torch.cat(parts[label]).numpy()  # (T, D)
-                parts[label] = []
+        if queued >= batch:
+            flush()
+            queued = 0
+            bar.set_postfix(fps=f"{n_frames / (time.perf_counter() - start):.1f}")
+    flush()
     bar.close()
     return Trajectories(feats, skipped, n_frames, time.perf_counter() - start)

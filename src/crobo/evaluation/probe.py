@@ -119,7 +119,7 @@ def run(
         [v.clip for v in data.videos],
         0,
         0,
-        batch=32,
+        batch=64,
         progress=progress,
         stride=stride,
         desc="probe features",
