@@ -65,3 +65,15 @@ def test_the_training_log_names_the_resolved_precision(tmp_path, monkeypatch, ca
     overrides += ["optim.epochs=1", "optim.warmup_epochs=0"]
     train(load_config("tiny_test", overrides))
     assert "fp32 (auto: the CPU has no native bf16" in capsys.readouterr().err
+
+
+def test_autocast_is_none_for_fp32_and_refuses_an_unresolved_precision():
+    from crobo.precision import autocast
+
+    x = torch.randn(4, 4)
+    with autocast("cpu", "fp32"):
+        assert (x @ x).dtype == torch.float32
+    with autocast(torch.device("cpu"), "bf16"):
+        assert (x @ x).dtype == torch.bfloat16
+    with pytest.raises(ConfigError, match="resolved precision"):
+        autocast("cpu", "auto")

@@ -10,6 +10,8 @@ bf16 ran at 1,030 GFLOP/s.
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 
 from crobo.errors import ConfigError
@@ -44,3 +46,17 @@ def resolve_precision(requested: str, device: torch.device) -> tuple[str, str]:
             return "bf16", "auto: the CPU has AMX or AVX512-BF16"
         return "fp32", "auto: the CPU has no native bf16 (AMX, AVX512-BF16), so fp32 is faster"
     return "fp32", f"auto: fp32 on {device.type}"
+
+
+def autocast(device: torch.device | str, precision: str):
+    """The autocast context for a resolved precision (bf16, fp16 or fp32) on `device`: fp32 is
+    no autocast at all."""
+    if precision not in PRECISIONS or precision == "auto":
+        raise ConfigError(
+            f"autocast needs a resolved precision (bf16, fp16, fp32), got '{precision}'"
+        )
+    if precision == "fp32":
+        return contextlib.nullcontext()
+    device_type = device if isinstance(device, str) else device.type
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float16
+    return torch.autocast(device_type=device_type, dtype=dtype)

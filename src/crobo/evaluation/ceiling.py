@@ -40,7 +40,7 @@ from crobo.errors import DataError
 from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets
 from crobo.evaluation.clips import iter_chunks, prefetch
 from crobo.models.vit import VisionTransformer
-from crobo.precision import resolve_precision
+from crobo.precision import autocast, resolve_precision
 
 POSITION_SCALE = 0.25  # normalised coordinates in [0, 1] -> (p - 0.5) / 0.25
 
@@ -275,7 +275,7 @@ def evaluate(
     sse = sst = hit_c = hit_n = 0.0
     for idx in torch.arange(len(frames)).split(256):
         t = targets(frames, idx)
-        with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
+        with autocast("cpu", precision):
             out = heads(vit.forward_features(normalise(frames.images[idx])).float())
         for k, v in loss_terms(out, t).items():
             sums[k] = sums.get(k, 0.0) + float(v) * len(idx)
@@ -350,7 +350,6 @@ def train(
     start = last_save = last_print = time.perf_counter()
     first, run_loss, run_n, order = step, 0.0, 0, {}
     precision = resolve_precision(recipe.precision, torch.device("cpu"))[0]
-    bf16 = precision == "bf16"
 
     def snapshot() -> dict:
         seconds = state["seconds"] + time.perf_counter() - start
@@ -376,7 +375,7 @@ def train(
         for g in opt.param_groups:
             g["lr"] = lr_at(step, total, recipe)
         vit.train(), heads.train()
-        with torch.autocast("cpu", torch.bfloat16, enabled=bf16):
+        with autocast("cpu", precision):
             out = heads(vit.forward_features(x).float())
         loss = total_loss(loss_terms(out, t), recipe.dense)
         opt.zero_grad(set_to_none=True)

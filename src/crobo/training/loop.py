@@ -24,7 +24,7 @@ from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import save_reconstruction_figure
-from crobo.precision import resolve_precision
+from crobo.precision import autocast, resolve_precision
 from crobo.runs import last_checkpoint, make_pretrain_checkpoint, save_atomic
 from crobo.training import distributed
 from crobo.training.logs import RunLog
@@ -34,13 +34,6 @@ from crobo.training.plan import make_plan
 
 class TrainingDiverged(CroboError):
     """The loss became NaN or infinite."""
-
-
-def autocast(device: torch.device, precision: str):
-    if precision == "fp32":
-        return contextlib.nullcontext()
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float16
-    return torch.autocast(device_type=device.type, dtype=dtype)
 
 
 def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> tuple[torch.Tensor, ...]:
