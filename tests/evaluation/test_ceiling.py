@@ -8,8 +8,9 @@ from clevr_writer import write_clevr_set
 
 from crobo.errors import CheckpointError
 from crobo.evaluation import ceiling, ceiling_cache
-from crobo.evaluation.ceiling import CeilingRecipe, flip_batch
+from crobo.evaluation.ceiling import CeilingRecipe
 from crobo.evaluation.ceiling_cache import ceiling_vit
+from crobo.evaluation.ceiling_frames import centre_cells, flip_batch, resize_frames
 from crobo.evaluation.clevr_targets import load_clevr_set
 from crobo.models.vit import ViTConfig
 
@@ -127,7 +128,7 @@ def test_a_flipped_frame_gets_mirrored_labels():
 def test_frames_are_resized_whole():
     frame = np.zeros((1, 32, 32, 3), np.uint8)
     frame[:, :, :4] = 255  # the left edge: a centre crop would lose it
-    small = ceiling.resize_frames(frame, 16)
+    small = resize_frames(frame, 16)
     assert small.shape == (1, 3, 16, 16) and small.dtype == torch.uint8
     assert small[0, :, :, 0].float().mean() > 200 and small[0, :, :, 8:].max() == 0
 
@@ -135,6 +136,6 @@ def test_frames_are_resized_whole():
 def test_each_patch_names_the_colour_centred_in_it():
     pixels = np.array([[[5.0, 5.0], [30.0, 2.0], [6.0, 6.0]]])  # 3 slots in a 32 x 32 frame
     valid = np.array([[True, True, True]])
-    cells = ceiling.centre_cells(pixels, valid, 2, 32, 32)  # 2 x 2 cells of 16 px
+    cells = centre_cells(pixels, valid, 2, 32, 32)  # 2 x 2 cells of 16 px
     assert cells.tolist() == [[1, 2, 0, 0]]  # slots 0 and 2 share cell 0: the lower slot names it
-    assert ceiling.centre_cells(pixels, ~valid, 2, 32, 32).tolist() == [[0, 0, 0, 0]]
+    assert centre_cells(pixels, ~valid, 2, 32, 32).tolist() == [[0, 0, 0, 0]]

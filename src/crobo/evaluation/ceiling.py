@@ -18,7 +18,8 @@ it (about 1.8x faster than fp32 on one with AMX), fp32 on others (`crobo.precisi
 
 Because the heads are linear in the [CLS], a linear probe on the trained [CLS] can read the same
 targets; what the probe then measures is what this architecture can be made to hold at this
-resolution on this set: the ceiling. Training and the cache are in `ceiling_cache`.
+resolution on this set: the ceiling. The frames and their targets are in
+`ceiling_frames`, the cache in `ceiling_cache`.
 """
 
 from __future__ import annotations
@@ -35,14 +36,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
-from crobo.errors import DataError
-from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets
-from crobo.evaluation.clips import iter_chunks, prefetch
+from crobo.evaluation.ceiling_frames import Frames, flip_batch, normalise, targets
+from crobo.evaluation.clevr_targets import ClevrSet
 from crobo.models.vit import VisionTransformer
 from crobo.precision import autocast, resolve_precision
-
-POSITION_SCALE = 0.25  # normalised coordinates in [0, 1] -> (p - 0.5) / 0.25
 
 
 @dataclass(frozen=True)
@@ -124,108 +121,6 @@ def heads_for(data: ClevrSet, dim: int) -> CeilingHeads:
     )
 
 
-@dataclass
-class Frames:
-    """Every frame of some videos, resized, with its targets (n frames)."""
-
-    images: torch.Tensor  # (n, 3, S, S) uint8
-    positions: torch.Tensor  # (n, 2S) float, normalised as POSITION_SCALE says, 0 where absent
-    valid: torch.Tensor  # (n, 2S) bool
-    grid_colour: torch.Tensor  # (n, G*G) int64
-    grid_shape: torch.Tensor  # (n, G*G) int64
-    count: torch.Tensor  # (n,) int64
-    patch_colour: torch.Tensor  # (n, N) int64, 0 = no object centred in the patch, 1 + colour
-
-    def __len__(self) -> int:
-        return len(self.images)
-
-
-def resize_frames(stack: np.ndarray, side: int) -> torch.Tensor:
-    """(T, H, W, 3) uint8 -> (T, 3, side, side) uint8: the whole frame, bicubic with antialiasing
-    (FrozenEncoder's resize with crop = resize = side, rounded back to uint8)."""
-    x = torch.from_numpy(np.ascontiguousarray(stack)).permute(0, 3, 1, 2).float() / 255.0
-    x = F.interpolate(x, size=(side, side), mode="bicubic", align_corners=False, antialias=True)
-    return (x.clamp(0, 1) * 255).round().to(torch.uint8)
-
-
-def centre_cells(pixels: np.ndarray, valid: np.ndarray, grid: int, width: int, height: int):
-    """(n, S, 2) slot centres, (n, S) valid -> (n, grid*grid) int: 1 + the slot (colour) of the
-    object centred in each cell (the lowest slot where several are), 0 for none."""
-    n, S = valid.shape
-    col = np.clip((np.nan_to_num(pixels[..., 0]) / width * grid).astype(int), 0, grid - 1)
-    row = np.clip((np.nan_to_num(pixels[..., 1]) / height * grid).astype(int), 0, grid - 1)
-    out = np.zeros((n, grid * grid), np.int64)
-    for k in reversed(range(S)):  # lower slots written last win
-        rows = np.flatnonzero(valid[:, k])
-        out[rows, row[rows, k] * grid + col[rows, k]] = k + 1
-    return out
-
-
-def load_frames(data: ClevrSet, videos: list[VideoTargets], side: int, patch: int) -> Frames:
-    """Decode every frame of the videos (a loader thread) and gather their targets."""
-    clips = [v.clip for v in videos]
-    images: list[torch.Tensor] = [torch.zeros(0, 3, side, side, dtype=torch.uint8)]
-    parts: list[torch.Tensor] = []
-    skipped: list[tuple[str, str]] = []
-    chunks = iter_chunks(clips, 0, 64, 0, lambda s: {"x": resize_frames(s, side)}, skipped)
-    for chunk in prefetch(chunks):
-        if len(chunk.frames):
-            parts.append(chunk.extra["x"])
-        if chunk.last:
-            v = videos[chunk.clip]
-            got = sum(len(p) for p in parts)
-            if got != len(v.count):
-                raise DataError(
-                    f"{v.clip.path}: {got} frames decoded, its labels describe {len(v.count)}; "
-                    "regenerate the set with `crobo data clevr`"
-                )
-            images += parts
-            parts = []
-    if skipped:
-        raise DataError(f"{skipped[0][0]} could not be read ({skipped[0][1]})")
-    W, H = data.width, data.height
-    pix = np.concatenate([v.pixels for v in videos]) / np.array([W, H])  # (n, S, 2) in [0, 1]
-    valid = np.concatenate([v.valid for v in videos])  # (n, S)
-    pos = np.where(valid[..., None], (np.nan_to_num(pix) - 0.5) / POSITION_SCALE, 0.0)
-    return Frames(
-        torch.cat(images),
-        torch.from_numpy(pos.reshape(len(pos), -1)).float(),
-        torch.from_numpy(np.repeat(valid, 2, axis=1)),
-        torch.from_numpy(np.concatenate([v.cell_color for v in videos])),
-        torch.from_numpy(np.concatenate([v.cell_shape for v in videos])),
-        torch.from_numpy(np.concatenate([v.count for v in videos])),
-        torch.from_numpy(
-            centre_cells(np.concatenate([v.pixels for v in videos]), valid, side // patch, W, H)
-        ),
-    )
-
-
-def mirrored(grid: int) -> torch.Tensor:
-    """Cell indices of a row-major grid mirrored left-right (column c -> grid-1-c)."""
-    return torch.arange(grid * grid).reshape(grid, grid).flip(1).reshape(-1)
-
-
-def flip_batch(x: torch.Tensor, t: dict[str, torch.Tensor], grid: int, which: torch.Tensor):
-    """Mirror the frames `which` (B,) bool left-right with their labels: x -> W - x (normalised:
-    -x), grid and patch columns c -> G-1-c."""
-    x = torch.where(which[:, None, None, None], x.flip(-1), x)
-    pos = t["positions"].clone()  # (B, 2S) x, y per slot
-    pos[which, 0::2] = -pos[which, 0::2]
-    out = dict(t, positions=pos)
-    for key in ("grid_colour", "grid_shape", "patch_colour"):
-        if key in t:
-            cells = mirrored(grid if key != "patch_colour" else round(t[key].shape[1] ** 0.5))
-            out[key] = torch.where(which[:, None], t[key][:, cells], t[key])
-    return x, out
-
-
-def normalise(images: torch.Tensor) -> torch.Tensor:
-    """(B, 3, S, S) uint8 -> ImageNet-normalised float."""
-    mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
-    return (images.float() / 255.0 - mean) / std
-
-
 def loss_terms(out: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     m = t["valid"].float()
     return {
@@ -247,17 +142,6 @@ def loss_terms(out: dict[str, torch.Tensor], t: dict[str, torch.Tensor]) -> dict
 def total_loss(terms: dict[str, torch.Tensor], dense: float) -> torch.Tensor:
     """The [CLS] terms plus `dense` times the patch-token term."""
     return sum(v for k, v in terms.items() if k != "patch_colour") + dense * terms["patch_colour"]
-
-
-def targets(frames: Frames, idx: torch.Tensor) -> dict[str, torch.Tensor]:
-    return {
-        "positions": frames.positions[idx],
-        "valid": frames.valid[idx],
-        "grid_colour": frames.grid_colour[idx],
-        "grid_shape": frames.grid_shape[idx],
-        "count": frames.count[idx],
-        "patch_colour": frames.patch_colour[idx],
-    }
 
 
 @torch.no_grad()

@@ -28,6 +28,7 @@ import torch
 
 from crobo.errors import CheckpointError
 from crobo.evaluation import ceiling
+from crobo.evaluation.ceiling_frames import load_frames
 from crobo.evaluation.clevr_targets import ClevrSet, fit_val_split
 from crobo.models.vit import VisionTransformer, ViTConfig
 from crobo.runs import read_checkpoint, save_atomic
@@ -146,8 +147,8 @@ def ceiling_vit(
             f"{label}: training on {len(fit)} fit videos (curve on {len(val)}), cache {folder}",
             file=sys.stderr,
         )
-    fit_frames = ceiling.load_frames(data, fit, cfg.img_size, cfg.patch_size)
-    val_frames = ceiling.load_frames(data, val, cfg.img_size, cfg.patch_size)
+    fit_frames = load_frames(data, fit, cfg.img_size, cfg.patch_size)
+    val_frames = load_frames(data, val, cfg.img_size, cfg.patch_size)
     base = {"version": VERSION, "arch": asdict(cfg), "fingerprint": key}
     base["recipe"] = asdict(recipe)
 
