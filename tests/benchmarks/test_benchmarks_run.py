@@ -97,3 +97,20 @@ def test_gpu_memory_estimate_counts_saved_tensors():
     row = next(line for line in proc.stdout.splitlines() if line.startswith("ViT-T/16"))
     params, fixed, const, per_sample, fits, use = row.split()[1:]
     assert float(per_sample) > 0 and int(fits) >= int(use) > 0
+
+
+def test_probe_features_benchmark_runs_small(tmp_path):
+    sys.path.insert(0, str(REPO / "tests" / "evaluation"))
+    from clevr_writer import write_clevr_set
+
+    data = write_clevr_set(tmp_path / "clevr", videos=6, frames=8, size=32, test=2)
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "probe_features.py"), "--data", str(data),
+         "--videos", "4", "--rounds", "1", "--encoders", "1", "--spec", "random:tiny/8@32",
+         "--threads", "1"],
+        capture_output=True, text=True, timeout=300,
+        env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    for row in ("per video (batch 4)", "gathered (batch 64)", "gathered / per video"):
+        assert row in proc.stdout

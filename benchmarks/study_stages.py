@@ -1,0 +1,86 @@
+"""The family study's plumbing: resumable stages, each a `crobo` command run in this process.
+
+    progress = Progress(total=3)
+    res = stage(progress, "probe", out / "results.json", lambda: crobo("eval", "probe", ...))
+
+A stage is skipped when the file its command writes is there (so the study can be stopped and
+started again) and prints a line with its time, the stages left and an ETA.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass
+class Progress:
+    """A line per finished stage: what, how long, how many left, ETA from the mean stage time."""
+
+    total: int
+    done: int = 0
+    seconds: list[float] = field(default_factory=list)
+    start: float = field(default_factory=time.perf_counter)
+
+    def stage(self, name: str, seconds: float | None) -> None:
+        self.done += 1
+        if seconds is not None:
+            self.seconds.append(seconds)
+        mean = sum(self.seconds) / len(self.seconds) if self.seconds else 0.0
+        eta = mean * (self.total - self.done)
+        took = "reused" if seconds is None else f"{seconds / 60:.1f} min"
+        print(
+            f"[study {self.done}/{self.total}] {name}: {took} | elapsed "
+            f"{(time.perf_counter() - self.start) / 3600:.2f} h | ETA {eta / 3600:.2f} h",
+            flush=True,
+        )
+
+
+def stage(progress: Progress, name: str, done_file: Path, work) -> dict:
+    """Run `work()` unless `done_file` exists; either way return the JSON it holds."""
+    if done_file.exists():
+        progress.stage(name, None)
+    else:
+        start = time.perf_counter()
+        work()
+        if not done_file.exists():
+            raise RuntimeError(f"stage {name} finished without writing {done_file}")
+        progress.stage(name, time.perf_counter() - start)
+    return json.loads(done_file.read_text())
+
+
+def crobo(*argv: str) -> None:
+    """Run one `crobo` command here; a non-zero exit stops the study with the command named."""
+    from crobo.cli import main
+
+    argv = [str(a) for a in argv]
+    print("$ crobo " + " ".join(argv), flush=True)
+    code = main(argv)
+    if code:
+        raise SystemExit(f"family study: `crobo {' '.join(argv)}` exited with {code}")
+
+
+@dataclass(frozen=True)
+class Paths:
+    work: Path
+
+    @property
+    def pre(self) -> Path:  # pre-training videos (seed 0)
+        return self.work / "data" / "pre"
+
+    @property
+    def probe(self) -> Path:  # the probe set (seed 11): train/test split by video
+        return self.work / "data" / "probe"
+
+    @property
+    def curve(self) -> Path:  # held-out videos for curvature (seed 13)
+        return self.work / "data" / "curve"
+
+    @property
+    def demos(self) -> Path:
+        return self.work / "demos"
+
+    def run(self, name: str) -> Path:
+        return self.work / "runs" / name
