@@ -8,4 +8,4 @@ bash scripts/setup.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 marker=(-m "not slow")
 if [ "${1:-}" = "--all" ]; then marker=(); shift; fi
-exec .venv/bin/python -m pytest -q "${marker[@]}" "$@"
+exec .venv/bin/python -m pytest -q --durations=15 "${marker[@]}" "$@"

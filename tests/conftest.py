@@ -32,6 +32,38 @@ def run_cli(
     return proc
 
 
+def run_cli_here(*args: str, cwd: Path | None = None, check: bool = True):
+    """`crobo ARGS` in this process, stdout and stderr captured, as a CompletedProcess: for
+    commands refused before they do any work (each subprocess pays ~3-5 s of interpreter and
+    torch start-up on 2 cores). `run_cli` stays the choice where the process itself matters
+    (kills, environment, torchrun)."""
+    import contextlib
+    import io
+
+    import torch
+
+    from crobo.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    threads, here = torch.get_num_threads(), Path.cwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as stop:  # argparse's usage errors
+                code = stop.code if isinstance(stop.code, int) else 1
+    finally:
+        os.chdir(here)
+        torch.set_num_threads(threads)
+    argv = ["crobo", *map(str, args)]
+    proc = subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
+    if check and code != 0:
+        raise AssertionError(f"crobo {' '.join(map(str, args))} exited {code}\n{err.getvalue()}")
+    return proc
+
+
 @pytest.fixture
 def cli():
     return run_cli

@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO
 
 
@@ -46,6 +47,7 @@ def test_gpu_pretrain_benchmark_runs_small_on_cpu(video_folder):
     assert float(per_worker) == float(rate) > 0 and int(needed) >= 1
 
 
+@pytest.mark.slow  # ~80 s on 2 cores; the kitchen BC path runs in tests/evaluation/bc
 def test_bc_kitchen_benchmark_runs_small(tmp_path):
     proc = subprocess.run(
         [

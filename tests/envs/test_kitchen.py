@@ -210,23 +210,35 @@ def test_expert_opens_the_sliding_door(envs):
 
 # Seeds on which the (rehearsed) scripted expert succeeded when docs/kitchen.md was measured: a
 # regression test of the expert, not a rate (the rates are in the docs). The microwave's
-# scripted expert is the warm start of its planned one. About 22 s in all.
-@pytest.mark.parametrize(
-    "task, seeds",
-    [
-        ("knob1_on", (0, 6, 14)),
-        ("light_on", (1, 2, 3)),
-        ("sdoor_open", (0, 1, 2)),
-        ("micro_open", (3, 6, 12)),  # 12: a full-speed plan, found in rehearsal
-    ],
-)
-def test_scripted_expert_solves_each_task(task, seeds):
+# scripted expert is the warm start of its planned one. The default run plays each task's first
+# seed (about 25 s on a 2-core CPU without AMX); every seed runs in the slow test.
+EXPERT_SEEDS = {
+    "knob1_on": (0, 6, 14),
+    "light_on": (1, 2, 3),
+    "sdoor_open": (0, 1, 2),
+    "micro_open": (3, 6, 12),  # 12: a full-speed plan, found in rehearsal
+}
+
+
+def _play(task: str, seeds: tuple[int, ...]) -> None:
+    """One expert, rehearsed on the first seed's scene, plays every seed (as a recording does)."""
     with make(task, seed=0, size=16) as env:
         expert = None
         for seed in seeds:
             env.reset(seed=seed)
             expert = expert or ScriptedExpert(env)
             assert run_episode(env, seed, expert), f"{task} seed {seed}"
+
+
+@pytest.mark.parametrize("task", EXPERT_SEEDS)
+def test_scripted_expert_solves_each_task(task):
+    _play(task, EXPERT_SEEDS[task][:1])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", EXPERT_SEEDS)
+def test_scripted_expert_solves_each_task_on_every_recorded_seed(task):
+    _play(task, EXPERT_SEEDS[task])
 
 
 def test_first_plan_without_rehearsal_is_the_first_candidate(envs):

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 from clevr_writer import write_clevr_set
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 
 from crobo.errors import DataError
 from crobo.evaluation.clevr_targets import load_clevr_set
@@ -88,7 +88,7 @@ def test_probe_cli_on_a_tiny_set(tmp_path):
     assert m["rows"]["test"] == 2 * 4 and res["videos"]["test"] == ["clevr_00004", "clevr_00005"]
     for fig in res["figures"].values():
         assert (out / fig).stat().st_size > 1000
-    bad = run_cli(
+    bad = run_cli_here(
         "eval",
         "probe",
         "--encoder",
@@ -149,10 +149,10 @@ def test_bad_probe_inputs_fail_clearly(tmp_path):
         (["--data", str(root), "--controls", "--ceiling-epochs", "0"], "--ceiling-epochs"),
     ]
     for extra, message in cases:
-        proc = run_cli(*base, *extra, check=False)
+        proc = run_cli_here(*base, *extra, check=False)
         assert proc.returncode == 1 and message in proc.stderr, (extra, proc.stderr)
     meta = json.loads((root / "meta.json").read_text())
     (root / "meta.json").write_text(json.dumps({**meta, "complete": False}))
-    proc = run_cli(*base, "--data", str(root), "--controls", check=False)
+    proc = run_cli_here(*base, "--data", str(root), "--controls", check=False)
     assert proc.returncode == 1 and "not finished" in proc.stderr
     assert not (tmp_path / "o" / "results.json").exists()

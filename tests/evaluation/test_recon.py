@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 from analysis_inputs import write_images, write_tiny_run
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 
 from crobo.command import export_main
 from crobo.errors import CheckpointError, ConfigError
@@ -79,7 +79,7 @@ def test_bare_encoders_get_a_clear_error(tmp_path, tiny_run):
     model, cfg, _ = recon.load_pretrain_model(tiny_run)
     with pytest.raises(ConfigError):
         recon.override_config(cfg, None, "nonsense", None, None, None)
-    proc = run_cli(
+    proc = run_cli_here(
         "eval",
         "recon",
         "--encoder",

@@ -5,7 +5,7 @@ import re
 import pytest
 from analysis_inputs import write_images, write_tiny_run
 from clevr_writer import write_clevr_set
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 
 from crobo.errors import CroboError
 from crobo.evaluation.report import parse_analyses
@@ -63,7 +63,7 @@ def test_compare_writes_one_self_contained_report_naming_every_encoder(tmp_path)
     assert 'src="http' not in doc and "<script" not in doc  # nothing to fetch
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["straightness"]) == {"crobo@0", "random-tiny", "pixels"}
-    again = run_cli(
+    again = run_cli_here(
         "compare",
         "--encoders",
         "random:tiny",
@@ -140,7 +140,7 @@ def test_compare_includes_bc_results(tmp_path):
 
 def test_a_refused_input_leaves_no_output_folder(tmp_path):
     out = tmp_path / "report"
-    r = run_cli("compare", "--encoders", str(tmp_path / "no_such_run"), "--out", str(out),
+    r = run_cli_here("compare", "--encoders", str(tmp_path / "no_such_run"), "--out", str(out),
                 "--analyses", "none", check=False)  # fmt: skip
     assert r.returncode == 1 and "does not exist" in r.stderr
     assert not out.exists()

@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 from straightness_inputs import frames_folder
 
 from crobo.evaluation.clips import find_clips, iter_chunks, prefetch
@@ -111,7 +111,7 @@ def test_cli_on_frame_folders_and_a_real_video(tmp_path):
     for fig in res["figures"].values():
         assert (out / fig).stat().st_size > 1000
     assert len([k for k in res["figures"] if k.startswith("pca/")]) == 2
-    again = run_cli(
+    again = run_cli_here(
         "eval",
         "straightness",
         "--encoder",
@@ -143,10 +143,10 @@ def test_broken_videos_are_skipped_with_a_reason_and_loader_errors_reach_the_cal
 def test_fewer_than_three_frames_is_a_clear_error_and_the_json_stays_strict(tmp_path):
     short = frames_folder(tmp_path / "v" / "short", 2, seed=0)
     out = tmp_path / "out"
-    r = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(short),
+    r = run_cli_here("eval", "straightness", "--encoder", "random:tiny", "--videos", str(short),
                 "--out", str(out), "--frames", "2", check=False)  # fmt: skip
     assert r.returncode == 1 and "needs at least 3 frames" in r.stderr
-    r = run_cli("eval", "straightness", "--encoder", "random:tiny", "--videos", str(short),
+    r = run_cli_here("eval", "straightness", "--encoder", "random:tiny", "--videos", str(short),
                 "--out", str(out), "--frames", "0", "--min-frames", "0", check=False)  # fmt: skip
     assert r.returncode == 1 and "a curvature needs 3 frames or more" in r.stderr
     assert not out.exists()  # a refused input leaves no empty folder

@@ -16,7 +16,7 @@ The numbers follow the sources each preset names:
 import json
 
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 
 from crobo.config import load_config
 from crobo.training.plan import make_plan, plan_summary
@@ -131,6 +131,6 @@ def test_cli_plan_errors_are_clear(tmp_path):
         (("--config", "crobo_vits16", "--plan", "--clips", "100"), "has 100 clips but one step"),
         (("--config", "tiny_test", "--plan"), "data.path is required"),
     ]:
-        r = run_cli("pretrain", *args, cwd=tmp_path, check=False)
+        r = run_cli_here("pretrain", *args, cwd=tmp_path, check=False)
         assert r.returncode == 1 and message in r.stderr, r.stderr
     assert list(tmp_path.iterdir()) == []

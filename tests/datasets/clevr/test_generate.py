@@ -5,7 +5,7 @@ import json
 import av
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 from PIL import Image
 
 from crobo.datasets.clevr import scene
@@ -202,7 +202,7 @@ def test_cli_reuses_a_finished_set_and_refuses_foreign_folders(clevr_dir, tmp_pa
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("keep me")
-    proc = run_cli("data", "clevr", "--out", foreign, *flags, check=False)
+    proc = run_cli_here("data", "clevr", "--out", foreign, *flags, check=False)
     assert proc.returncode == 1 and "--force" in proc.stderr and "Traceback" not in proc.stderr
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
 

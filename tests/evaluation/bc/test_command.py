@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 
 from crobo.errors import ConfigError, CroboError, DataError
 from crobo.evaluation.bc.command import main
@@ -63,7 +63,7 @@ def test_tiny_end_to_end_run_through_the_cli(reacher_demos, tmp_path, monkeypatc
 
 def test_bad_inputs_give_clear_errors(reacher_demos, tmp_path):
     base = ["--encoders", "state", "--out", str(tmp_path / "o")]
-    proc = run_cli(
+    proc = run_cli_here(
         "eval",
         "bc",
         *base,

@@ -5,7 +5,7 @@ import pickle
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import run_cli, run_cli_here
 
 from crobo.errors import DataError
 from crobo.evaluation.bc.demos import read_index
@@ -90,7 +90,7 @@ def test_cli_refuses_other_settings(demo_dir):
 
 
 def test_cli_unknown_task_lists_names(tmp_path):
-    proc = run_cli("demos", "kitchen", "kettle", "--out", tmp_path, check=False)
+    proc = run_cli_here("demos", "kitchen", "kettle", "--out", tmp_path, check=False)
     assert proc.returncode == 1 and "micro_open" in proc.stderr and "ldoor_open" in proc.stderr
 
 
@@ -238,7 +238,7 @@ def test_score_prints_the_expert_success_and_writes_nothing(tmp_path):
     ],
 )
 def test_score_and_record_arguments_are_checked(tmp_path, args, message):
-    proc = run_cli("demos", "kitchen", "light_on", *args, check=False, cwd=tmp_path)
+    proc = run_cli_here("demos", "kitchen", "light_on", *args, check=False, cwd=tmp_path)
     assert proc.returncode == 1 and message in proc.stderr
     assert list(tmp_path.iterdir()) == []
 
