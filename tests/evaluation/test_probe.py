@@ -129,7 +129,10 @@ def test_controls_go_through_the_same_probe_at_the_encoders_own_side(tmp_path):
     assert set(res["ceilings"]) == {"tiny/16@32", "tiny/8@16"}
     assert all(c["trained_now"] for c in res["ceilings"].values())
     assert "ceiling tiny/8@16: positions R2" in proc.stdout
-    again = run_cli(*args[:7], str(tmp_path / "out2"), *args[8:], "--gap", "2", "--threads", "1")
+    again = run_cli(  # the cached ceilings are reused (the ridge probe alone is enough to see it)
+        *args[:7], str(tmp_path / "out2"), *args[8:], "--gap", "2", "--probe", "ridge",
+        "--threads", "1",
+    )  # fmt: skip
     assert "reusing" in again.stderr
     assert not any(
         c["trained_now"]
