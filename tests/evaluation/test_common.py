@@ -33,11 +33,11 @@ def test_embed_clips_batches_across_clips_and_gives_each_clip_its_own_frames(tmp
     """Frames gathered across clips into one ViT batch come back to the right clip in order,
     equal to encoding each clip alone; a broken clip between them is dropped, not mixed in."""
     import torch
+    from straightness_inputs import frames_folder
 
     from crobo.encoders import load_encoder
     from crobo.evaluation.clips import find_clips
     from crobo.evaluation.common import embed_clips
-    from tests.evaluation.straightness_inputs import frames_folder
 
     for i, n in enumerate((5, 3, 7)):
         frames_folder(tmp_path / "clips" / f"c{i}", n, seed=i)

@@ -18,8 +18,8 @@ it (about 1.8x faster than fp32 on one with AMX), fp32 on others (`crobo.precisi
 
 Because the heads are linear in the [CLS], a linear probe on the trained [CLS] can read the same
 targets; what the probe then measures is what this architecture can be made to hold at this
-resolution on this set: the ceiling. The frames and their targets are in
-`ceiling_frames`, the cache in `ceiling_cache`.
+resolution on this set: the ceiling. The frames and their targets are in `ceiling_frames`, the
+cache in `ceiling_cache`.
 """
 
 from __future__ import annotations

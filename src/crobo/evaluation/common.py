@@ -195,21 +195,17 @@ def embed_clips(
                     feats[label][clips[c.clip].name] = torch.cat(got[label]).numpy()  # (T, D)
         pending.clear()
 
-    queued = 0  # frames in `pending`
     for chunk in prefetch(tapped(chunks)):
         if chunk.last:
             bar.update(1)
         if chunk.extra.get("broken"):  # drop what was read of this clip, encoded or not
             pending[:] = [c for c in pending if c.clip != chunk.clip]
-            queued = sum(len(c.frames) for c in pending)
             parts.pop(chunk.clip, None)
             continue
         pending.append(chunk)
-        queued += len(chunk.frames)
         n_frames += len(chunk.frames)
-        if queued >= batch:
+        if sum(len(c.frames) for c in pending) >= batch:
             flush()
-            queued = 0
             bar.set_postfix(fps=f"{n_frames / (time.perf_counter() - start):.1f}")
     flush()
     bar.close()
