@@ -80,6 +80,18 @@ def test_overrides_and_types():
     assert c.optim.peak_lr == pytest.approx(1.5e-4)
 
 
+def test_exponent_notation_is_a_number(tmp_path):
+    # PyYAML follows YAML 1.1, which reads 5e-4 (no dot, unsigned exponent) as a string
+    c = load_config("crobo_cpu", ["optim.lr=5e-4", "optim.weight_decay=1E-2", "optim.min_lr=0"])
+    assert c.optim.lr == 5e-4 and c.optim.weight_decay == 0.01 and c.optim.min_lr == 0.0
+    f = tmp_path / "mine.yaml"
+    f.write_text("extends: crobo_cpu\noptim: {lr: 3e-4, betas: [9e-1, .95]}\n")
+    c = load_config(str(f))
+    assert c.optim.lr == 3e-4 and c.optim.betas == (0.9, 0.95)
+    with pytest.raises(ConfigError, match="optim.lr must be a number, got '5e-4x'"):
+        load_config("crobo_cpu", ["optim.lr=5e-4x"])
+
+
 @pytest.mark.parametrize(
     "override,msg",
     [

@@ -9,6 +9,7 @@ of the wrong type are ConfigErrors that name the key. Configs are frozen once bu
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -150,6 +151,9 @@ class PretrainConfig:
 # Building configs from nested dicts, strictly.
 
 
+_DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
 def _coerce(value: Any, tp: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
     if origin is typing.Literal:
@@ -187,6 +191,9 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
         raise ConfigError(f"{key} must be an integer, got {value!r}")
     if tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str) and _DECIMAL.fullmatch(value.strip()):
+            # YAML 1.1 (PyYAML) reads 5e-4 and 1e3 as strings: it wants a dot and a signed exponent
             return float(value)
         raise ConfigError(f"{key} must be a number, got {value!r}")
     if tp is str:
