@@ -27,6 +27,7 @@ from crobo.models.recon_figure import save_reconstruction_figure
 from crobo.precision import autocast, resolve_precision
 from crobo.runs import last_checkpoint, make_pretrain_checkpoint, save_atomic
 from crobo.training import distributed
+from crobo.training.folder_lock import hold_run_folder
 from crobo.training.logs import RunLog
 from crobo.training.optim import build_optimizer, lr_at
 from crobo.training.plan import make_plan
@@ -97,10 +98,17 @@ def write_preview(
 
 
 def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
-    """Runs (or continues, given a loaded checkpoint) pre-training; returns the run folder."""
+    """Runs (or continues, given a loaded checkpoint) pre-training; returns the run folder.
+
+    The main process holds the run folder's lock throughout (crobo.training.folder_lock)."""
     dist = distributed.setup(cfg.run.device)
-    precision, why = resolve_precision(cfg.run.precision, dist.device)
     out = Path(cfg.run.out_dir)
+    with hold_run_folder(out) if dist.is_main else contextlib.nullcontext():
+        return _train(cfg, resume, dist, out)
+
+
+def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo, out: Path) -> Path:
+    precision, why = resolve_precision(cfg.run.precision, dist.device)
     if cfg.run.threads:
         torch.set_num_threads(cfg.run.threads)
     if dist.device.type == "cuda":
