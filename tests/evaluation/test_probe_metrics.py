@@ -6,7 +6,13 @@ from crobo.evaluation.clevr_targets import load_clevr_set
 from crobo.evaluation.intervals import per_video_sums, ratio_interval
 from crobo.evaluation.linear_probe import fit_regression
 from crobo.evaluation.mlp_probe import fit_mlp_classifier, fit_mlp_regression
-from crobo.evaluation.probe_metrics import FLAT, flat_metrics, probe_features, r2
+from crobo.evaluation.probe_metrics import (
+    FLAT,
+    effective_rank,
+    flat_metrics,
+    probe_features,
+    r2,
+)
 
 
 def test_the_interval_is_over_videos_and_brackets_the_pooled_figure():
@@ -61,5 +67,17 @@ def test_flat_metrics_have_intervals_and_the_documented_keys(tmp_path, kind):
         assert lo <= m[key] <= hi, key
     if kind == "ridge":  # 96 training rows are too few for the MLP to be near perfect
         assert m["positions_r2"] > 0.8 and m["grid_colour_acc"] > m["grid_colour_majority"]
+    assert 1.0 <= m["feature_rank"] <= got["features"]["dim"] == feats[data.videos[0].name].shape[1]
     with pytest.raises(ValueError, match="unknown probe"):
         probe_features(data, feats, 1, 2, kind="svm")
+
+
+def test_effective_rank_counts_the_directions_used():
+    rng = np.random.default_rng(0)
+    iso = rng.normal(size=(4000, 16))
+    assert 15.0 < effective_rank(iso) <= 16.0
+    line = rng.normal(size=(500, 1)) * rng.normal(size=(1, 16)) + 7.0  # one direction + an offset
+    assert effective_rank(line) == pytest.approx(1.0, abs=1e-3)
+    two = np.concatenate([rng.normal(size=(4000, 2)), 1e-3 * rng.normal(size=(4000, 14))], 1)
+    assert 2.0 < effective_rank(two) < 2.5
+    assert effective_rank(np.ones((10, 4))) == 1.0

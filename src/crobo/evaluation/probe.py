@@ -214,5 +214,5 @@ def summary_line(label: str, m: dict) -> str:
         f"{label}: positions R2 {_fmt(m, 'positions_r2', '.3f')}, colour grid "
         f"{_fmt(m, 'grid_colour_acc', '.1%')} (majority {m['grid_colour_majority']:.1%}), shape "
         f"grid {_fmt(m, 'grid_shape_acc', '.1%')}, count {_fmt(m, 'count_acc', '.1%')}, motion R2 "
-        f"{_fmt(m, 'motion_r2', '.3f')}"
+        f"{_fmt(m, 'motion_r2', '.3f')}, feature rank {_fmt(m, 'feature_rank', '.1f')}"
     )

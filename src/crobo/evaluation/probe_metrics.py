@@ -11,7 +11,12 @@ hyper-parameters, see `clevr_targets.fit_val_split`) and scored on its test vide
 Each has a baseline that ignores the image (training mean, majority class, no motion). Each
 figure comes with a 95% interval from resampling test videos (`intervals`).
 
-`FLAT` names the flat metric of each family that results.json keeps per encoder and control.
+Beside them, the features' effective rank (RankMe, Garrido et al. 2023, "RankMe: Assessing the
+Downstream Performance of Pretrained Self-Supervised Representations by Their Rank"): how many
+directions the [CLS] spreads the training frames over, whatever the labels.
+
+`FLAT` names the flat metric of each family that results.json keeps per encoder and control
+(`BASELINES` and `DESCRIPTIVE` beside them).
 """
 
 from __future__ import annotations
@@ -34,6 +39,8 @@ FLAT = {
     "count_acc": ("count", "accuracy"),
     "motion_r2": ("motion", "r2"),
 }
+# flat key of each label-free description of the features -> (family, figure); no interval
+DESCRIPTIVE = {"feature_rank": ("features", "rank_me")}
 # flat key of each image-free baseline -> (family, figure)
 BASELINES = {
     "positions_baseline_error_px": ("positions", "baseline_error_px"),
@@ -150,6 +157,20 @@ def _classifier(kind: str, f, va, key: str, classes: int) -> tuple[Callable, dic
     return p.predict, {"epochs": p.epoch}
 
 
+def effective_rank(X: np.ndarray) -> float:
+    """RankMe of the centred (n, D) features: exp of the entropy of their singular values
+    normalised to sum 1; 1 for features on one line, up to min(n, D) for isotropic ones.
+    Centred, so a constant offset (a [CLS] carries a large one) is not counted as a direction."""
+    X = np.asarray(X, np.float64)
+    lam, _ = linear_probe.gram_eigh(X - X.mean(0))  # (D,) squared singular values
+    s = np.sqrt(lam)
+    if s.sum() <= 0:
+        return 1.0
+    p = s / s.sum()
+    p = p[p > 0]
+    return float(np.exp(-(p * np.log(p)).sum()))
+
+
 def probe_features(
     data: ClevrSet, feats: dict[str, np.ndarray], stride: int, gap: int, kind: str = "ridge"
 ) -> dict:
@@ -207,6 +228,7 @@ def probe_features(
             **info,
         }
         preds["motion"] = (te["disp"], pred, te["dvalid"])
+    res["features"] = {"rank_me": effective_rank(f["X"]), "dim": int(f["X"].shape[1])}
     res["rows"] = {"fit": int(len(f["X"])), "val": int(len(va["X"])), "test": int(len(te["X"]))}
     res["test_videos"] = V
     return {"metrics": res, "predictions": preds}
@@ -216,7 +238,7 @@ def flat_metrics(nested: dict) -> dict:
     """The flat, documented figures (FLAT and BASELINES keys, `_ci95` beside each figure that
     has one); None where a family is absent (motion needs frame pairs)."""
     out: dict = {}
-    for key, (family, fig) in {**FLAT, **BASELINES}.items():
+    for key, (family, fig) in {**FLAT, **BASELINES, **DESCRIPTIVE}.items():
         fam = nested.get(family, {})
         out[key] = fam.get(fig)
         if f"{fig}_ci95" in fam:
