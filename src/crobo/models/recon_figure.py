@@ -75,7 +75,8 @@ def save_reconstruction_figure(
             title + "\n" if title else ""
         ) + "reconstruction shown with each patch's true mean/std (norm_pix_loss)"
     B = source.shape[0]
-    fig, axes = plt.subplots(B, 4, figsize=(8, 2.1 * B + 0.4), squeeze=False)
+    # constrained layout keeps the title above the column names (tight_layout let them overlap)
+    fig, axes = plt.subplots(B, 4, figsize=(8, 2.1 * B + 0.4), squeeze=False, layout="constrained")
     for i in range(B):
         for j in range(4):
             ax = axes[i][j]
@@ -88,5 +89,4 @@ def save_reconstruction_figure(
             axes[i][2].set_xlabel(f"masked MSE {errors[i]:.3f}", fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
     return save_figure(fig, path)
