@@ -4,6 +4,9 @@
 # Measured (seed 0, docs/LEARNING.md): positions R2 0.346 [0.328, 0.364] on the 4000-scene probe
 # set against a random ViT's 0.250 and the supervised ceiling's 0.840; context gain 0.095. It
 # learns what-is-where, but only 16% of the way from the floor to the ceiling.
+# The lr is the lead: at 400 steps 1.5e-3 collapses the [CLS] (feature rank 19-28, random 70)
+# where 5e-4 keeps 45-51 and reads 0.307 / 0.238 on two seeds against 0.190 / 0.219; no full
+# schedule has run at 5e-4 yet, so the preset keeps the lr its figure was measured with.
 extends: crobo_vits16
 method: crobo
 model: {size: tiny, img_size: 64, patch_size: 8, decoder_dim: 192, decoder_depth: 4,
