@@ -30,6 +30,23 @@ def test_resume_keeps_finished_episodes_and_refuses_other_settings(tmp_path):
         record("reacher/easy", 2, out, size=32, max_steps=5)
 
 
+def test_the_index_lists_each_episode_as_soon_as_it_is_written(tmp_path, monkeypatch):
+    # a SIGTERM skips `finally`: each finished episode must already be in index.json
+    from crobo.evaluation.bc import dmc_demos
+
+    out, seen = tmp_path / "d", []
+    real = dmc_demos._record_job
+
+    def job(args):
+        index = out / "index.json"
+        seen.append(json.loads(index.read_text())["episodes"] if index.is_file() else [])
+        return real(args)
+
+    monkeypatch.setattr(dmc_demos, "_record_job", job)
+    record("reacher/easy", 2, out, size=16, max_steps=5)
+    assert [[e["file"] for e in s] for s in seen] == [[], ["episode_0000.npz"]]
+
+
 def test_missing_and_corrupt_demos_are_clear_errors(tmp_path, reacher_demos):
     with pytest.raises(DataError, match="not found"):
         load_demos(tmp_path / "nothing")

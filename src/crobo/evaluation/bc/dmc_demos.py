@@ -125,25 +125,35 @@ def record(
     try:
         for entry in results:
             done[int(entry["file"][8:12])] = entry
+            # after every episode: a SIGTERM skips the `finally` below, and an episode file the
+            # index does not list is recorded again on resume
+            write_index(out, _index(task, settings, done))
             bar.set_postfix(last_return=f"{entry['return']:.0f}")
             bar.update()
     finally:
         bar.close()
         if workers > 1:
             pool.terminate()
-        entries = [done[i] for i in sorted(done)]
-        index = {
-            "format": FORMAT,
-            "version": 1,
-            "suite": "dmc",
-            "task": task,
-            "settings": settings,
-            "expert": load_expert(task).name,
-            "episodes": entries,
-            "mean_return": float(np.mean([e["return"] for e in entries])) if entries else None,
-        }
-        write_index(out, index)  # also after a kill: what finished is listed
+        index = _index(task, settings, done)
+        write_index(out, index)  # also after an exception or Ctrl-C: what finished is listed
     return index
+
+
+def _index(task: str, settings: dict, done: dict[int, dict]) -> dict:
+    """The folder's index.json for the finished episodes `done` ({episode number: entry})."""
+    from crobo.envs.dmc_experts import load_expert
+
+    entries = [done[i] for i in sorted(done)]
+    return {
+        "format": FORMAT,
+        "version": 1,
+        "suite": "dmc",
+        "task": task,
+        "settings": settings,
+        "expert": load_expert(task).name,
+        "episodes": entries,
+        "mean_return": float(np.mean([e["return"] for e in entries])) if entries else None,
+    }
 
 
 @dataclass
