@@ -92,7 +92,7 @@ def record(
     from crobo.envs.dmc_experts import load_expert
 
     get_task(task)
-    load_expert(task)  # fail before any work if the expert is missing
+    expert = load_expert(task).name  # fail before any work if the expert is missing
     settings = {
         "size": size,
         "action_repeat": action_repeat,
@@ -127,22 +127,21 @@ def record(
             done[int(entry["file"][8:12])] = entry
             # after every episode: a SIGTERM skips the `finally` below, and an episode file the
             # index does not list is recorded again on resume
-            write_index(out, _index(task, settings, done))
+            write_index(out, _index(task, settings, expert, done))
             bar.set_postfix(last_return=f"{entry['return']:.0f}")
             bar.update()
     finally:
         bar.close()
         if workers > 1:
             pool.terminate()
-        index = _index(task, settings, done)
+        index = _index(task, settings, expert, done)
         write_index(out, index)  # also after an exception or Ctrl-C: what finished is listed
     return index
 
 
-def _index(task: str, settings: dict, done: dict[int, dict]) -> dict:
-    """The folder's index.json for the finished episodes `done` ({episode number: entry})."""
-    from crobo.envs.dmc_experts import load_expert
-
+def _index(task: str, settings: dict, expert: str, done: dict[int, dict]) -> dict:
+    """The folder's index.json for the finished episodes `done` ({episode number: entry}),
+    recorded by the expert named `expert`."""
     entries = [done[i] for i in sorted(done)]
     return {
         "format": FORMAT,
@@ -150,7 +149,7 @@ def _index(task: str, settings: dict, done: dict[int, dict]) -> dict:
         "suite": "dmc",
         "task": task,
         "settings": settings,
-        "expert": load_expert(task).name,
+        "expert": expert,
         "episodes": entries,
         "mean_return": float(np.mean([e["return"] for e in entries])) if entries else None,
     }
