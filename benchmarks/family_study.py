@@ -60,7 +60,11 @@ class Scale:
     seeds: int = 3
     mask_seeds: int = 2
     max_gap: int = 6
-    overrides: tuple[str, ...] = ()
+    # The per-run budget: 300 of the crobo_cpu preset's 1,100 steps (6.45 of its 23.65 passes,
+    # warm-up 10% as in the preset), the same number of view pairs for every method. 25 runs at
+    # the preset's budget are 25-30 h of these 2 fp32 cores; at 300 steps a run is ~15 min of
+    # pre-training plus ~10 min of evaluations, so the study fits the 12 h it was given.
+    overrides: tuple[str, ...] = ("optim.epochs=6.45", "optim.warmup_epochs=0.645")
     probe_max_videos: int = 0
     ceiling_epochs: int | None = None
     probe_args: tuple[str, ...] = ()
