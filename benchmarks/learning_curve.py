@@ -80,16 +80,17 @@ def plot(points: list[dict], lines: dict[str, float], out: Path) -> Path:
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (name, ps) in enumerate(sorted(series.items())):
         c = colours[i % len(colours)]
+        shift = 1 + 0.01 * (i - len(series) / 2)  # series side by side where steps coincide
         for p in ps:
             lo, hi = p["ci"] or (p["value"], p["value"])
-            ax.errorbar(p["step"], p["value"], yerr=[[p["value"] - lo], [hi - p["value"]]],
+            ax.errorbar(p["step"] * shift, p["value"], yerr=[[p["value"] - lo], [hi - p["value"]]],
                         fmt="o", color=c, mfc=c if p["end"] else "white", capsize=2)  # fmt: skip
         ends = sorted((p for p in ps if p["end"]), key=lambda p: p["step"])
         if len(ends) > 1:  # mean per schedule length, joined
             steps = sorted({p["step"] for p in ends})
             means = [sum(p["value"] for p in ends if p["step"] == s)
                      / sum(1 for p in ends if p["step"] == s) for s in steps]  # fmt: skip
-            ax.plot(steps, means, "-", color=c, lw=1)
+            ax.plot([s * shift for s in steps], means, "-", color=c, lw=1)
         ax.plot([], [], "o", color=c, label=name)
     for name, style in (("ceiling", "g--"), ("random", "r:"), ("pixels", "k-.")):
         if name in lines:
