@@ -105,10 +105,11 @@ Produced by `python benchmarks/family_study.py` (results in `{study["results_fil
 is rewritten by each run). Every method is pre-trained from its paper preset scaled onto the CPU
 recipe `{r["preset"]}` (benchmarks/study_plan.py) on the same {r["pre_videos"]} CLEVR-style
 videos ({r["pre_frames"]} frames, {r["size"]} px, seed 0), with the same budget of passes
-({", ".join(r["overrides"]) or "the preset's own"}), and measured by the same instruments: the what-is-where probe on the {r["probe_videos"]}-scene set
-(seed 11; ridge probe on the [CLS]; figures with 95% intervals over test videos in the JSON),
-the decoder's context gain (own source [CLS] vs another clip's, held-out pairs), the curvature of
-[CLS] trajectories on {r["curve_videos"]} held-out CLEVR videos and on the iscc-samples clip, and
+({", ".join(r["overrides"]) or "the preset's own"}), and measured by the same instruments:
+the what-is-where probe on the {r["probe_videos"]}-scene set (seed 11; ridge probe on the
+[CLS]; figures with 95% intervals over test videos in the JSON), the decoder's context gain
+(own source [CLS] vs another clip's, held-out pairs), the curvature of [CLS] trajectories on
+{r["curve_videos"]} held-out CLEVR videos and on the iscc-samples clip, and
 quick BC on reacher/easy and sdoor_open (left camera). Cells: mean ± 95% t-interval over the
 pre-training seeds (seeds 0..n-1). Controls (one measurement each): *ceiling* = the same ViT
 trained with supervision on the probe set's training videos; *random* = a random ViT of the same
