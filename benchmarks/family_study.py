@@ -38,7 +38,7 @@ from study_plan import (  # noqa: E402
     study_runs,
 )
 from study_report import write_report  # noqa: E402
-from study_stages import Paths, Progress, crobo, stage  # noqa: E402
+from study_stages import Ledger, Paths, Progress, crobo, recipe_key, stage  # noqa: E402
 
 from crobo.evaluation.common import write_json  # noqa: E402
 
@@ -333,16 +333,39 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = load_config(RECIPE, list(scale.overrides))
     arch = f"{cfg.model.size}/{cfg.model.patch_size}@{cfg.model.img_size}"
+    ledger = Ledger(args.results / "family_study_runs")
+    ctl_key = recipe_key(scale=asdict(scale), arch=arch, controls=True)
+    keys = {r.name: recipe_key(scale=asdict(scale), preset=r.preset, overrides=r.overrides,
+                               seed=r.seed) for r in runs}  # fmt: skip
+    controls = ledger.get("controls", ctl_key)
+    results: dict[str, list[dict]] = {}
+    done = {r.name: m for r in runs if (m := ledger.get(r.name, keys[r.name])) is not None}
     progress = Progress(total=5 + 3 + 6 * len(runs))
     start = time.perf_counter()
-    make_data(scale, paths, progress)
-    controls = measure_controls(scale, paths, arch, progress)
-    results: dict[str, list[dict]] = {}
+    if controls is None or len(done) < len(runs):  # something to measure: the data first
+        make_data(scale, paths, progress)
+    else:
+        progress.ledger("data", 5)
+    if controls is None:
+        t0 = time.perf_counter()
+        controls = measure_controls(scale, paths, arch, progress)
+        ledger.put("controls", ctl_key, controls, time.perf_counter() - t0)
+    else:
+        progress.ledger("controls", 3)
+    pending = [r.name for r in runs if r.name not in done]
     for run in runs:
+        if run.name in done:
+            progress.ledger(run.name, 6)
+            results.setdefault(run.method, []).append(done[run.name])
+            continue
         if args.stop_after and time.perf_counter() - start > args.stop_after * 3600:
             print(f"family study: stopping after {args.stop_after} h; run again to go on")
-            return 0
-        results.setdefault(run.method, []).append(measure_run(scale, paths, run, progress))
+            break
+        t0 = time.perf_counter()
+        m = measure_run(scale, paths, run, progress)
+        ledger.put(run.name, keys[run.name], m, time.perf_counter() - t0)
+        results.setdefault(run.method, []).append(m)
+        pending.remove(run.name)
     for alias, target in ALIASES.items():
         if alias in methods and target in results:
             n = scale.mask_seeds if alias in MASK_ABLATION else scale.seeds
@@ -364,7 +387,9 @@ def main(argv: list[str] | None = None) -> int:
         "runs": {m: results[m] for m in methods if m in results},
         "results_file": str(results_file.relative_to(REPO)) if results_file.is_relative_to(REPO)
         else str(results_file),
-        "seconds": time.perf_counter() - start,
+        "seconds": ledger.seconds(),
+        "complete": not pending,
+        "pending": pending,
     }  # fmt: skip
     write_json(results_file, study)
     report = write_report(study, args.docs, study["seconds"])

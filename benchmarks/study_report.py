@@ -64,6 +64,16 @@ def _cell(s: dict | None, spec: str) -> str:
     return text + (f" ± {format(s['ci95'], spec)}" if s.get("ci95") is not None else "")
 
 
+def _pending(study: dict) -> str:
+    pending = study.get("pending") or []
+    if not pending:
+        return ""
+    return (
+        f"\n**Part-way**: {len(pending)} runs are not measured yet ({', '.join(pending)}); "
+        "the command goes on from its ledger (benchmarks/results/family_study_runs/).\n"
+    )
+
+
 def write_report(study: dict, docs: Path, seconds: float) -> Path:
     """docs/STUDY.md: the table (mean ± 95% interval over seeds), the controls, the orderings,
     and a figure of positions R2 per method between the floor and the ceiling."""
@@ -116,9 +126,9 @@ trained with supervision on the probe set's training videos; *random* = a random
 architecture; *pixels* = raw pooled pixels (curvature: raw frames); *state* = BC on the
 simulator state.
 
-Scale: {r["scale"]}. Wall time of this run of the study: {seconds / 3600:.2f} h on
-{r["machine"]}.
-
+Scale: {r["scale"]}. Wall time of the measurements so far: {seconds / 3600:.2f} h (summed over
+the study's runs of the command; this page was written on {r["machine"]}).
+{_pending(study)}
 {chr(10).join(lines)}
 
 ![positions R2 per method]({figure.name})

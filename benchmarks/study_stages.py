@@ -37,6 +37,11 @@ class Progress:
             flush=True,
         )
 
+    def ledger(self, name: str, stages: int) -> None:
+        """`stages` stages of `name` taken from the ledger (measured in an earlier study run)."""
+        self.done += stages - 1
+        self.stage(f"{name} (from the ledger, {stages} stages)", None)
+
 
 def stage(progress: Progress, name: str, done_file: Path, work) -> dict:
     """Run `work()` unless `done_file` exists; either way return the JSON it holds."""
@@ -84,3 +89,54 @@ class Paths:
 
     def run(self, name: str) -> Path:
         return self.work / "runs" / name
+
+
+class Ledger:
+    """Finished measurements kept as one small JSON file each (`<name>.json`: recipe key and
+    figures), so the study can go on from another machine: keep the folder (it lives beside the
+    results, in the repo), and an entry found there under the same recipe key is not measured
+    again. The work folder (videos, checkpoints) is then only needed for what is still to do.
+
+    An entry measured under another key (the recipe or the scale changed) is refused, not
+    overwritten: delete it to measure it again."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+
+    def get(self, name: str, key: str) -> dict | None:
+        path = self.folder / f"{name}.json"
+        if not path.exists():
+            return None
+        try:
+            entry = json.loads(path.read_text())
+            got = entry["key"], entry["metrics"]
+        except (ValueError, KeyError, TypeError) as e:
+            raise SystemExit(
+                f"family study: ledger entry {path} is unreadable ({e}); fix or delete it"
+            ) from e
+        if got[0] != key:
+            raise SystemExit(
+                f"family study: ledger entry {path} was measured under recipe key {got[0]}, "
+                f"this study's is {key} (the scale or the run's preset changed); delete the "
+                "entry to measure it again"
+            )
+        return got[1]
+
+    def put(self, name: str, key: str, metrics: dict, seconds: float) -> None:
+        from crobo.evaluation.common import write_json
+
+        entry = {"key": key, "seconds": seconds, "metrics": metrics}
+        write_json(self.folder / f"{name}.json", entry)
+
+    def seconds(self) -> float:
+        """Wall time of every measurement the ledger holds, whichever machine took it."""
+        files = self.folder.glob("*.json") if self.folder.is_dir() else []
+        return sum(json.loads(f.read_text()).get("seconds", 0.0) for f in files)
+
+
+def recipe_key(**parts) -> str:
+    """A short hash of what a measurement depends on (JSON-able parts)."""
+    import hashlib
+
+    blob = json.dumps(parts, sort_keys=True, default=list).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]

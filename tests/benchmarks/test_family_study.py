@@ -10,10 +10,10 @@ from conftest import REPO
 KEYS = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2", "curvature_deg")
 
 
-def _study(tmp_path, *extra):
+def _study(tmp_path, *extra, work="work"):
     return subprocess.run(
         [sys.executable, str(REPO / "benchmarks" / "family_study.py"), "--toy",
-         "--work", str(tmp_path / "work"), "--results", str(tmp_path / "out"),
+         "--work", str(tmp_path / work), "--results", str(tmp_path / "out"),
          "--docs", str(tmp_path / "docs"), "--methods", "crobo_cpu,mask90", *extra],
         capture_output=True, text=True, timeout=900,
     )  # fmt: skip
@@ -43,3 +43,18 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     stages = [ln for ln in again.stdout.splitlines() if ln.startswith("[study ")]
     assert stages and all("reused" in ln for ln in stages), stages
     assert "$ crobo" not in again.stdout
+    # Another machine: no work folder (videos, checkpoints), only the ledger beside the results.
+    elsewhere = _study(tmp_path, work="elsewhere")
+    assert elsewhere.returncode == 0, elsewhere.stderr[-3000:]
+    assert "$ crobo" not in elsewhere.stdout and not (tmp_path / "elsewhere").exists()
+    redo = json.loads((tmp_path / "out" / "family_study.json").read_text())
+    assert redo["runs"] == study["runs"] and redo["complete"] and redo["pending"] == []
+    # An entry measured under another recipe is refused, and left as it was.
+    entry = tmp_path / "out" / "family_study_runs" / "crobo_cpu_s0.json"
+    stale = json.loads(entry.read_text())
+    stale["key"] = "0" * 16
+    entry.write_text(json.dumps(stale))
+    refused = _study(tmp_path, work="elsewhere")
+    assert refused.returncode != 0 and "crobo_cpu_s0.json" in refused.stderr
+    assert "delete the entry" in refused.stderr
+    assert json.loads(entry.read_text()) == stale
