@@ -1,3 +1,5 @@
+import re
+
 import pytest
 import yaml
 
@@ -109,12 +111,16 @@ def test_exponent_notation_is_a_number(tmp_path):
         ("data.max_bad_fraction=2", "data.max_bad_fraction must lie in [0, 1], got 2"),
         ("data.source=youtube", "data.source 'youtube' is not one of video_folder"),
         ("run.threads=-1", "run.threads must be >= 0"),
+        (
+            "run.keep_every=1100",
+            "run.keep_every (1100) must be 0 or a multiple of run.ckpt_every (500)",
+        ),
         ("optim.epochs=0", "optim.epochs must be > 0, got 0"),
         ("optim.global_batch", "not of the form key=value"),
     ],
 )
 def test_errors_name_the_key(override, msg):
-    with pytest.raises(ConfigError, match=msg.replace("[", r"\[").replace("(", r"\(")):
+    with pytest.raises(ConfigError, match=re.escape(msg)):
         load_config("crobo_vits16", [override])
 
 

@@ -119,6 +119,13 @@ class RunConfig:
             raise ConfigError("run.log_every and run.ckpt_every must be >= 1")
         if self.threads < 0:
             raise ConfigError(f"run.threads must be >= 0 (0 = torch's default), got {self.threads}")
+        if self.keep_every < 0 or self.keep_every % self.ckpt_every:
+            # numbered checkpoints are copies of a last.pt write, so any other value keeps fewer
+            # than asked (keep_every=1100 with ckpt_every=200 kept only steps 2200 and 4400)
+            raise ConfigError(
+                f"run.keep_every ({self.keep_every}) must be 0 or a multiple of run.ckpt_every "
+                f"({self.ckpt_every})"
+            )
 
 
 @dataclass(frozen=True)
