@@ -112,8 +112,8 @@ def test_exponent_notation_is_a_number(tmp_path):
         ("data.source=youtube", "data.source 'youtube' is not one of video_folder"),
         ("run.threads=-1", "run.threads must be >= 0"),
         (
-            "run.keep_every=1100",
-            "run.keep_every (1100) must be 0 or a multiple of run.ckpt_every (500)",
+            "run.keep_every=-5",
+            "run.keep_every must be >= 0 (0 = none), got -5",
         ),
         ("optim.epochs=0", "optim.epochs must be > 0, got 0"),
         ("optim.global_batch", "not of the form key=value"),

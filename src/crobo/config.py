@@ -92,7 +92,7 @@ class RunConfig:
     compile: torch.compile the model.
     log_every: optimiser steps between progress lines.
     ckpt_every: steps between `checkpoints/last.pt` writes (always at the end).
-    keep_every: steps between kept numbered checkpoints (0 = none).
+    keep_every: steps between kept numbered checkpoints (0 = none; last.pt is written then too).
     preview_every: steps between reconstruction previews (0 = only at the end).
     threads: torch CPU threads (0 = torch's default).
     """
@@ -119,13 +119,8 @@ class RunConfig:
             raise ConfigError("run.log_every and run.ckpt_every must be >= 1")
         if self.threads < 0:
             raise ConfigError(f"run.threads must be >= 0 (0 = torch's default), got {self.threads}")
-        if self.keep_every < 0 or self.keep_every % self.ckpt_every:
-            # numbered checkpoints are copies of a last.pt write, so any other value keeps fewer
-            # than asked (keep_every=1100 with ckpt_every=200 kept only steps 2200 and 4400)
-            raise ConfigError(
-                f"run.keep_every ({self.keep_every}) must be 0 or a multiple of run.ckpt_every "
-                f"({self.ckpt_every})"
-            )
+        if self.keep_every < 0:
+            raise ConfigError(f"run.keep_every must be >= 0 (0 = none), got {self.keep_every}")
 
 
 @dataclass(frozen=True)

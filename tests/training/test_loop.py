@@ -86,6 +86,15 @@ def test_too_little_data_is_a_clear_error(tmp_path, monkeypatch):
         loop.train(load_config("tiny_test", [f"run.out_dir={tmp_path}"]))
 
 
+def test_kept_checkpoints_land_on_keep_every_off_the_ckpt_grid(tmp_path, memory_source):
+    # tiny_test writes last.pt every 2 steps; keep_every=3 kept nothing off that grid before
+    run = tmp_path / "run"
+    loop.train(load_config("tiny_test", [f"run.out_dir={run}", "run.keep_every=3"]))
+    kept = sorted(p.name for p in (run / "checkpoints").glob("step_*.pt"))
+    assert kept == ["step_0000003.pt", "step_0000006.pt"]
+    assert load_pretrain_checkpoint(run / "checkpoints" / "step_0000003.pt")["step"] == 3
+
+
 def test_resume_after_a_kill_leaves_each_step_once_in_the_metrics(tmp_path, memory_source):
     run = tmp_path / "run"
     loop.train(load_config("tiny_test", [f"run.out_dir={run}", "run.keep_every=4"]))

@@ -232,7 +232,8 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
             plan.pairs_per_step,
             print_line=done % cfg.run.log_every == 0 or done == total_steps,
         )
-        if done % cfg.run.ckpt_every == 0 and done < total_steps:
+        keep = cfg.run.keep_every and done % cfg.run.keep_every == 0
+        if (done % cfg.run.ckpt_every == 0 or keep) and done < total_steps:
             save(done)
         if (
             dist.is_main
