@@ -334,7 +334,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(RECIPE, list(scale.overrides))
     arch = f"{cfg.model.size}/{cfg.model.patch_size}@{cfg.model.img_size}"
     ledger = Ledger(args.results / "family_study_runs")
-    ctl_key = recipe_key(scale=asdict(scale), arch=arch, controls=True)
+    # the controls do not depend on the runs' pre-training budget (the arch carries the model's)
+    no_runs = {
+        k: v for k, v in asdict(scale).items() if k not in ("overrides", "seeds", "mask_seeds")
+    }
+    ctl_key = recipe_key(scale=no_runs, arch=arch, controls=True)
     keys = {r.name: recipe_key(scale=asdict(scale), preset=r.preset, overrides=r.overrides,
                                seed=r.seed) for r in runs}  # fmt: skip
     controls = ledger.get("controls", ctl_key)
@@ -388,6 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         "results_file": str(results_file.relative_to(REPO)) if results_file.is_relative_to(REPO)
         else str(results_file),
         "seconds": ledger.seconds(),
+        "machines": ledger.machines(),
         "complete": not pending,
         "pending": pending,
     }  # fmt: skip

@@ -64,6 +64,20 @@ def _cell(s: dict | None, spec: str) -> str:
     return text + (f" ± {format(s['ci95'], spec)}" if s.get("ci95") is not None else "")
 
 
+def _machines(study: dict) -> str:
+    """Which machines and precisions measured the entries: runs in bf16 and fp32 differ a little
+    (docs/LEARNING.md measures it on the recipe), so a mixed study says so."""
+    kinds: dict[str, list[str]] = {}
+    for name, m in sorted(study.get("machines", {}).items()):
+        kind = f"{m.get('cpu', '?')} x {m.get('cores', '?')}, {m.get('auto_precision', '?')}"
+        kinds.setdefault(kind, []).append(name)
+    if not kinds:
+        return ""
+    parts = [f"{kind} ({len(names)} entries)" for kind, names in kinds.items()]
+    mixed = " **Mixed precisions.**" if len({k.rsplit(", ", 1)[1] for k in kinds}) > 1 else ""
+    return f"Measured on: {'; '.join(parts)}.{mixed}\n"
+
+
 def _pending(study: dict) -> str:
     pending = study.get("pending") or []
     if not pending:
@@ -128,7 +142,7 @@ simulator state.
 
 Scale: {r["scale"]}. Wall time of the measurements so far: {seconds / 3600:.2f} h (summed over
 the study's runs of the command; this page was written on {r["machine"]}).
-{_pending(study)}
+{_machines(study)}{_pending(study)}
 {chr(10).join(lines)}
 
 ![positions R2 per method]({figure.name})

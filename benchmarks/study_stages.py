@@ -125,13 +125,39 @@ class Ledger:
     def put(self, name: str, key: str, metrics: dict, seconds: float) -> None:
         from crobo.evaluation.common import write_json
 
-        entry = {"key": key, "seconds": seconds, "metrics": metrics}
+        entry = {"key": key, "seconds": seconds, "machine": machine(), "metrics": metrics}
         write_json(self.folder / f"{name}.json", entry)
+
+    def machines(self) -> dict[str, dict]:
+        """{entry name: the machine that measured it} (entries may come from several)."""
+        files = sorted(self.folder.glob("*.json")) if self.folder.is_dir() else []
+        return {f.stem: json.loads(f.read_text()).get("machine", {}) for f in files}
 
     def seconds(self) -> float:
         """Wall time of every measurement the ledger holds, whichever machine took it."""
         files = self.folder.glob("*.json") if self.folder.is_dir() else []
         return sum(json.loads(f.read_text()).get("seconds", 0.0) for f in files)
+
+
+def machine() -> dict:
+    """What a measurement ran on: CPU model and cores, and the precision `auto` resolves to
+    there (bf16 on CPUs with AMX or AVX512-BF16, fp32 on others), which a run's figures depend
+    on."""
+    import os
+    import platform
+
+    import torch
+
+    from crobo.precision import resolve_precision
+
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        names = [ln.split(":", 1)[1].strip() for ln in cpuinfo.read_text().splitlines()
+                 if ln.startswith("model name")]  # fmt: skip
+        model = names[0] if names else model
+    precision, _ = resolve_precision("auto", torch.device("cpu"))
+    return {"cpu": model, "cores": os.cpu_count(), "auto_precision": precision}
 
 
 def recipe_key(**parts) -> str:

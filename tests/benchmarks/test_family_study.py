@@ -49,6 +49,9 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     assert "$ crobo" not in elsewhere.stdout and not (tmp_path / "elsewhere").exists()
     redo = json.loads((tmp_path / "out" / "family_study.json").read_text())
     assert redo["runs"] == study["runs"] and redo["complete"] and redo["pending"] == []
+    assert set(redo["machines"]) == {"controls", "crobo_cpu_s0"}
+    assert all(m["auto_precision"] in ("bf16", "fp32") for m in redo["machines"].values())
+    assert "Measured on:" in (tmp_path / "docs" / "STUDY.md").read_text()
     # An entry measured under another recipe is refused, and left as it was.
     entry = tmp_path / "out" / "family_study_runs" / "crobo_cpu_s0.json"
     stale = json.loads(entry.read_text())
