@@ -357,14 +357,17 @@ def main(argv: list[str] | None = None) -> int:
     else:
         progress.ledger("controls", 3)
     pending = [r.name for r in runs if r.name not in done]
+    stopped = False
     for run in runs:
-        if run.name in done:
+        if run.name in done:  # also after a stop: later runs may have been measured before
             progress.ledger(run.name, 6)
             results.setdefault(run.method, []).append(done[run.name])
             continue
-        if args.stop_after and time.perf_counter() - start > args.stop_after * 3600:
-            print(f"family study: stopping after {args.stop_after} h; run again to go on")
-            break
+        if stopped or (args.stop_after and time.perf_counter() - start > args.stop_after * 3600):
+            if not stopped:
+                print(f"family study: stopping after {args.stop_after} h; run again to go on")
+            stopped = True
+            continue
         t0 = time.perf_counter()
         m = measure_run(scale, paths, run, progress)
         ledger.put(run.name, keys[run.name], m, time.perf_counter() - t0)

@@ -61,3 +61,10 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     assert refused.returncode != 0 and "crobo_cpu_s0.json" in refused.stderr
     assert "delete the entry" in refused.stderr
     assert json.loads(entry.read_text()) == stale
+    # Stopped before the run: the JSON and the report say what is still to measure.
+    entry.unlink()
+    part = _study(tmp_path, "--stop-after", "1e-9")
+    assert part.returncode == 0, part.stderr[-3000:]
+    partial = json.loads((tmp_path / "out" / "family_study.json").read_text())
+    assert not partial["complete"] and partial["pending"] == ["crobo_cpu_s0"]
+    assert partial["runs"] == {} and "Part-way" in (tmp_path / "docs" / "STUDY.md").read_text()
