@@ -23,7 +23,7 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -34,6 +34,8 @@ from study_plan import (  # noqa: E402
     MASK_ABLATION,
     METHODS,
     RECIPE,
+    TOY,
+    Scale,
     StudyRun,
     study_runs,
 )
@@ -43,53 +45,8 @@ from study_stages import Ledger, Paths, Progress, crobo, recipe_key, stage  # no
 from crobo.evaluation.common import write_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+DATA_STAGES, CONTROL_STAGES, RUN_STAGES = 5, 3, 6  # Progress stages: make_data, controls, a run
 METRICS = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2")
-
-
-@dataclass(frozen=True)
-class Scale:
-    """Sizes of everything the study makes: the real study and a toy one for CI."""
-
-    pre_videos: int = 3000
-    pre_frames: int = 12
-    probe_videos: int = 4000
-    probe_frames: int = 8
-    curve_videos: int = 40
-    curve_frames: int = 24
-    size: int = 128
-    seeds: int = 3
-    mask_seeds: int = 2
-    max_gap: int = 6
-    # The per-run budget: 300 of the crobo_cpu preset's 1,100 steps (6.45 of its 23.65 passes,
-    # warm-up 10% as in the preset), the same number of view pairs for every method. 25 runs at
-    # the preset's budget are 25-30 h of these 2 fp32 cores; at 300 steps a run is ~15 min of
-    # pre-training plus ~10 min of evaluations, so the study fits the 12 h it was given.
-    overrides: tuple[str, ...] = ("optim.epochs=6.45", "optim.warmup_epochs=0.645")
-    probe_max_videos: int = 0
-    ceiling_epochs: int | None = None
-    probe_args: tuple[str, ...] = ()
-    gain_videos: int = 128
-    gain_pairs: int = 256
-    bc_args: tuple[str, ...] = ("--budget", "quick", "--seeds", "0")
-    bc_demos: int = 25
-    bc_size: int = 128
-    dmc_demo_args: tuple[str, ...] = ()
-    iscc_frames: int = 50
-
-
-TOY = Scale(
-    pre_videos=6, pre_frames=6, probe_videos=8, probe_frames=4, curve_videos=2, curve_frames=6,
-    size=32, seeds=1, mask_seeds=1, max_gap=2, probe_max_videos=0, ceiling_epochs=1,
-    overrides=("model.img_size=32", "model.patch_size=8", "model.decoder_dim=32",
-               "model.decoder_depth=1", "model.decoder_heads=2", "optim.global_batch=2",
-               "optim.micro_batch=2", "optim.epochs=2", "optim.warmup_epochs=1",
-               "data.num_workers=0", "run.precision=fp32", "run.log_every=1"),
-    probe_args=("--ceiling-epochs", "1", "--stride", "1", "--gap", "2"),
-    gain_videos=2, gain_pairs=4,
-    bc_args=("--budget", "quick", "--epochs", "1", "--steps", "20", "--rollouts", "1",
-             "--max-demos", "2", "--seeds", "0", "--workers", "0"),
-    bc_demos=2, bc_size=32, dmc_demo_args=("--max-steps", "30"), iscc_frames=6,
-)  # fmt: skip
 
 
 def make_data(scale: Scale, paths: Paths, progress: Progress) -> None:
@@ -342,37 +299,34 @@ def main(argv: list[str] | None = None) -> int:
     keys = {r.name: recipe_key(scale=asdict(scale), preset=r.preset, overrides=r.overrides,
                                seed=r.seed) for r in runs}  # fmt: skip
     controls = ledger.get("controls", ctl_key)
-    results: dict[str, list[dict]] = {}
     done = {r.name: m for r in runs if (m := ledger.get(r.name, keys[r.name])) is not None}
-    progress = Progress(total=5 + 3 + 6 * len(runs))
+    progress = Progress(total=DATA_STAGES + CONTROL_STAGES + RUN_STAGES * len(runs))
     start = time.perf_counter()
     if controls is None or len(done) < len(runs):  # something to measure: the data first
         make_data(scale, paths, progress)
     else:
-        progress.ledger("data", 5)
+        progress.ledger("data", DATA_STAGES)
     if controls is None:
         t0 = time.perf_counter()
         controls = measure_controls(scale, paths, arch, progress)
         ledger.put("controls", ctl_key, controls, time.perf_counter() - t0)
     else:
-        progress.ledger("controls", 3)
-    pending = [r.name for r in runs if r.name not in done]
-    stopped = False
+        progress.ledger("controls", CONTROL_STAGES)
     for run in runs:
-        if run.name in done:  # also after a stop: later runs may have been measured before
-            progress.ledger(run.name, 6)
-            results.setdefault(run.method, []).append(done[run.name])
-            continue
-        if stopped or (args.stop_after and time.perf_counter() - start > args.stop_after * 3600):
-            if not stopped:
-                print(f"family study: stopping after {args.stop_after} h; run again to go on")
-            stopped = True
-            continue
+        if run.name in done:  # measured by an earlier run of the command, on any machine
+            progress.ledger(run.name, RUN_STAGES)
+    for run in [r for r in runs if r.name not in done]:
+        if args.stop_after and time.perf_counter() - start > args.stop_after * 3600:
+            print(f"family study: stopping after {args.stop_after} h; run again to go on")
+            break
         t0 = time.perf_counter()
-        m = measure_run(scale, paths, run, progress)
-        ledger.put(run.name, keys[run.name], m, time.perf_counter() - t0)
-        results.setdefault(run.method, []).append(m)
-        pending.remove(run.name)
+        done[run.name] = measure_run(scale, paths, run, progress)
+        ledger.put(run.name, keys[run.name], done[run.name], time.perf_counter() - t0)
+    results: dict[str, list[dict]] = {}
+    for run in runs:  # in the plan's order, whichever session measured them
+        if run.name in done:
+            results.setdefault(run.method, []).append(done[run.name])
+    pending = [r.name for r in runs if r.name not in done]
     for alias, target in ALIASES.items():
         if alias in methods and target in results:
             n = scale.mask_seeds if alias in MASK_ABLATION else scale.seeds

@@ -1,7 +1,8 @@
-"""The family study's runs: each method's paper preset scaled onto the CPU recipe.
+"""The family study's plan: each method's paper preset scaled onto the CPU recipe, and the sizes.
 
-`crobo_cpu` is the recipe (a preset). Every other method starts from its own paper preset
-(the fidelity presets: each baseline as its code builds it) and takes the CPU recipe's scale:
+`crobo_cpu` is the recipe (a preset); `Scale` (at the end) sizes the data, seeds and
+evaluations. Every other method starts from its own paper preset (the fidelity presets: each
+baseline as its code builds it) and takes the CPU recipe's scale:
 
 - encoder: the recipe's size, resolution and patch (all methods share the encoder);
 - decoder: each preset's width, depth and MLP width times the recipe's factor against
@@ -143,3 +144,49 @@ def study_runs(
             overrides = scaled_overrides(method, max_gap, extra)
             runs.append(StudyRun(method, seed, preset, (*overrides, f"run.seed={seed}")))
     return runs
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Sizes of everything the study makes: the real study and a toy one for CI."""
+
+    pre_videos: int = 3000
+    pre_frames: int = 12
+    probe_videos: int = 4000
+    probe_frames: int = 8
+    curve_videos: int = 40
+    curve_frames: int = 24
+    size: int = 128
+    seeds: int = 3
+    mask_seeds: int = 2
+    max_gap: int = 6
+    # The per-run budget: 300 of the crobo_cpu preset's 1,100 steps (6.45 of its 23.65 passes,
+    # warm-up 10% as in the preset), the same number of view pairs for every method. 25 runs at
+    # the preset's budget are 25-30 h of these 2 fp32 cores; at 300 steps a run is ~15 min of
+    # pre-training plus ~10 min of evaluations, so the study fits the 12 h it was given.
+    overrides: tuple[str, ...] = ("optim.epochs=6.45", "optim.warmup_epochs=0.645")
+    probe_max_videos: int = 0
+    ceiling_epochs: int | None = None
+    probe_args: tuple[str, ...] = ()
+    gain_videos: int = 128
+    gain_pairs: int = 256
+    bc_args: tuple[str, ...] = ("--budget", "quick", "--seeds", "0")
+    bc_demos: int = 25
+    bc_size: int = 128
+    dmc_demo_args: tuple[str, ...] = ()
+    iscc_frames: int = 50
+
+
+TOY = Scale(
+    pre_videos=6, pre_frames=6, probe_videos=8, probe_frames=4, curve_videos=2, curve_frames=6,
+    size=32, seeds=1, mask_seeds=1, max_gap=2, probe_max_videos=0, ceiling_epochs=1,
+    overrides=("model.img_size=32", "model.patch_size=8", "model.decoder_dim=32",
+               "model.decoder_depth=1", "model.decoder_heads=2", "optim.global_batch=2",
+               "optim.micro_batch=2", "optim.epochs=2", "optim.warmup_epochs=1",
+               "data.num_workers=0", "run.precision=fp32", "run.log_every=1"),
+    probe_args=("--ceiling-epochs", "1", "--stride", "1", "--gap", "2"),
+    gain_videos=2, gain_pairs=4,
+    bc_args=("--budget", "quick", "--epochs", "1", "--steps", "20", "--rollouts", "1",
+             "--max-demos", "2", "--seeds", "0", "--workers", "0"),
+    bc_demos=2, bc_size=32, dmc_demo_args=("--max-steps", "30"), iscc_frames=6,
+)  # fmt: skip

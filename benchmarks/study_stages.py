@@ -128,15 +128,17 @@ class Ledger:
         entry = {"key": key, "seconds": seconds, "machine": machine(), "metrics": metrics}
         write_json(self.folder / f"{name}.json", entry)
 
+    def _entries(self) -> dict[str, dict]:
+        files = sorted(self.folder.glob("*.json")) if self.folder.is_dir() else []
+        return {f.stem: json.loads(f.read_text()) for f in files}
+
     def machines(self) -> dict[str, dict]:
         """{entry name: the machine that measured it} (entries may come from several)."""
-        files = sorted(self.folder.glob("*.json")) if self.folder.is_dir() else []
-        return {f.stem: json.loads(f.read_text()).get("machine", {}) for f in files}
+        return {name: e.get("machine", {}) for name, e in self._entries().items()}
 
     def seconds(self) -> float:
         """Wall time of every measurement the ledger holds, whichever machine took it."""
-        files = self.folder.glob("*.json") if self.folder.is_dir() else []
-        return sum(json.loads(f.read_text()).get("seconds", 0.0) for f in files)
+        return sum(e.get("seconds", 0.0) for e in self._entries().values())
 
 
 def machine() -> dict:
