@@ -1,16 +1,16 @@
-"""Positions R2 against pre-training steps, one line per recipe (method, peak lr, mask, target),
-from probe results.
+"""Positions R2 against pre-training steps, one line per recipe (method, peak lr, mask, target,
+decoder), from probe results.
 
     python benchmarks/learning_curve.py PROBE_DIR [PROBE_DIR ...] --out docs/figures/curve.png
 
 Each PROBE_DIR is the --out of a `crobo eval probe` run. Every probed encoder that is a crobo
 run folder (or one of its numbered checkpoints, `run.keep_every`) becomes a point: its step
 from the checkpoint's name or the run's last logged step, its series (method, peak lr, and the
-mask ratio or normalised target where they differ from the recipe's) from the run's
-config.yaml, its 95% interval from the probe. A point where the run's schedule ended is filled,
-one taken part-way through a longer schedule (lr not yet decayed) is open. `random:` encoders and
-the probe's controls (ceiling, random, pixels) are drawn as horizontal lines. Nothing is typed
-in: every figure comes from the files. It prints the points as a table too.
+mask ratio, normalised target or decoder where they differ from the `crobo_cpu` preset) from
+the run's config.yaml, its 95% interval from the probe. A point where the run's schedule ended
+is filled, one taken part-way through a longer schedule (lr not yet decayed) is open. `random:`
+encoders and the probe's controls (ceiling, random, pixels) are drawn as horizontal lines.
+Nothing is typed in: every figure comes from the files. It prints the points as a table too.
 """
 
 from __future__ import annotations
@@ -23,9 +23,11 @@ from pathlib import Path
 
 import yaml
 
+from crobo.config import load_config
 from crobo.figures import pyplot, save_figure
 
 KEY = "positions_r2"
+RECIPE = load_config("crobo_cpu")  # a run's series names what it changes from this preset
 
 
 def run_point(spec: str) -> dict | None:
@@ -39,11 +41,14 @@ def run_point(spec: str) -> dict | None:
     lines = (run / "metrics.jsonl").read_text().splitlines()
     last = max(json.loads(x)["step"] for x in lines if x.strip())
     step = int(match.group(1)) if match else last
+    model, recipe = cfg["model"], RECIPE.model
     variant = []  # what else sets a run apart from the recipe's line
-    if cfg["model"]["mask_ratio"] != 0.9:
-        variant.append(f"mask {cfg['model']['mask_ratio']:g}")
-    if cfg["model"]["norm_pix_loss"]:
-        variant.append("norm_pix")
+    if model["mask_ratio"] != recipe.mask_ratio:
+        variant.append(f"mask {model['mask_ratio']:g}")
+    if model["norm_pix_loss"] != recipe.norm_pix_loss:
+        variant.append("norm_pix" if model["norm_pix_loss"] else "plain pixels")
+    if (model["decoder_depth"], model["decoder_dim"]) != (recipe.decoder_depth, recipe.decoder_dim):
+        variant.append(f"decoder {model['decoder_depth']}x{model['decoder_dim']}")
     name = ", ".join([cfg["method"], f"lr {cfg['optim']['lr']:g}", *variant])
     return {"series": name, "step": step, "end": step == last, "run": str(run)}
 
