@@ -4,13 +4,14 @@ decoder), from probe results.
     python benchmarks/learning_curve.py PROBE_DIR [PROBE_DIR ...] --out docs/figures/curve.png
 
 Each PROBE_DIR is the --out of a `crobo eval probe` run. Every probed encoder that is a crobo
-run folder (or one of its numbered checkpoints, `run.keep_every`) becomes a point: its step
-from the checkpoint's name or the run's last logged step, its series (method, peak lr, and the
-mask ratio, normalised target or decoder where they differ from the `crobo_cpu` preset) from
-the run's config.yaml, its 95% interval from the probe. A point where the run's schedule ended
-is filled, one taken part-way through a longer schedule (lr not yet decayed) is open. `random:`
-encoders and the probe's controls (ceiling, random, pixels) are drawn as horizontal lines.
-Nothing is typed in: every figure comes from the files. It prints the points as a table too.
+run folder (or one of its numbered checkpoints, `run.keep_every`) becomes a point: its step from
+the checkpoint's name or the run's last logged step, its series (method, peak lr, and the mask
+ratio, normalised target, decoder or crop scales where they differ from the `crobo_cpu` preset)
+from the run's config.yaml, its 95% interval from the probe. A point where the run's schedule
+ended is filled, one taken part-way through a longer schedule (lr not yet decayed) is open.
+`random:` encoders and the probe's controls (ceiling, random, pixels) are drawn as horizontal
+lines. Nothing is typed in: every figure comes from the files. It prints the points as a table
+too.
 """
 
 from __future__ import annotations
@@ -49,6 +50,11 @@ def run_point(spec: str) -> dict | None:
         variant.append("norm_pix" if model["norm_pix_loss"] else "plain pixels")
     if (model["decoder_depth"], model["decoder_dim"]) != (recipe.decoder_depth, recipe.decoder_dim):
         variant.append(f"decoder {model['decoder_depth']}x{model['decoder_dim']}")
+    views = cfg.get("views", {})
+    for key, label in (("global_scale", "source"), ("local_scale", "target")):
+        scale = tuple(views.get(key, getattr(RECIPE.views, key)))
+        if scale != tuple(getattr(RECIPE.views, key)):
+            variant.append(f"{label} crop {scale[0]:g}-{scale[1]:g}")
     name = ", ".join([cfg["method"], f"lr {cfg['optim']['lr']:g}", *variant])
     return {"series": name, "step": step, "end": step == last, "run": str(run)}
 
