@@ -135,12 +135,15 @@ def scaled_overrides(method: str, max_gap: int, extra: tuple[str, ...] = ()) -> 
 def study_runs(
     methods: list[str], seeds: int, mask_seeds: int, max_gap: int, extra: tuple[str, ...] = ()
 ) -> list[StudyRun]:
-    """Every (method, seed) run, recipe first, then the methods in the order given."""
+    """Every (method, seed) run, seed by seed: seed 0 of every method in the order given, then
+    seed 1 of each, and so on, so a study spread over sessions has every method measured once
+    before any is measured twice."""
     runs = []
-    for method in methods:
-        n = mask_seeds if method in MASK_ABLATION else seeds
-        preset = RECIPE if method == "crobo_cpu" else METHODS[method]
-        for seed in range(n):
+    for seed in range(max(seeds, mask_seeds)):
+        for method in methods:
+            if seed >= (mask_seeds if method in MASK_ABLATION else seeds):
+                continue
+            preset = RECIPE if method == "crobo_cpu" else METHODS[method]
             overrides = scaled_overrides(method, max_gap, extra)
             runs.append(StudyRun(method, seed, preset, (*overrides, f"run.seed={seed}")))
     return runs
