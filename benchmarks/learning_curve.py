@@ -122,10 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         p.error(f"no results.json in: {', '.join(missing)}")
     points, lines = collect(args.probes)
-    print(f"{'series':<28}{'step':>6}{'end':>5}{KEY:>14}  run")
+    print(f"{'series':<36}{'step':>6}{'end':>5}{KEY:>14}  run")
     for q in sorted(points, key=lambda q: (q["series"], q["step"])):
         print(
-            f"{q['series']:<28}{q['step']:>6}{'yes' if q['end'] else 'no':>5}"
+            f"{q['series']:<36}{q['step']:>6}{'yes' if q['end'] else 'no':>5}"
             f"{q['value']:>14.3f}  {q['run']}"
         )
     for name, v in lines.items():
