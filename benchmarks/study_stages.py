@@ -1,4 +1,4 @@
-"""The family study's plumbing: resumable stages, each a `crobo` command run in this process.
+"""The family study's plumbing: resumable stages, each a `crobo` command run in its own process.
 
     progress = Progress(total=3)
     res = stage(progress, "probe", out / "results.json", lambda: crobo("eval", "probe", ...))
@@ -10,6 +10,8 @@ started again) and prints a line with its time, the stages left and an ETA.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,12 +59,13 @@ def stage(progress: Progress, name: str, done_file: Path, work) -> dict:
 
 
 def crobo(*argv: str) -> None:
-    """Run one `crobo` command here; a non-zero exit stops the study with the command named."""
-    from crobo.cli import main
-
+    """Run one `crobo` command in a fresh interpreter; a non-zero exit stops the study with the
+    command named. Not in this process: after a BC stage (MuJoCo's EGL renderer, torch's thread
+    pool) the next pre-training's forked loader worker hung on a lock copied mid-use (the study
+    stood still at the first step of its second run)."""
     argv = [str(a) for a in argv]
     print("$ crobo " + " ".join(argv), flush=True)
-    code = main(argv)
+    code = subprocess.run([sys.executable, "-m", "crobo", *argv]).returncode
     if code:
         raise SystemExit(f"family study: `crobo {' '.join(argv)}` exited with {code}")
 
