@@ -52,8 +52,9 @@ def run_point(spec: str) -> dict | None:
         variant.append(f"decoder {model['decoder_depth']}x{model['decoder_dim']}")
     views = cfg.get("views", {})
     for key, label in (("global_scale", "source"), ("local_scale", "target")):
-        scale = tuple(views.get(key, getattr(RECIPE.views, key)))
-        if scale != tuple(getattr(RECIPE.views, key)):
+        preset = tuple(getattr(RECIPE.views, key))
+        scale = tuple(views.get(key, preset))
+        if scale != preset:
             variant.append(f"{label} crop {scale[0]:g}-{scale[1]:g}")
     name = ", ".join([cfg["method"], f"lr {cfg['optim']['lr']:g}", *variant])
     return {"series": name, "step": step, "end": step == last, "run": str(run)}

@@ -138,14 +138,15 @@ def study_runs(
     """Every (method, seed) run, seed by seed: seed 0 of every method in the order given, then
     seed 1 of each, and so on, so a study spread over sessions has every method measured once
     before any is measured twice."""
+    plans = {  # method -> (preset, overrides): the same for every seed, so made once
+        m: (RECIPE if m == "crobo_cpu" else METHODS[m], scaled_overrides(m, max_gap, extra))
+        for m in methods
+    }
     runs = []
     for seed in range(max(seeds, mask_seeds)):
-        for method in methods:
-            if seed >= (mask_seeds if method in MASK_ABLATION else seeds):
-                continue
-            preset = RECIPE if method == "crobo_cpu" else METHODS[method]
-            overrides = scaled_overrides(method, max_gap, extra)
-            runs.append(StudyRun(method, seed, preset, (*overrides, f"run.seed={seed}")))
+        for method, (preset, overrides) in plans.items():
+            if seed < (mask_seeds if method in MASK_ABLATION else seeds):
+                runs.append(StudyRun(method, seed, preset, (*overrides, f"run.seed={seed}")))
     return runs
 
 
