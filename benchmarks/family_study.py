@@ -42,6 +42,7 @@ from study_plan import (  # noqa: E402
 from study_report import write_report  # noqa: E402
 from study_stages import Ledger, Paths, Progress, crobo, recipe_key, stage  # noqa: E402
 
+from crobo.config import load_config  # noqa: E402
 from crobo.evaluation.common import write_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -224,15 +225,19 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
 
     test_videos = [str(v.video) for v in load_meta(paths.probe).videos if v.split == "test"]
     test_videos = test_videos[: scale.gain_videos]
-    gain = stage(
-        progress,
-        f"{run.name}: context gain",
-        root / "recon" / "results.json",
-        lambda: crobo(
-            "eval", "recon", "--encoder", pre, "--videos", *test_videos, "--out", root / "recon",
-            "--samples", 8, "--gain-pairs", scale.gain_pairs, "--force",
-        ),
-    )  # fmt: skip
+    # MAE's decoder has no source view: there is no [CLS] whose gain could be measured
+    uses_source = load_config(run.preset, list(run.overrides)).model.context != "none"
+    gain = {"context_gain": {"gain": None, "gain_ci95": None}}
+    if uses_source:
+        gain = stage(
+            progress,
+            f"{run.name}: context gain",
+            root / "recon" / "results.json",
+            lambda: crobo(
+                "eval", "recon", "--encoder", pre, "--videos", *test_videos, "--out",
+                root / "recon", "--samples", 8, "--gain-pairs", scale.gain_pairs, "--force",
+            ),
+        )  # fmt: skip
     curves = {}
     for key, _, videos, frames in curve_sets(scale, paths):
         curves[key] = stage(
@@ -286,7 +291,6 @@ def main(argv: list[str] | None = None) -> int:
         [m for m in methods if m not in ALIASES], scale.seeds, scale.mask_seeds, scale.max_gap,
         scale.overrides,
     )  # fmt: skip
-    from crobo.config import load_config
 
     cfg = load_config(RECIPE, list(scale.overrides))
     arch = f"{cfg.model.size}/{cfg.model.patch_size}@{cfg.model.img_size}"
