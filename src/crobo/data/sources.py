@@ -15,6 +15,7 @@ broken share passes ``max_bad_fraction``.
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import os
 import warnings
 from collections import Counter
@@ -33,6 +34,12 @@ from crobo.data.video import VIDEO_EXTENSIONS, VideoInfo, sample_clip
 from crobo.errors import ConfigError, DataError
 
 SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images")
+WORKER_STARTS = ("spawn", "fork")
+
+
+def worker_context(cfg: DataConfig) -> multiprocessing.context.BaseContext | None:
+    """The multiprocessing context for the loader's workers (None when it has none)."""
+    return multiprocessing.get_context(cfg.worker_start) if cfg.num_workers else None
 
 
 def _warn_missing(missing: list[str], where: str) -> None:
@@ -278,6 +285,14 @@ class DataConfig:
             mixed frame rates).
         max_bad_fraction: stop with an error once this share of clips is unreadable.
         num_workers: DataLoader worker processes per training process.
+        worker_start: how those workers start: spawn (default) or fork. A forked worker
+            inherits every lock the parent holds at that moment, so a run started in a process
+            that has already run threaded native code (MuJoCo's EGL renderer, OpenMP) can
+            deadlock at its first batch; a spawned worker starts from a fresh interpreter, about
+            1.2 s more per run (benchmarks/loader_start.py), at the same rate afterwards.
+            (forkserver is not offered: a forkserver's workers outlive a killed run.) As with
+            any spawned worker, a script that calls crobo's training needs an
+            `if __name__ == "__main__":` guard.
         repeats: repeated sampling: view pairs drawn per clip visit (RSP / ToBo: 2).
     """
 
@@ -289,6 +304,7 @@ class DataConfig:
     gap_unit: Literal["frames", "seconds"] = "frames"
     max_bad_fraction: float = 0.1
     num_workers: int = 8
+    worker_start: Literal["spawn", "fork"] = "spawn"
     repeats: int = 2
 
     def __post_init__(self) -> None:
@@ -304,6 +320,10 @@ class DataConfig:
             raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
         if self.num_workers < 0:
             raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+        if self.worker_start not in WORKER_STARTS:
+            raise ConfigError(
+                f"data.worker_start '{self.worker_start}' is not one of {', '.join(WORKER_STARTS)}"
+            )
         if not 0.0 <= self.max_bad_fraction <= 1.0:
             raise ConfigError(
                 f"data.max_bad_fraction must lie in [0, 1], got {self.max_bad_fraction}"

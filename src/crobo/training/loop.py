@@ -18,7 +18,7 @@ from torch.utils.data import DataLoader
 from crobo.config import PretrainConfig, dump_yaml, to_dict
 from crobo.data.dataset import PretrainDataset, flatten_repeats
 from crobo.data.sampler import MicroBatchSampler
-from crobo.data.sources import build_source
+from crobo.data.sources import build_source, worker_context
 from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
@@ -151,6 +151,7 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
         dataset,
         batch_sampler=sampler,
         num_workers=workers,
+        multiprocessing_context=worker_context(cfg.data),  # spawn: no inherited locks
         pin_memory=dist.device.type == "cuda",
         persistent_workers=False,
         prefetch_factor=4 if workers else None,
