@@ -58,16 +58,35 @@ def stage(progress: Progress, name: str, done_file: Path, work) -> dict:
     return json.loads(done_file.read_text())
 
 
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".webm", ".mov")
+
+
+def shown(argv: list[str], keep: int = 3) -> str:
+    """The command line as printed: a run of more than `keep` video paths is cut to its first
+    `keep` and a count (the context-gain stage names 128 test videos)."""
+    out: list[str] = []
+    videos: list[str] = []
+    for arg in [*argv, ""]:
+        if arg.endswith(VIDEO_SUFFIXES):
+            videos.append(arg)
+            continue
+        out += videos[:keep] + ([f"... ({len(videos) - keep} more)"] if len(videos) > keep else [])
+        videos = []
+        out += [arg] if arg else []
+    return " ".join(out)
+
+
 def crobo(*argv: str) -> None:
     """Run one `crobo` command in a fresh interpreter; a non-zero exit stops the study with the
-    command named. Not in this process: after a BC stage (MuJoCo's EGL renderer, torch's thread
-    pool) the next pre-training's forked loader worker hung on a lock copied mid-use (the study
-    stood still at the first step of its second run)."""
+    command named. Not in this process: the study's first hang (a pre-training's forked loader
+    worker on a lock copied mid-use after a BC stage's EGL renderer; the loader now spawns its
+    workers) showed how much state a stage leaves behind, and a fresh interpreter per stage
+    leaves none."""
     argv = [str(a) for a in argv]
-    print("$ crobo " + " ".join(argv), flush=True)
+    print("$ crobo " + shown(argv), flush=True)
     code = subprocess.run([sys.executable, "-m", "crobo", *argv]).returncode
     if code:
-        raise SystemExit(f"family study: `crobo {' '.join(argv)}` exited with {code}")
+        raise SystemExit(f"family study: `crobo {shown(argv)}` exited with {code}")
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import pytest
 from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from study_stages import Ledger, recipe_key  # noqa: E402
+from study_stages import Ledger, recipe_key, shown  # noqa: E402
 
 
 def test_ledger_round_trip_and_seconds(tmp_path):
@@ -42,3 +42,14 @@ def test_entry_under_another_key_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="recipe key old.*delete the entry"):
         Ledger(tmp_path).get("mae_s1", "new")
     assert json.loads((tmp_path / "mae_s1.json").read_text()) == json.loads(before)
+
+
+def test_printed_commands_cut_long_video_lists():
+    videos = [f"data/v{i:03d}.mp4" for i in range(128)]
+    line = shown(["eval", "recon", "--videos", *videos, "--out", "r", "--force"])
+    assert line == (
+        "eval recon --videos data/v000.mp4 data/v001.mp4 data/v002.mp4 ... (125 more) "
+        "--out r --force"
+    )
+    short = ["eval", "straightness", "--videos", "a.mp4", "b.mp4", "--frames", "24"]
+    assert shown(short) == " ".join(short)
