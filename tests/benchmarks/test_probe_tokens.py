@@ -1,0 +1,34 @@
+"""benchmarks/probe_tokens.py's readout: its columns are the [CLS] the probe reads, the mean
+patch token and the patch grid pooled to 2 x 2 and 4 x 4 cells, each where columns() says,
+through the call the probe's features pass makes (`encoder.vit` on preprocessed frames)."""
+
+import sys
+
+import numpy as np
+import torch
+from conftest import REPO
+
+from crobo.evaluation import controls as ctl
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+from probe_tokens import columns, token_readout  # noqa: E402
+
+
+def test_readout_columns_are_the_cls_the_mean_and_the_pooled_grids():
+    enc = ctl.floor(ctl.parse_arch("tiny/8@64"), "cpu")  # 8 x 8 patches of a 192-d ViT
+    images = np.random.default_rng(0).integers(0, 256, (3, 64, 64, 3), dtype=np.uint8)
+    readout = token_readout(enc, "r")
+    out = readout.vit(readout.preprocess(images))  # what embed_clips calls: (3, 192 * 22)
+    cols = columns(enc.embed_dim)
+    D = enc.embed_dim
+    assert out.shape == (3, D * 22) and cols["grid4"].stop == out.shape[1]
+    torch.testing.assert_close(out[:, cols["cls"]], enc(images))
+    tokens = enc.vit.forward_features(enc.preprocess(images))[:, 1:]  # (3, 64, D), row-major
+    torch.testing.assert_close(out[:, cols["mean"]], tokens.mean(1))
+    grid = tokens.reshape(3, 8, 8, D)
+    top_left_2 = grid[:, :4, :4].mean((1, 2))  # cell (0, 0) of the 2 x 2 grid
+    bottom_right_4 = grid[:, 6:, 6:].mean((1, 2))  # cell (3, 3) of the 4 x 4 grid
+    g2 = out[:, cols["grid2"]].reshape(3, D, 2, 2)
+    g4 = out[:, cols["grid4"]].reshape(3, D, 4, 4)
+    torch.testing.assert_close(g2[:, :, 0, 0], top_left_2)
+    torch.testing.assert_close(g4[:, :, 3, 3], bottom_right_4)
