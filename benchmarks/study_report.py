@@ -132,7 +132,9 @@ videos ({r["pre_frames"]} frames, {r["size"]} px, seed 0), with the same budget 
 ({", ".join(r["overrides"]) or "the preset's own"}), and measured by the same instruments:
 the what-is-where probe on the {r["probe_videos"]}-scene set (seed 11; ridge probe on the
 [CLS]; figures with 95% intervals over test videos in the JSON), the decoder's context gain
-(own source [CLS] vs another clip's, held-out pairs), the curvature of [CLS] trajectories on
+(own source [CLS] vs another clip's, held-out pairs; SiamMAE's and CropMAE's decoders
+cross-attend to all the source's tokens, so theirs is the gain of the whole source view, and
+MAE, with no source view, has none), the curvature of [CLS] trajectories on
 {r["curve_videos"]} held-out CLEVR videos and on the iscc-samples clip, and
 quick BC on reacher/easy and sdoor_open (left camera). Cells: mean ± 95% t-interval over the
 pre-training seeds (seeds 0..n-1). Controls (one measurement each): *ceiling* = the same ViT
