@@ -159,3 +159,28 @@ def test_bad_probe_inputs_fail_clearly(tmp_path):
     proc = run_cli_here(*base, "--data", str(root), "--controls", check=False)
     assert proc.returncode == 1 and "not finished" in proc.stderr
     assert not (tmp_path / "o" / "results.json").exists()
+
+
+def test_ridge_path_matches_a_direct_solve_at_every_penalty():
+    """RidgePath decomposes once and solves per penalty; each solution must be the textbook
+    one: (Xc^T Xc + a I)^-1 Xc^T yc on the standardised rows where that target is present."""
+    from crobo.evaluation.linear_probe import RidgePath
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(120, 6)) * [1, 2, 3, 4, 5, 6] + 7
+    Y = X @ rng.normal(size=(6, 3)) + rng.normal(size=(120, 3))
+    mask = rng.random((120, 3)) > 0.3
+    path = RidgePath(X, Y, mask)
+    Xs = (X - X.mean(0)) / (X.std(0) + 1e-8)
+    for alpha in (1e-2, 1.0, 1e3):
+        got = path.at(alpha)
+        for k in range(3):
+            rows = mask[:, k]
+            xm, ym = Xs[rows].mean(0), Y[rows, k].mean()
+            Xc = Xs[rows] - xm
+            w = np.linalg.solve(Xc.T @ Xc + alpha * np.eye(6), Xc.T @ (Y[rows, k] - ym))
+            np.testing.assert_allclose(got.W[:, k], w, rtol=1e-8, atol=1e-10)
+            np.testing.assert_allclose(got.b[k], ym - xm @ w, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(
+            got.predict(X), Ridge(alpha).fit(X, Y, mask).predict(X), rtol=1e-12
+        )

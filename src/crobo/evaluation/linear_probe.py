@@ -37,16 +37,34 @@ class Ridge:
 
     def fit(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray | None = None) -> Ridge:
         """X (n, D), Y (n, K), mask (n, K) bool or None (all present)."""
+        fitted = RidgePath(X, Y, mask).at(self.alpha)
+        self.mu, self.sd, self.W, self.b = fitted.mu, fitted.sd, fitted.W, fitted.b
+        return self
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return ((np.asarray(X, np.float64) - self.mu) / self.sd) @ self.W + self.b
+
+
+class RidgePath:
+    """The part of a ridge fit that does not depend on the penalty, computed once: `at(alpha)`
+    is then a (D, D) product per penalty, so choosing among ALPHAS costs one decomposition per
+    group of targets instead of one per penalty (for 3,072-d features, minutes instead of tens
+    of minutes).
+
+    X (n, D), Y (n, K), mask (n, K) bool or None. Targets that share a mask column pattern are
+    fitted together, on the rows where they are present."""
+
+    def __init__(self, X: np.ndarray, Y: np.ndarray, mask: np.ndarray | None = None):
         X = np.asarray(X, np.float64)
         Y = np.asarray(Y, np.float64)
         self.mu, self.sd = X.mean(0), X.std(0) + 1e-8
         Xs = (X - self.mu) / self.sd
-        D, K = X.shape[1], Y.shape[1]
-        self.W, self.b = np.zeros((D, K)), np.zeros(K)
-        groups = {None: list(range(K))} if mask is None else {}
+        self.D, self.K = X.shape[1], Y.shape[1]
+        groups = {None: list(range(self.K))} if mask is None else {}
         if mask is not None:
-            for k in range(K):
+            for k in range(self.K):
                 groups.setdefault(mask[:, k].tobytes(), []).append(k)
+        self.parts = []  # (cols, xm (D,), ym (k,), lam (D,), V (D, D), V^T Xc^T Yc (D, k))
         for key, cols in groups.items():
             rows = slice(None) if key is None else mask[:, cols[0]]
             Xr, Yr = Xs[rows], Y[rows][:, cols]
@@ -58,19 +76,24 @@ class Ridge:
             # seconds per fit (measured 15 s for 12,000 x 384 on 2 cores), this milliseconds
             Xc = Xr - xm
             lam, V = gram_eigh(Xc)  # (D,), (D, D)
-            self.W[:, cols] = V @ ((V.T @ (Xc.T @ (Yr - ym))) / (lam + self.alpha)[:, None])
-            self.b[cols] = ym - xm @ self.W[:, cols]
-        return self
+            self.parts.append((cols, xm, ym, lam, V, V.T @ (Xc.T @ (Yr - ym))))
 
-    def predict(self, X: np.ndarray) -> np.ndarray:
-        return ((np.asarray(X, np.float64) - self.mu) / self.sd) @ self.W + self.b
+    def at(self, alpha: float) -> Ridge:
+        out = Ridge(alpha)
+        out.mu, out.sd = self.mu, self.sd
+        out.W, out.b = np.zeros((self.D, self.K)), np.zeros(self.K)
+        for cols, xm, ym, lam, V, proj in self.parts:
+            out.W[:, cols] = V @ (proj / (lam + alpha)[:, None])
+            out.b[cols] = ym - xm @ out.W[:, cols]
+        return out
 
 
 def fit_regression(Xtr, Ytr, Mtr, Xva, Yva, Mva, alphas=ALPHAS) -> Ridge:
     """The penalty with the lowest validation error, refit on train + validation."""
+    path = RidgePath(Xtr, Ytr, Mtr)
 
     def err(a: float) -> float:
-        p = Ridge(a).fit(Xtr, Ytr, Mtr).predict(Xva)
+        p = path.at(a).predict(Xva)
         return float(np.nanmean(np.where(Mva, (p - Yva) ** 2, np.nan)))
 
     best = min(alphas, key=err)
@@ -95,6 +118,6 @@ def fit_classifier(Xtr, ytr, Xva, yva, classes: int, alphas=ALPHAS) -> Ridge:
     def acc(model: Ridge, X, y) -> float:
         return float((predict_classes(model, X, classes) == y).mean())
 
-    Ttr = one_hot(ytr, classes)
-    best = max(alphas, key=lambda a: acc(Ridge(a).fit(Xtr, Ttr), Xva, yva))
+    path = RidgePath(Xtr, one_hot(ytr, classes))
+    best = max(alphas, key=lambda a: acc(path.at(a), Xva, yva))
     return Ridge(best).fit(np.concatenate([Xtr, Xva]), one_hot(np.concatenate([ytr, yva]), classes))
