@@ -289,7 +289,7 @@ class DataConfig:
             inherits every lock the parent holds at that moment, so a run started in a process
             that has already run threaded native code (MuJoCo's EGL renderer, OpenMP) can
             deadlock at its first batch; a spawned worker starts from a fresh interpreter, about
-            1.2 s more per run (benchmarks/loader_start.py), at the same rate afterwards.
+            1.6 s more per run (benchmarks/loader_start.py), at the same rate afterwards.
             (forkserver is not offered: a forkserver's workers outlive a killed run.) As with
             any spawned worker, a script that calls crobo's training needs an
             `if __name__ == "__main__":` guard.
