@@ -18,9 +18,8 @@ from torch.utils.data import DataLoader
 from torch.utils.flop_counter import FlopCounterMode
 
 from crobo.config import load_config
-from crobo.data.dataset import PretrainDataset
-from crobo.data.sources import build_source
-from crobo.data.views import ViewSampler
+from crobo.data.dataset import pretrain_dataset
+from crobo.data.sources import build_source, worker_context
 from crobo.models.flops import pretrain_step_flops
 from crobo.models.pretrain import ModelConfig, PretrainModel
 from crobo.training.optim import build_optimizer
@@ -142,11 +141,7 @@ def loader_rate(preset: str, videos: str, workers: int, batches: int) -> float:
     worker delivered its first, so worker start-up is left out. Clips are drawn in order,
     wrapping around."""
     cfg = load_config(preset, [f"data.path={videos}", "data.source=video_folder"])
-    source = build_source(cfg.data)
-    views = ViewSampler(cfg.views, cfg.model.img_size)
-    dataset = PretrainDataset(
-        source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed
-    )
+    dataset = pretrain_dataset(cfg, build_source(cfg.data))
     clips, n = cfg.optim.micro_batch, len(dataset)
     keys = [
         [((b * clips + i) // n, (b * clips + i) % n) for i in range(clips)]  # (pass, index)
@@ -156,6 +151,7 @@ def loader_rate(preset: str, videos: str, workers: int, batches: int) -> float:
         dataset,
         batch_sampler=keys,
         num_workers=workers,
+        multiprocessing_context=worker_context(cfg.data),  # as the loop starts them
         persistent_workers=False,
         prefetch_factor=4 if workers else None,
     )

@@ -22,10 +22,9 @@ import torch
 from torch.utils.data import DataLoader
 
 from crobo.config import load_config
-from crobo.data.dataset import PretrainDataset
+from crobo.data.dataset import pretrain_dataset
 from crobo.data.sampler import MicroBatchSampler
 from crobo.data.sources import build_source
-from crobo.data.views import ViewSampler
 from crobo.training.plan import make_plan
 
 METHODS = ("fork", "forkserver", "spawn")
@@ -64,11 +63,7 @@ def main() -> None:
 
     torch.set_num_threads(1)
     cfg = load_config(args.config, [f"data.path={args.data}"])
-    source = build_source(cfg.data)
-    views = ViewSampler(cfg.views, cfg.model.img_size)
-    dataset = PretrainDataset(
-        source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed
-    )
+    dataset = pretrain_dataset(cfg, build_source(cfg.data))
     plan = make_plan(cfg, len(dataset), 1)
     print(
         f"{args.config} on {args.data}: {len(dataset)} clips, "

@@ -16,11 +16,10 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from crobo.config import PretrainConfig, dump_yaml, to_dict
-from crobo.data.dataset import PretrainDataset, flatten_repeats
+from crobo.data.dataset import PretrainDataset, flatten_repeats, pretrain_dataset
 from crobo.data.sampler import MicroBatchSampler
 from crobo.data.sources import build_source, worker_context
 from crobo.data.transforms import normalize_uint8
-from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import save_reconstruction_figure
@@ -117,10 +116,7 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
 
     # ---- data
     source = build_source(cfg.data)
-    views = ViewSampler(cfg.views, cfg.model.img_size)
-    dataset = PretrainDataset(
-        source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed
-    )
+    dataset = pretrain_dataset(cfg, source)
     run_plan = make_plan(cfg, len(dataset), dist.world_size)
     plan, total_steps, warmup_steps = run_plan.batch, run_plan.total_steps, run_plan.warmup_steps
 
