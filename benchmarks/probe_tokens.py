@@ -107,9 +107,14 @@ def main() -> None:
     ap.add_argument(
         "--readouts",
         default="cls,mean,grid2,grid4",
-        help="which to probe (grid4's 3,072-d fits take ~10 min an encoder on 2 cores)",
+        help="which to probe, of cls, mean, grid2, grid4 (grid4's 3,072-d fits: ~4-5 min an "
+        "encoder on 2 shared cores)",
     )
     args = ap.parse_args()
+    wanted = args.readouts.split(",")
+    known = list(columns(1))
+    if unknown := [r for r in wanted if r not in known]:
+        ap.error(f"--readouts: unknown {', '.join(unknown)}; valid: {', '.join(known)}")
     if args.threads:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
@@ -131,13 +136,12 @@ def main() -> None:
     head = f"{'encoder':<44} {'readout':<7} {'dim':>5}  {'positions R2 [95% CI]':<24} colour grid"
     print(head + "\n" + "-" * len(head))
     for r, name in zip(readouts, names):
-        feats = feats_of[name]
+        feats, cols_of = feats_of[name], columns(r.embed_dim)
         width = next(iter(feats.values())).shape[1]
-        if width != columns(r.embed_dim)["grid4"].stop:
+        if width != cols_of["grid4"].stop:
             raise SystemExit(f"{name}: features are {width}-d, not the readout's")
-        for readout, cols in columns(r.embed_dim).items():
-            if readout not in args.readouts.split(","):
-                continue
+        for readout in wanted:
+            cols = cols_of[readout]
             sub = {k: v[:, cols] for k, v in feats.items()}
             gap = 4 if readout == "cls" else 8  # 8: no pairs in 4 strided frames, no motion
             m = probe_features(data, sub, 2, gap, "ridge")["metrics"]
