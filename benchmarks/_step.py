@@ -18,10 +18,10 @@ from torch.utils.data import DataLoader
 from torch.utils.flop_counter import FlopCounterMode
 
 from crobo.config import load_config
-from crobo.data.dataset import pretrain_dataset
 from crobo.data.sources import build_source, worker_context
 from crobo.models.flops import pretrain_step_flops
 from crobo.models.pretrain import ModelConfig, PretrainModel
+from crobo.training.loop import pretrain_dataset
 from crobo.training.optim import build_optimizer
 
 CPU = torch.device("cpu")

@@ -22,9 +22,9 @@ import torch
 from torch.utils.data import DataLoader
 
 from crobo.config import load_config
-from crobo.data.dataset import pretrain_dataset
 from crobo.data.sampler import MicroBatchSampler
 from crobo.data.sources import build_source
+from crobo.training.loop import pretrain_dataset
 from crobo.training.plan import make_plan
 
 METHODS = ("fork", "forkserver", "spawn")

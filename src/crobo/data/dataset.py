@@ -6,17 +6,12 @@ sample is the same whichever worker, process or resume produces it.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
 from crobo.data.clip_source import ClipSource
 from crobo.data.views import ViewSampler
-
-if TYPE_CHECKING:
-    from crobo.config import PretrainConfig
 
 
 class PretrainDataset(Dataset):
@@ -59,12 +54,6 @@ class PretrainDataset(Dataset):
             "noise": torch.from_numpy(noise),
             "skipped": torch.tensor(skipped),  # () int
         }
-
-
-def pretrain_dataset(cfg: PretrainConfig, source: ClipSource) -> PretrainDataset:
-    """The dataset a run of `cfg` trains on, over `source` (build_source(cfg.data))."""
-    views = ViewSampler(cfg.views, cfg.model.img_size)
-    return PretrainDataset(source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed)
 
 
 def flatten_repeats(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -16,10 +16,11 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from crobo.config import PretrainConfig, dump_yaml, to_dict
-from crobo.data.dataset import PretrainDataset, flatten_repeats, pretrain_dataset
+from crobo.data.dataset import PretrainDataset, flatten_repeats
 from crobo.data.sampler import MicroBatchSampler
 from crobo.data.sources import build_source, worker_context
 from crobo.data.transforms import normalize_uint8
+from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import save_reconstruction_figure
@@ -34,6 +35,12 @@ from crobo.training.plan import make_plan
 
 class TrainingDiverged(CroboError):
     """The loss became NaN or infinite."""
+
+
+def pretrain_dataset(cfg: PretrainConfig, source) -> PretrainDataset:
+    """The dataset a run of `cfg` trains on, over `source` (build_source(cfg.data))."""
+    views = ViewSampler(cfg.views, cfg.model.img_size)
+    return PretrainDataset(source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed)
 
 
 def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> tuple[torch.Tensor, ...]:
