@@ -2,6 +2,7 @@
 
     python benchmarks/family_study.py                  # the whole study, resumable (hours)
     python benchmarks/family_study.py --toy --work /tmp/study --results /tmp/study/out  # minutes
+    python benchmarks/family_study.py --report-only    # the JSON and report from the ledger
 
 Every method of the family (benchmarks/study_plan.py scales each paper preset onto the CPU
 recipe `crobo_cpu`) is pre-trained on the same CLEVR-style videos with the same budget, for
@@ -280,6 +281,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--stop-after", type=float, default=0, help="hours; stop between stages after this"
     )
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="measure nothing: rewrite the results file and the report from the ledger",
+    )
     args = p.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
@@ -306,7 +312,11 @@ def main(argv: list[str] | None = None) -> int:
     done = {r.name: m for r in runs if (m := ledger.get(r.name, keys[r.name])) is not None}
     progress = Progress(total=DATA_STAGES + CONTROL_STAGES + RUN_STAGES * len(runs))
     start = time.perf_counter()
-    if controls is None or len(done) < len(runs):  # something to measure: the data first
+    if args.report_only and controls is None:
+        p.error(f"--report-only: no controls in the ledger {ledger.folder}; run the study first")
+    if args.report_only:
+        progress.ledger("data", DATA_STAGES)
+    elif controls is None or len(done) < len(runs):  # something to measure: the data first
         make_data(scale, paths, progress)
     else:
         progress.ledger("data", DATA_STAGES)
@@ -319,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
     for run in runs:
         if run.name in done:  # measured by an earlier run of the command, on any machine
             progress.ledger(run.name, RUN_STAGES)
-    for run in [r for r in runs if r.name not in done]:
+    for run in [r for r in runs if r.name not in done and not args.report_only]:
         if args.stop_after and time.perf_counter() - start > args.stop_after * 3600:
             print(f"family study: stopping after {args.stop_after} h; run again to go on")
             break

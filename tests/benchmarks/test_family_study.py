@@ -68,3 +68,18 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     partial = json.loads((tmp_path / "out" / "family_study.json").read_text())
     assert not partial["complete"] and partial["pending"] == ["crobo_cpu_s0"]
     assert partial["runs"] == {} and "Part-way" in (tmp_path / "docs" / "STUDY.md").read_text()
+    # --report-only measures nothing: the same partial report from the ledger alone, no work
+    # folder made, and with no ledger at all it refuses.
+    (tmp_path / "docs" / "STUDY.md").unlink()
+    only = _study(tmp_path, "--report-only", work="nowhere")
+    assert only.returncode == 0, only.stderr[-3000:]
+    assert "$ crobo" not in only.stdout and not (tmp_path / "nowhere").exists()
+    assert json.loads((tmp_path / "out" / "family_study.json").read_text()) == partial
+    assert "Part-way" in (tmp_path / "docs" / "STUDY.md").read_text()
+    empty = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "family_study.py"), "--toy", "--report-only",
+         "--work", str(tmp_path / "w2"), "--results", str(tmp_path / "none"),
+         "--docs", str(tmp_path / "d2")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert empty.returncode != 0 and "no controls in the ledger" in empty.stderr
