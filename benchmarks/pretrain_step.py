@@ -9,8 +9,8 @@ For each precision: the median wall time of --steps training steps (forward, bac
 AdamW; synthetic views at the preset's resolution), after two warm-up steps. FLOPs per view pair
 are counted twice: by torch.utils.flop_counter.FlopCounterMode on one step (what the kernels are
 asked to do) and by crobo.models.flops (the analytic count). The matmul rate is a 2048^3 matmul
-in the same process, measured before and after the steps (the median of both is used), so
-a share is a ratio of two figures taken minutes apart on the same cores.
+in the same process, measured before the steps and after each measurement (the median of all is
+used), so a share is a ratio of figures taken minutes apart on the same cores.
 --compile adds a torch.compile'd model (its compile time is printed). --real DIR also runs
 `crobo pretrain --config PRESET` on DIR for --real-steps steps (data loading, logging,
 checkpoints and previews included, workers and threads as the preset sets them) and prints its
@@ -32,6 +32,8 @@ from _step import matmul_rate, measure
 
 from crobo.config import load_config
 from crobo.precision import resolve_precision
+
+DTYPES = {"bf16": torch.bfloat16, "fp32": torch.float32}
 
 
 def real_run(preset: str, data: str, steps: int) -> float:
@@ -90,12 +92,16 @@ def main() -> None:
         for comp in (False, True) if args.compile else (False,):
             r = measure(args.preset, args.batch, args.steps, precision, comp)
             rows.append((precision, comp, r))
-    rates["bf16"].append(matmul_rate(torch.bfloat16))
-    rates["fp32"].append(matmul_rate(torch.float32))
+            # the rate again after every measurement: on shared cores it moves by tens of %
+            rates[precision].append(matmul_rate(DTYPES[precision]))
+    for k in rates:
+        if len(rates[k]) == 1:  # a precision not stepped: its rate after the steps too
+            rates[k].append(matmul_rate(DTYPES[k]))
     rate = {k: statistics.median(v) for k, v in rates.items()}
     for k, v in rates.items():
         print(
-            f"matmul 2048^3 {k}: {' / '.join(f'{x / 1e9:.0f}' for x in v)} GFLOP/s (before / after)"
+            f"matmul 2048^3 {k}: {' / '.join(f'{x / 1e9:.0f}' for x in v)} GFLOP/s (before, then"
+            f" after each measurement; median {rate[k] / 1e9:.0f})"
         )
     print(
         f"{'precision':<16}{'pairs/s':>9}{'GFLOP/pair':>22}{'share of matmul':>24}{'1st step':>10}"

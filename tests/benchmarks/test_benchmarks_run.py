@@ -47,6 +47,24 @@ def test_gpu_pretrain_benchmark_runs_small_on_cpu(video_folder):
     assert float(per_worker) == float(rate) > 0 and int(needed) >= 1
 
 
+def test_pretrain_step_benchmark_prints_shares():
+    """pretrain_step.py (issue 15's benchmark) on the tiny preset: a row per precision with both
+    FLOP counts and both shares, and the matmul rate measured after each measurement."""
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "benchmarks" / "pretrain_step.py"), "--preset", "tiny_test",
+         "--batch", "2", "--steps", "1", "--precisions", "fp32", "--threads", "1"],
+        capture_output=True, text=True, timeout=300,
+        env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    rates = {ln.split()[2].rstrip(":"): ln for ln in proc.stdout.splitlines() if "GFLOP/s" in ln}
+    assert set(rates) == {"bf16", "fp32"} and "median" in rates["fp32"]
+    (row,) = [ln.split() for ln in proc.stdout.splitlines() if ln.startswith("fp32 ")]
+    pairs_s, counted, analytic = float(row[1]), float(row[2]), float(row[4])
+    shares = [float(row[5].rstrip("%")), float(row[7].rstrip("%"))]
+    assert pairs_s > 0 and counted > 0 and analytic > 0 and all(0 < x < 100 for x in shares)
+
+
 @pytest.mark.slow  # ~80 s on 2 cores; the kitchen BC path runs in tests/evaluation/bc
 def test_bc_kitchen_benchmark_runs_small(tmp_path):
     proc = subprocess.run(
