@@ -33,6 +33,61 @@ ORDERINGS = (
 )  # fmt: skip
 
 
+# methods whose decoder reads the source through its [CLS] alone, so that their context gain
+# measures the same thing (SiamMAE's and CropMAE's is of the whole source view; MAE has none);
+# mask90 is crobo_cpu's runs again
+CLS_GAIN = ("crobo_cpu", "time", "timecrop", "tobo", "mask75", "mask95")
+
+
+def gain_vs_positions(study: dict) -> dict:
+    """Every [CLS]-bottleneck run as a point (context gain, positions R2), with Spearman's rank
+    correlation over the points and its two-sided permutation p-value (exact up to 7 points,
+    else 9,999 random pairings, seed 0); rho is None with fewer than 3 points."""
+    from scipy import stats
+
+    points = [
+        (method, r["seed"], r["context_gain"], r["positions_r2"])
+        for method in CLS_GAIN
+        for r in study["runs"].get(method, [])
+        if r.get("context_gain") is not None and r.get("positions_r2") is not None
+    ]
+    out: dict = {"points": points, "rho": None, "p": None}
+    if len(points) < 3:
+        return out
+    x = [p[2] for p in points]
+    y = [p[3] for p in points]
+
+    def rho(a):
+        return stats.spearmanr(a, y).statistic
+
+    test = stats.permutation_test(
+        (x,), rho, permutation_type="pairings", n_resamples=9999, random_state=0
+    )
+    out.update(rho=float(rho(x)), p=float(test.pvalue))
+    return out
+
+
+def _gain_text(g: dict, figure: str | None) -> str:
+    n = len(g["points"])
+    if g["rho"] is None:
+        return (
+            f"\n## Context gain against positions\n\n{n} [CLS]-bottleneck runs measured; the "
+            "rank correlation needs 3 or more.\n"
+        )
+    return f"""
+## Context gain against positions
+
+Each [CLS]-bottleneck run ({", ".join(LABELS[m] for m in CLS_GAIN)}; every seed a point): how
+much its decoder uses the source [CLS] (context gain) against how well a ridge probe reads object
+positions from that [CLS]. Spearman's rank correlation over the {n} runs: **rho = {g["rho"]:.2f}**
+(two-sided permutation p = {g["p"]:.3f}). The methods' targets differ (a later frame for Time and
+ToBo, a crop for CroBo), so the gain is comparable across them only as "how much the decoder
+needs the source"; within one method, more steps raised both (docs/LEARNING.md).
+
+![context gain against positions R2]({figure})
+"""
+
+
 def over_seeds(runs: list[dict], key: str) -> dict:
     """Mean and 95% t-interval half-width over a method's seeds."""
     values = [r[key] for r in runs if r.get(key) is not None]
@@ -122,6 +177,8 @@ def write_report(study: dict, docs: Path, seconds: float) -> Path:
         got = {m: stats[m][key] for m in methods if m in stats}
         order_lines.append(f"| {claim} | {verdict(got, methods, higher)} |")
     figure = plot_positions(study, stats, docs / "study_positions.png")
+    gain = gain_vs_positions(study)
+    scatter = plot_gain_positions(study, gain, docs / "study_gain_positions.png")
     r = study["recipe"]
     text = f"""# The family study
 
@@ -155,7 +212,7 @@ A claim *holds* when the means are in the claimed order and neighbouring 95% int
 seeds do not overlap; *in order, intervals overlap* means the seeds cannot separate them.
 
 {chr(10).join(order_lines)}
-"""
+{_gain_text(gain, scatter.name if scatter else None)}"""
     path = docs / "STUDY.md"
     path.write_text(text + study.get("discussion", ""))
     return path
@@ -182,3 +239,43 @@ def plot_positions(study: dict, stats: dict, path: Path) -> Path:
     ax.legend(fontsize=7)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def plot_gain_positions(study: dict, gain: dict, path: Path) -> Path | None:
+    """Context gain against positions R2, a point per run with both 95% intervals, coloured by
+    method, the controls' positions as lines."""
+    if len(gain["points"]) < 3:
+        return None
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5.0, 3.4))
+    colours = dict(zip(CLS_GAIN, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    for method in CLS_GAIN:
+        runs = [r for r in study["runs"].get(method, []) if r.get("context_gain") is not None]
+        if not runs:
+            continue
+        x = [r["context_gain"] for r in runs]
+        y = [r["positions_r2"] for r in runs]
+        xerr = _half_widths(runs, "context_gain", x)
+        yerr = _half_widths(runs, "positions_r2", y)
+        ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o", ms=4, capsize=2, lw=0.8,
+                    color=colours[method], label=LABELS[method])  # fmt: skip
+    for role, style in (("random", "r:"), ("pixels", "k-.")):
+        v = study["controls"].get(role, {}).get("positions_r2")
+        if v is not None:
+            ax.axhline(v, linestyle=style[1:], color=style[0], lw=1, label=role)
+    ax.set_xlabel("context gain (held-out pairs)")
+    ax.set_ylabel("positions R2 (test videos)")
+    ax.set_title(f"Spearman rho = {gain['rho']:.2f} over {len(gain['points'])} runs", fontsize=8)
+    ax.legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _half_widths(runs: list[dict], key: str, centre: list[float]) -> list[list[float]]:
+    """(2, n) distances from each point to its interval's ends (0 where a run has none)."""
+    lo, hi = [], []
+    for r, c in zip(runs, centre):
+        ci = r.get(f"{key}_ci95")
+        lo.append(c - ci[0] if ci else 0.0)
+        hi.append(ci[1] - c if ci else 0.0)
+    return [lo, hi]

@@ -1,0 +1,50 @@
+"""The family study's report: the gain-against-positions section and its figure."""
+
+import sys
+
+from conftest import REPO
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+from study_report import gain_vs_positions, write_report  # noqa: E402
+
+
+def _run(seed, gain, pos):
+    return {"seed": seed, "context_gain": gain, "context_gain_ci95": [gain - 0.01, gain + 0.01],
+            "positions_r2": pos, "positions_r2_ci95": [pos - 0.02, pos + 0.02],
+            "bc": {"reacher/easy": 1.0, "sdoor_open": 0.0}}  # fmt: skip
+
+
+def _study(runs):
+    return {
+        "recipe": {"preset": "crobo_cpu", "overrides": [], "pre_videos": 3, "pre_frames": 2,
+                   "size": 32, "probe_videos": 4, "curve_videos": 1, "scale": {}, "machine": "x"},
+        "controls": {"random": {"positions_r2": 0.1}, "pixels": {"positions_r2": 0.12}},
+        "runs": runs, "results_file": "r.json", "pending": [],
+    }  # fmt: skip
+
+
+def test_gain_against_positions_ranks_only_cls_bottleneck_runs(tmp_path):
+    runs = {
+        "crobo_cpu": [_run(0, 0.10, 0.37), _run(1, 0.09, 0.35)],
+        "time": [_run(0, 0.21, 0.26)],
+        "mask75": [_run(0, 0.05, 0.39)],
+        "siammae": [_run(0, 0.50, 0.36)],  # the whole source view's gain: left out
+        "mae": [{**_run(0, 0.0, 0.41), "context_gain": None}],  # no source view: left out
+    }
+    g = gain_vs_positions(_study(runs))
+    assert sorted((m, s) for m, s, _, _ in g["points"]) == [
+        ("crobo_cpu", 0), ("crobo_cpu", 1), ("mask75", 0), ("time", 0)]  # fmt: skip
+    # gains 0.10, 0.09, 0.21, 0.05 against positions 0.37, 0.35, 0.26, 0.39: ranks 3 2 4 1 vs
+    # 3 2 1 4 -> rho = 1 - 6 * (0 + 0 + 9 + 9) / (4 * 15) = -0.8; all 24 pairings enumerated
+    assert abs(g["rho"] + 0.8) < 1e-9
+    assert abs(g["p"] - 8 / 24) < 1e-9  # |rho| >= 0.8 in 8 of the 24 pairings
+    page = write_report(_study(runs), tmp_path, 0.0).read_text()
+    assert "rho = -0.80" in page and "over the 4 runs" in page
+    assert (tmp_path / "study_gain_positions.png").stat().st_size > 1000
+
+
+def test_too_few_runs_say_so_and_draw_nothing(tmp_path):
+    runs = {"crobo_cpu": [_run(0, 0.10, 0.37)], "time": [_run(0, 0.2, 0.3)]}
+    assert gain_vs_positions(_study(runs))["rho"] is None
+    page = write_report(_study(runs), tmp_path, 0.0).read_text()
+    assert "needs 3 or more" in page and not (tmp_path / "study_gain_positions.png").exists()
