@@ -11,7 +11,12 @@ from conftest import REPO
 from crobo.evaluation import controls as ctl
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from probe_tokens import columns, token_readout  # noqa: E402
+sys.path.insert(0, str(REPO / "tests" / "evaluation"))
+import probe_tokens  # noqa: E402
+from clevr_writer import write_clevr_set  # noqa: E402
+from probe_tokens import cached_features, columns, token_readout  # noqa: E402
+
+from crobo.evaluation.clevr_targets import load_clevr_set  # noqa: E402
 
 
 def test_readout_columns_are_the_cls_the_mean_and_the_pooled_grids():
@@ -32,3 +37,28 @@ def test_readout_columns_are_the_cls_the_mean_and_the_pooled_grids():
     g4 = out[:, cols["grid4"]].reshape(3, D, 4, 4)
     torch.testing.assert_close(g2[:, :, 0, 0], top_left_2)
     torch.testing.assert_close(g4[:, :, 3, 3], bottom_right_4)
+
+
+def test_cached_features_are_reused_only_for_the_same_encoders_and_videos(tmp_path, monkeypatch):
+    root = write_clevr_set(tmp_path / "clevr", videos=4, frames=4, test=1)
+    data = load_clevr_set(root, 3)
+    readouts = [token_readout(ctl.floor(ctl.parse_arch("tiny/8@64"), "cpu"), "0:random")]
+    cache = tmp_path / "cache"
+    first, _ = cached_features(readouts, data, cache)
+    assert set(first) == {"0:random"} and len(first["0:random"]) == 4
+    assert (cache / "features.npz").exists() and (cache / "meta.json").exists()
+
+    def no_pass(*args, **kwargs):
+        raise AssertionError("the features pass ran although the cache holds these features")
+
+    monkeypatch.setattr(probe_tokens, "embed_clips", no_pass)
+    again, _ = cached_features(readouts, data, cache)
+    for video, feats in first["0:random"].items():
+        np.testing.assert_array_equal(again["0:random"][video], feats)
+    fewer = load_clevr_set(root, 3, 2)  # 2 of the 3 training videos: the cache does not answer
+    try:
+        cached_features(readouts, fewer, cache)
+    except AssertionError as err:
+        assert "features pass ran" in str(err)
+    else:
+        raise AssertionError("a cache of other videos was reused")
