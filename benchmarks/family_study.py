@@ -41,7 +41,15 @@ from study_plan import (  # noqa: E402
     study_runs,
 )
 from study_report import write_report  # noqa: E402
-from study_stages import Ledger, Paths, Progress, crobo, recipe_key, stage  # noqa: E402
+from study_stages import (  # noqa: E402
+    Ledger,
+    Paths,
+    Progress,
+    children_cpu_seconds,
+    crobo,
+    recipe_key,
+    stage,
+)
 
 from crobo.config import load_config  # noqa: E402
 from crobo.evaluation.common import write_json  # noqa: E402
@@ -202,7 +210,9 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
     pre = root / "pretrain"
 
     def pretrain() -> None:
-        start = time.perf_counter()
+        # cores used = the run's CPU seconds (trainer and loader workers) over its wall seconds:
+        # a run alone on the study's 2 cores uses ~2, one beside another job fewer (slower)
+        cpu, start = children_cpu_seconds(), time.perf_counter()
         if (pre / "checkpoints" / "last.pt").exists():
             crobo("pretrain", "--resume", pre)
         else:
@@ -210,7 +220,10 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
                 "pretrain", "--config", run.preset, *run.overrides,
                 f"data.path={paths.pre / 'videos'}", f"run.out_dir={pre}",
             )  # fmt: skip
-        write_json(root / "pretrain.json", {"seconds": time.perf_counter() - start})
+        wall = time.perf_counter() - start
+        cores = (children_cpu_seconds() - cpu) / wall
+        print(f"{run.name}: pre-training used {cores:.2f} cores for {wall:.0f} s", flush=True)
+        write_json(root / "pretrain.json", {"seconds": wall, "cores_used": cores})
 
     took = stage(progress, f"{run.name}: pre-train", root / "pretrain.json", pretrain)
     res = stage(
@@ -264,6 +277,7 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
         summary = curves[key]["summary"]
         m.update(curvature_metrics(summary, next(k for k in summary if k != "pixels"), prefix))
     m.update(seed=run.seed, bc=bcs, pretrain_seconds=took["seconds"])
+    m["pretrain_cores_used"] = took.get("cores_used")  # absent in entries before 2026-12-18
     return m
 
 

@@ -10,6 +10,7 @@ started again) and prints a line with its time, the stages left and an ETA.
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import time
@@ -74,6 +75,12 @@ def shown(argv: list[str], keep: int = 3) -> str:
         videos = []
         out += [arg] if arg else []
     return " ".join(out)
+
+
+def children_cpu_seconds() -> float:
+    """User + system CPU seconds of every finished child process (and theirs) so far."""
+    use = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return use.ru_utime + use.ru_stime
 
 
 def crobo(*argv: str) -> None:

@@ -2,6 +2,7 @@
 second run that reuses every finished stage."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -34,6 +35,8 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     (run,) = study["runs"]["crobo_cpu"]
     assert all(run[k] is not None for k in (*KEYS, "context_gain"))
     assert run["seed"] == 0 and set(run["bc"]) == {"reacher/easy", "sdoor_open"}
+    assert 0 < run["pretrain_cores_used"] <= os.cpu_count() + 0.5
+    assert "pre-training used" in proc.stdout
     assert study["runs"]["mask90"] == study["runs"]["crobo_cpu"]  # the recipe is the 90% run
     report = (tmp_path / "docs" / "STUDY.md").read_text()
     assert "CroBo (Crop)" in report and "Crop > Time > Time+Crop" in report
