@@ -67,6 +67,11 @@ def gain_vs_positions(study: dict) -> dict:
     return out
 
 
+def _p_text(p: float) -> str:
+    """0.003 as it is; below 0.001 (9,999 random pairings reach down to 1e-4) in one digit."""
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.1g}"
+
+
 def _gain_text(g: dict, figure: str | None) -> str:
     n = len(g["points"])
     if g["rho"] is None:
@@ -80,9 +85,9 @@ def _gain_text(g: dict, figure: str | None) -> str:
 Each [CLS]-bottleneck run ({", ".join(LABELS[m] for m in CLS_GAIN)}; every seed a point): how
 much its decoder uses the source [CLS] (context gain) against how well a ridge probe reads object
 positions from that [CLS]. Spearman's rank correlation over the {n} runs: **rho = {g["rho"]:.2f}**
-(two-sided permutation p = {g["p"]:.3f}). The methods' targets differ (a later frame for Time and
-ToBo, a crop for CroBo), so the gain is comparable across them only as "how much the decoder
-needs the source"; within one method, more steps raised both (docs/LEARNING.md).
+(two-sided permutation p = {_p_text(g["p"])}). The methods' targets differ (a later frame for
+Time and ToBo, a crop for CroBo), so the gain is comparable across them only as "how much the
+decoder needs the source"; within one method, more steps raised both (docs/LEARNING.md).
 
 ![context gain against positions R2]({figure})
 """
