@@ -46,10 +46,7 @@ def gain_vs_positions(study: dict) -> dict:
     from scipy import stats
 
     points = [
-        (method, r["seed"], r["context_gain"], r["positions_r2"])
-        for method in CLS_GAIN
-        for r in study["runs"].get(method, [])
-        if r.get("context_gain") is not None and r.get("positions_r2") is not None
+        (method, r["seed"], r["context_gain"], r["positions_r2"]) for method, r in _cls_runs(study)
     ]
     out: dict = {"points": points, "rho": None, "p": None}
     if len(points) < 3:
@@ -65,6 +62,16 @@ def gain_vs_positions(study: dict) -> dict:
     )
     out.update(rho=float(rho(x)), p=float(test.pvalue))
     return out
+
+
+def _cls_runs(study: dict) -> list[tuple[str, dict]]:
+    """(method, run) for every CLS_GAIN run with both a context gain and a positions R2."""
+    return [
+        (method, r)
+        for method in CLS_GAIN
+        for r in study["runs"].get(method, [])
+        if r.get("context_gain") is not None and r.get("positions_r2") is not None
+    ]
 
 
 def _p_text(p: float) -> str:
@@ -249,20 +256,19 @@ def plot_positions(study: dict, stats: dict, path: Path) -> Path:
 def plot_gain_positions(study: dict, gain: dict, path: Path) -> Path | None:
     """Context gain against positions R2, a point per run with both 95% intervals, coloured by
     method, the controls' positions as lines."""
-    if len(gain["points"]) < 3:
+    if gain["rho"] is None:
         return None
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.0, 3.4))
     colours = dict(zip(CLS_GAIN, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
-    for method in CLS_GAIN:
-        runs = [r for r in study["runs"].get(method, []) if r.get("context_gain") is not None]
-        if not runs:
-            continue
+    by_method: dict[str, list[dict]] = {}
+    for method, r in _cls_runs(study):
+        by_method.setdefault(method, []).append(r)
+    for method, runs in by_method.items():
         x = [r["context_gain"] for r in runs]
         y = [r["positions_r2"] for r in runs]
-        xerr = _half_widths(runs, "context_gain", x)
-        yerr = _half_widths(runs, "positions_r2", y)
-        ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o", ms=4, capsize=2, lw=0.8,
+        ax.errorbar(x, y, xerr=_half_widths(runs, "context_gain"),
+                    yerr=_half_widths(runs, "positions_r2"), fmt="o", ms=4, capsize=2, lw=0.8,
                     color=colours[method], label=LABELS[method])  # fmt: skip
     for role, style in (("random", "r:"), ("pixels", "k-.")):
         v = study["controls"].get(role, {}).get("positions_r2")
@@ -276,11 +282,11 @@ def plot_gain_positions(study: dict, gain: dict, path: Path) -> Path | None:
     return save_figure(fig, path)
 
 
-def _half_widths(runs: list[dict], key: str, centre: list[float]) -> list[list[float]]:
-    """(2, n) distances from each point to its interval's ends (0 where a run has none)."""
+def _half_widths(runs: list[dict], key: str) -> list[list[float]]:
+    """(2, n) distances from each run's `key` to its interval's ends (0 where it has none)."""
     lo, hi = [], []
-    for r, c in zip(runs, centre):
+    for r in runs:
         ci = r.get(f"{key}_ci95")
-        lo.append(c - ci[0] if ci else 0.0)
-        hi.append(ci[1] - c if ci else 0.0)
+        lo.append(r[key] - ci[0] if ci else 0.0)
+        hi.append(ci[1] - r[key] if ci else 0.0)
     return [lo, hi]
