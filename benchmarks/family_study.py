@@ -324,22 +324,34 @@ def main(argv: list[str] | None = None) -> int:
                                seed=r.seed) for r in runs}  # fmt: skip
     controls = ledger.get("controls", ctl_key)
     done = {r.name: m for r in runs if (m := ledger.get(r.name, keys[r.name])) is not None}
-    progress = Progress(total=DATA_STAGES + CONTROL_STAGES + RUN_STAGES * len(runs))
+    prior = {  # seconds a stage, from the ledger's entries, for the ETA before one is measured
+        kind: sec / stages
+        for kind, names, stages in (
+            ("controls", {"controls"}, CONTROL_STAGES),
+            ("run", {r.name for r in runs}, RUN_STAGES),
+        )
+        if (sec := ledger.median_seconds(names))
+    }
+    totals = {"data": DATA_STAGES, "controls": CONTROL_STAGES, "run": RUN_STAGES * len(runs)}
+    progress = Progress(totals=totals, prior=prior)
     start = time.perf_counter()
     if args.report_only and controls is None:
         p.error(f"--report-only: no controls in the ledger {ledger.folder}; run the study first")
+    progress.begin("data")
     if args.report_only:
         progress.ledger("data", DATA_STAGES)
     elif controls is None or len(done) < len(runs):  # something to measure: the data first
         make_data(scale, paths, progress)
     else:
         progress.ledger("data", DATA_STAGES)
+    progress.begin("controls")
     if controls is None:
         t0 = time.perf_counter()
         controls = measure_controls(scale, paths, arch, progress)
         ledger.put("controls", ctl_key, controls, time.perf_counter() - t0)
     else:
         progress.ledger("controls", CONTROL_STAGES)
+    progress.begin("run")
     for run in runs:
         if run.name in done:  # measured by an earlier run of the command, on any machine
             progress.ledger(run.name, RUN_STAGES)

@@ -1,6 +1,7 @@
 """The family study's plumbing: resumable stages, each a `crobo` command run in its own process.
 
-    progress = Progress(total=3)
+    progress = Progress(totals={"run": 3})
+    progress.begin("run")
     res = stage(progress, "probe", out / "results.json", lambda: crobo("eval", "probe", ...))
 
 A stage is skipped when the file its command writes is there (so the study can be stopped and
@@ -20,30 +21,56 @@ from pathlib import Path
 
 @dataclass
 class Progress:
-    """A line per finished stage: what, how long, how many left, ETA from the mean stage time."""
+    """A line per finished stage: what, how long, how many left, and an ETA.
 
-    total: int
-    done: int = 0
-    seconds: list[float] = field(default_factory=list)
+    Stages come in kinds (`totals`: how many of each; `begin(kind)` says which kind the next
+    stages are) whose lengths differ by 10x (rendering 3,000 videos, a pre-training, a 20 s
+    probe), so the ETA sums, per kind, the stages left times that kind's mean so far; a kind with
+    none measured yet takes its `prior` seconds a stage (the ledger's, from earlier runs of the
+    command), else the mean of every stage measured."""
+
+    totals: dict[str, int]
+    prior: dict[str, float] = field(default_factory=dict)
+    kind: str = ""
+    done: dict[str, int] = field(default_factory=dict)
+    seconds: dict[str, list[float]] = field(default_factory=dict)
     start: float = field(default_factory=time.perf_counter)
 
-    def stage(self, name: str, seconds: float | None) -> None:
-        self.done += 1
+    def begin(self, kind: str) -> None:
+        if kind not in self.totals:
+            raise ValueError(f"stage kind {kind!r} is not one of {sorted(self.totals)}")
+        self.kind = kind
+
+    def per_stage(self, kind: str) -> float:
+        """Expected seconds of one more stage of `kind`."""
+        if own := self.seconds.get(kind):
+            return sum(own) / len(own)
+        if kind in self.prior:
+            return self.prior[kind]
+        every = [x for xs in self.seconds.values() for x in xs]
+        return sum(every) / len(every) if every else 0.0
+
+    def eta(self) -> float:
+        return sum(
+            max(0, n - self.done.get(k, 0)) * self.per_stage(k) for k, n in self.totals.items()
+        )
+
+    def stage(self, name: str, seconds: float | None, count: int = 1) -> None:
+        kind = self.kind or next(iter(self.totals))
+        self.done[kind] = self.done.get(kind, 0) + count
         if seconds is not None:
-            self.seconds.append(seconds)
-        mean = sum(self.seconds) / len(self.seconds) if self.seconds else 0.0
-        eta = mean * (self.total - self.done)
+            self.seconds.setdefault(kind, []).append(seconds)
         took = "reused" if seconds is None else f"{seconds / 60:.1f} min"
+        done, total = sum(self.done.values()), sum(self.totals.values())
         print(
-            f"[study {self.done}/{self.total}] {name}: {took} | elapsed "
-            f"{(time.perf_counter() - self.start) / 3600:.2f} h | ETA {eta / 3600:.2f} h",
+            f"[study {done}/{total}] {name}: {took} | elapsed "
+            f"{(time.perf_counter() - self.start) / 3600:.2f} h | ETA {self.eta() / 3600:.2f} h",
             flush=True,
         )
 
     def ledger(self, name: str, stages: int) -> None:
         """`stages` stages of `name` taken from the ledger (measured in an earlier study run)."""
-        self.done += stages - 1
-        self.stage(f"{name} (from the ledger, {stages} stages)", None)
+        self.stage(f"{name} (from the ledger, {stages} stages)", None, count=stages)
 
 
 def stage(progress: Progress, name: str, done_file: Path, work) -> dict:
@@ -168,6 +195,15 @@ class Ledger:
     def seconds(self) -> float:
         """Wall time of every measurement the ledger holds, whichever machine took it."""
         return sum(e.get("seconds", 0.0) for e in self._entries().values())
+
+    def median_seconds(self, names: set[str]) -> float | None:
+        """The median wall time of the entries named `names` that the ledger holds (None if
+        none): the study's prior for how long one more of them takes."""
+        got = sorted(e.get("seconds", 0.0) for n, e in self._entries().items() if n in names)
+        if not got:
+            return None
+        mid = len(got) // 2
+        return got[mid] if len(got) % 2 else (got[mid - 1] + got[mid]) / 2
 
 
 def machine() -> dict:

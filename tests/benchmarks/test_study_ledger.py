@@ -8,7 +8,7 @@ import pytest
 from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from study_stages import Ledger, recipe_key, shown  # noqa: E402
+from study_stages import Ledger, Progress, recipe_key, shown  # noqa: E402
 
 
 def test_ledger_round_trip_and_seconds(tmp_path):
@@ -18,6 +18,34 @@ def test_ledger_round_trip_and_seconds(tmp_path):
     ledger.put("controls", "c", {"ceiling": {}}, 30.0)
     assert ledger.get("crobo_cpu_s0", "k") == {"positions_r2": 0.5}
     assert ledger.seconds() == 150.0
+
+
+def test_median_seconds_of_named_entries(tmp_path):
+    ledger = Ledger(tmp_path)
+    assert ledger.median_seconds({"a"}) is None
+    for name, sec in (("a", 100.0), ("b", 1000.0), ("c", 1200.0), ("controls", 5000.0)):
+        ledger.put(name, "k", {}, sec)
+    assert ledger.median_seconds({"a", "b", "c"}) == 1000.0  # a resumed run (100 s) barely counts
+    assert ledger.median_seconds({"a", "b"}) == 550.0
+    assert ledger.median_seconds({"controls", "missing"}) == 5000.0
+
+
+def test_eta_sums_each_kind_of_stage_at_its_own_pace(capsys):
+    # 2 render stages, 12 run stages (2 runs of 6) with a ledger prior of 200 s a run stage
+    progress = Progress(totals={"data": 2, "run": 12}, prior={"run": 200.0})
+    progress.begin("data")
+    progress.stage("render pre", 1200.0)  # one slow render must not make every run stage slow
+    assert progress.eta() == 1200.0 + 12 * 200.0
+    progress.ledger("data", 1)
+    progress.begin("run")
+    progress.ledger("a_s0", 6)  # done in an earlier run of the command: no time of its own
+    assert progress.eta() == 6 * 200.0
+    progress.stage("b_s0: pre-train", 600.0)  # measured now: replaces the prior
+    assert progress.eta() == 5 * 600.0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("[study 9/14] b_s0: pre-train: 10.0 min") and "ETA 0.83 h" in line
+    with pytest.raises(ValueError, match="controls"):
+        progress.begin("controls")
 
 
 def test_recipe_key_depends_on_every_part():
