@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -199,11 +200,8 @@ class Ledger:
     def median_seconds(self, names: set[str]) -> float | None:
         """The median wall time of the entries named `names` that the ledger holds (None if
         none): the study's prior for how long one more of them takes."""
-        got = sorted(e.get("seconds", 0.0) for n, e in self._entries().items() if n in names)
-        if not got:
-            return None
-        mid = len(got) // 2
-        return got[mid] if len(got) % 2 else (got[mid - 1] + got[mid]) / 2
+        got = [e.get("seconds", 0.0) for n, e in self._entries().items() if n in names]
+        return statistics.median(got) if got else None
 
 
 def machine() -> dict:
