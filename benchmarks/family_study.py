@@ -32,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from study_plan import (  # noqa: E402
     ALIASES,
     BC_TASKS,
-    MASK_ABLATION,
     METHODS,
     RECIPE,
     TOY,
@@ -40,7 +39,7 @@ from study_plan import (  # noqa: E402
     StudyRun,
     study_runs,
 )
-from study_report import write_report  # noqa: E402
+from study_report import assemble_study, write_report  # noqa: E402
 from study_stages import (  # noqa: E402
     Ledger,
     Paths,
@@ -362,37 +361,10 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         done[run.name] = measure_run(scale, paths, run, progress)
         ledger.put(run.name, keys[run.name], done[run.name], time.perf_counter() - t0)
-    results: dict[str, list[dict]] = {}
-    for run in runs:  # in the plan's order, whichever session measured them
-        if run.name in done:
-            results.setdefault(run.method, []).append(done[run.name])
-    pending = [r.name for r in runs if r.name not in done]
-    for alias, target in ALIASES.items():
-        if alias in methods and target in results:
-            n = scale.mask_seeds if alias in MASK_ABLATION else scale.seeds
-            results[alias] = results[target][:n]
-    import platform
-
     args.results.mkdir(parents=True, exist_ok=True)
     results_file = args.results / "family_study.json"
-    study = {
-        "recipe": {
-            "preset": RECIPE, "arch": arch, "overrides": list(scale.overrides),
-            "scale": asdict(scale), "pre_videos": scale.pre_videos, "pre_frames": scale.pre_frames,
-            "probe_videos": scale.probe_videos, "curve_videos": scale.curve_videos,
-            "size": scale.size, "seeds": scale.seeds, "mask_seeds": scale.mask_seeds,
-            "machine": f"{platform.machine()}, {__import__('os').cpu_count()} CPU cores",
-            "methods": {r.name: {"preset": r.preset, "overrides": list(r.overrides)} for r in runs},
-        },
-        "controls": controls,
-        "runs": {m: results[m] for m in methods if m in results},
-        "results_file": str(results_file.relative_to(REPO)) if results_file.is_relative_to(REPO)
-        else str(results_file),
-        "seconds": ledger.seconds(),
-        "machines": ledger.machines(),
-        "complete": not pending,
-        "pending": pending,
-    }  # fmt: skip
+    shown = results_file.relative_to(REPO) if results_file.is_relative_to(REPO) else results_file
+    study = assemble_study(scale, arch, runs, methods, controls, done, ledger, str(shown))
     write_json(results_file, study)
     report = write_report(study, args.docs, study["seconds"])
     print(f"wrote {results_file} and {report}")

@@ -1,12 +1,16 @@
 """The family study's report: docs/STUDY.md (mean and 95% interval over seeds per method, the
 controls, whether each of the paper's orderings holds) and its figure, from the study's JSON.
-benchmarks/family_study.py runs the study and calls `write_report`."""
+benchmarks/family_study.py runs the study, then calls `assemble_study` and `write_report`."""
 
 from __future__ import annotations
 
+import os
+import platform
+from dataclasses import asdict
 from pathlib import Path
 
-from study_plan import BC_TASKS
+from study_plan import ALIASES, BC_TASKS, MASK_ABLATION, RECIPE, Scale, StudyRun
+from study_stages import Ledger
 
 from crobo.evaluation.common import mean_ci
 from crobo.figures import pyplot, save_figure
@@ -37,6 +41,47 @@ ORDERINGS = (
 # measures the same thing (SiamMAE's and CropMAE's is of the whole source view; MAE has none);
 # mask90 is crobo_cpu's runs again
 CLS_GAIN = ("crobo_cpu", "time", "timecrop", "tobo", "mask75", "mask95")
+
+
+def assemble_study(
+    scale: Scale,
+    arch: str,
+    runs: list[StudyRun],
+    methods: list[str],
+    controls: dict,
+    done: dict[str, dict],
+    ledger: Ledger,
+    results_file: str,
+) -> dict:
+    """The study's JSON: the recipe, the controls, each method's measured runs in the plan's
+    order (whichever session measured them; an alias such as mask90 shares its target's runs),
+    the ledger's seconds and machines, and which runs are still pending."""
+    results: dict[str, list[dict]] = {}
+    for run in runs:
+        if run.name in done:
+            results.setdefault(run.method, []).append(done[run.name])
+    for alias, target in ALIASES.items():
+        if alias in methods and target in results:
+            n = scale.mask_seeds if alias in MASK_ABLATION else scale.seeds
+            results[alias] = results[target][:n]
+    pending = [r.name for r in runs if r.name not in done]
+    return {
+        "recipe": {
+            "preset": RECIPE, "arch": arch, "overrides": list(scale.overrides),
+            "scale": asdict(scale), "pre_videos": scale.pre_videos, "pre_frames": scale.pre_frames,
+            "probe_videos": scale.probe_videos, "curve_videos": scale.curve_videos,
+            "size": scale.size, "seeds": scale.seeds, "mask_seeds": scale.mask_seeds,
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores",
+            "methods": {r.name: {"preset": r.preset, "overrides": list(r.overrides)} for r in runs},
+        },
+        "controls": controls,
+        "runs": {m: results[m] for m in methods if m in results},
+        "results_file": results_file,
+        "seconds": ledger.seconds(),
+        "machines": ledger.machines(),
+        "complete": not pending,
+        "pending": pending,
+    }  # fmt: skip
 
 
 def gain_vs_positions(study: dict) -> dict:
