@@ -323,8 +323,8 @@ def main(argv: list[str] | None = None) -> int:
                                seed=r.seed) for r in runs}  # fmt: skip
     controls = ledger.get("controls", ctl_key)
     done = {r.name: m for r in runs if (m := ledger.get(r.name, keys[r.name])) is not None}
-    prior = {  # seconds a stage, from the ledger's entries, for the ETA before one is measured
-        kind: sec / stages
+    prior = {  # (seconds a stage, stages measured) from the ledger's entries, for the ETA
+        kind: (sec / stages, stages * len(names & ledger.names()))
         for kind, names, stages in (
             ("controls", {"controls"}, CONTROL_STAGES),
             ("run", {r.name for r in runs}, RUN_STAGES),

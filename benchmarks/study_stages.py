@@ -26,12 +26,14 @@ class Progress:
 
     Stages come in kinds (`totals`: how many of each; `begin(kind)` says which kind the next
     stages are) whose lengths differ by 10x (rendering 3,000 videos, a pre-training, a 20 s
-    probe), so the ETA sums, per kind, the stages left times that kind's mean so far; a kind with
-    none measured yet takes its `prior` seconds a stage (the ledger's, from earlier runs of the
-    command), else the mean of every stage measured."""
+    probe), so the ETA sums, per kind, the stages left times that kind's mean seconds a stage.
+    A kind's `prior` (seconds a stage, and how many stages it stands for: the ledger's runs from
+    earlier runs of the command) counts as that many stages measured, so a run's first stage, its
+    15-minute pre-training, does not make each of its 5 short stages look 15 minutes long; a kind
+    with neither takes the mean of every stage measured."""
 
     totals: dict[str, int]
-    prior: dict[str, float] = field(default_factory=dict)
+    prior: dict[str, tuple[float, int]] = field(default_factory=dict)
     kind: str = ""
     done: dict[str, int] = field(default_factory=dict)
     seconds: dict[str, list[float]] = field(default_factory=dict)
@@ -44,10 +46,10 @@ class Progress:
 
     def per_stage(self, kind: str) -> float:
         """Expected seconds of one more stage of `kind`."""
-        if own := self.seconds.get(kind):
-            return sum(own) / len(own)
-        if kind in self.prior:
-            return self.prior[kind]
+        own = self.seconds.get(kind, [])
+        seconds, stages = self.prior.get(kind, (0.0, 0))
+        if own or stages:
+            return (sum(own) + seconds * stages) / (len(own) + stages)
         every = [x for xs in self.seconds.values() for x in xs]
         return sum(every) / len(every) if every else 0.0
 
@@ -188,6 +190,10 @@ class Ledger:
     def _entries(self) -> dict[str, dict]:
         files = sorted(self.folder.glob("*.json")) if self.folder.is_dir() else []
         return {f.stem: json.loads(f.read_text()) for f in files}
+
+    def names(self) -> set[str]:
+        """The entries the ledger holds."""
+        return set(self._entries())
 
     def machines(self) -> dict[str, dict]:
         """{entry name: the machine that measured it} (entries may come from several)."""

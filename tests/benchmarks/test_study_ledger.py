@@ -28,11 +28,13 @@ def test_median_seconds_of_named_entries(tmp_path):
     assert ledger.median_seconds({"a", "b", "c"}) == 1000.0  # a resumed run (100 s) barely counts
     assert ledger.median_seconds({"a", "b"}) == 550.0
     assert ledger.median_seconds({"controls", "missing"}) == 5000.0
+    assert ledger.names() == {"a", "b", "c", "controls"}
 
 
 def test_eta_sums_each_kind_of_stage_at_its_own_pace(capsys):
     # 2 render stages, 12 run stages (2 runs of 6) with a ledger prior of 200 s a run stage
-    progress = Progress(totals={"data": 2, "run": 12}, prior={"run": 200.0})
+    # from two runs measured earlier (12 stages)
+    progress = Progress(totals={"data": 2, "run": 12}, prior={"run": (200.0, 12)})
     progress.begin("data")
     progress.stage("render pre", 1200.0)  # one slow render must not make every run stage slow
     assert progress.eta() == 1200.0 + 12 * 200.0
@@ -40,10 +42,14 @@ def test_eta_sums_each_kind_of_stage_at_its_own_pace(capsys):
     progress.begin("run")
     progress.ledger("a_s0", 6)  # done in an earlier run of the command: no time of its own
     assert progress.eta() == 6 * 200.0
-    progress.stage("b_s0: pre-train", 600.0)  # measured now: replaces the prior
-    assert progress.eta() == 5 * 600.0
+    # measured now: one long stage joins the prior's 12 instead of pricing the 5 short ones left
+    progress.stage("b_s0: pre-train", 600.0)
+    assert progress.eta() == pytest.approx(5 * (600.0 + 12 * 200.0) / 13)
     line = capsys.readouterr().out.strip().splitlines()[-1]
-    assert line.startswith("[study 9/14] b_s0: pre-train: 10.0 min") and "ETA 0.83 h" in line
+    assert line.startswith("[study 9/14] b_s0: pre-train: 10.0 min") and "ETA 0.32 h" in line
+    for name in ("probe", "gain", "curvature", "curvature iscc", "bc"):
+        progress.stage(f"b_s0: {name}", 20.0)
+    assert progress.eta() == 0.0
     with pytest.raises(ValueError, match="controls"):
         progress.begin("controls")
 
