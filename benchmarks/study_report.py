@@ -155,18 +155,26 @@ def over_seeds(runs: list[dict], key: str) -> dict:
 
 def verdict(stats: dict, methods: tuple[str, ...], higher: bool) -> str:
     """'holds' (means in order, adjacent intervals apart), 'in order, intervals overlap',
-    'does not hold', or 'not measured'."""
+    'does not hold' with the order measured, or 'not measured'."""
     if any(stats.get(m) is None or stats[m]["mean"] is None for m in methods):
         return "not measured"
     sign = 1 if higher else -1
-    means = [sign * stats[m]["mean"] for m in methods]
-    if any(a <= b for a, b in zip(means, means[1:])):
-        return "does not hold"
-    halves = [stats[m]["ci95"] for m in methods]
+    key = {m: sign * stats[m]["mean"] for m in methods}
+    measured = sorted(methods, key=key.__getitem__, reverse=True)
+    halves = [stats[m]["ci95"] for m in measured]
+    means = [key[m] for m in measured]
     if any(h is None for h in halves):
-        return "in order (one seed: no interval)"
-    apart = all(a - ha > b + hb for a, b, ha, hb in zip(means, means[1:], halves, halves[1:]))
-    return "holds" if apart else "in order, intervals overlap"
+        apart = "one seed: no interval"
+    elif all(a - ha > b + hb for a, b, ha, hb in zip(means, means[1:], halves, halves[1:])):
+        apart = "intervals apart"
+    else:
+        apart = "intervals overlap"
+    if measured != list(methods):
+        better = " > " if higher else " < "  # by the metric: higher or lower is better
+        return f"does not hold: {better.join(LABELS.get(m, m) for m in measured)}, {apart}"
+    if apart == "intervals apart":
+        return "holds"
+    return "in order (one seed: no interval)" if apart.startswith("one") else f"in order, {apart}"
 
 
 def _cell(s: dict | None, spec: str) -> str:
@@ -266,7 +274,8 @@ the study's runs of the command; this page was written on {r["machine"]}).
 ## The paper's orderings, here
 
 A claim *holds* when the means are in the claimed order and neighbouring 95% intervals over
-seeds do not overlap; *in order, intervals overlap* means the seeds cannot separate them.
+seeds do not overlap; *in order, intervals overlap* means the seeds cannot separate them; a
+claim that *does not hold* is followed by the order measured and whether its intervals are apart.
 
 {chr(10).join(order_lines)}
 {_gain_text(gain, scatter.name if scatter else None)}"""

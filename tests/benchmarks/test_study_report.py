@@ -1,11 +1,12 @@
-"""The family study's report: the gain-against-positions section and its figure."""
+"""The family study's report: the orderings' verdicts, the gain-against-positions section and
+its figure."""
 
 import sys
 
 from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from study_report import gain_vs_positions, write_report  # noqa: E402
+from study_report import gain_vs_positions, verdict, write_report  # noqa: E402
 
 
 def _run(seed, gain, pos):
@@ -48,3 +49,27 @@ def test_too_few_runs_say_so_and_draw_nothing(tmp_path):
     assert gain_vs_positions(_study(runs))["rho"] is None
     page = write_report(_study(runs), tmp_path, 0.0).read_text()
     assert "needs 3 or more" in page and not (tmp_path / "study_gain_positions.png").exists()
+
+
+def _stats(**means):
+    return {m: {"mean": v[0], "ci95": v[1], "n": 2} for m, v in means.items()}
+
+
+def test_verdict_names_the_order_measured_when_a_claim_fails():
+    claim = ("mask95", "mask90", "mask75")
+    apart = _stats(mask95=(0.5, 0.01), mask90=(0.4, 0.01), mask75=(0.3, 0.01))
+    assert verdict(apart, claim, higher=True) == "holds"
+    near = _stats(mask95=(0.5, 0.1), mask90=(0.4, 0.1), mask75=(0.3, 0.01))
+    assert verdict(near, claim, higher=True) == "in order, intervals overlap"
+    reversed_ = _stats(mask95=(0.33, 0.01), mask90=(0.36, 0.2), mask75=(0.38, 0.01))
+    assert verdict(reversed_, claim, higher=True) == (
+        "does not hold: CroBo mask 75% > CroBo mask 90% > CroBo mask 95%, intervals overlap"
+    )
+    # lower is better (curvature): the measured order is listed from the lowest
+    curved = _stats(crobo_cpu=(80.0, 1.0), mae=(75.0, 1.0))
+    assert verdict(curved, ("crobo_cpu", "mae"), higher=False) == (
+        "does not hold: MAE < CroBo (Crop), intervals apart"
+    )
+    one = _stats(crobo_cpu=(70.0, None), mae=(75.0, 1.0))
+    assert verdict(one, ("crobo_cpu", "mae"), higher=False) == "in order (one seed: no interval)"
+    assert verdict(_stats(mae=(1.0, None)), ("crobo_cpu", "mae"), higher=True) == "not measured"
