@@ -198,6 +198,17 @@ def _machines(study: dict) -> str:
     return f"Measured on: {'; '.join(parts)}.{mixed}\n"
 
 
+def _scale_text(scale: dict) -> str:
+    """The study's Scale as `name value` pairs (empty tuples and unset values read "none")."""
+
+    def text(v: object) -> str:
+        if v is None or v == () or v == []:
+            return "none"
+        return " ".join(map(str, v)) if isinstance(v, (list, tuple)) else str(v)
+
+    return ", ".join(f"{k} {text(v)}" for k, v in scale.items())
+
+
 def _pending(study: dict) -> str:
     pending = study.get("pending") or []
     if not pending:
@@ -245,6 +256,7 @@ def write_report(study: dict, docs: Path, seconds: float) -> Path:
     gain = gain_vs_positions(study)
     scatter = plot_gain_positions(study, gain, docs / "study_gain_positions.png")
     r = study["recipe"]
+    so_far = " so far" if study.get("pending") else ""
     text = f"""# The family study
 
 Produced by `python benchmarks/family_study.py` (results in `{study["results_file"]}`; this page
@@ -264,8 +276,8 @@ trained with supervision on the probe set's training videos; *random* = a random
 architecture; *pixels* = raw pooled pixels (curvature: raw frames); *state* = BC on the
 simulator state.
 
-Scale: {r["scale"]}. Wall time of the measurements so far: {seconds / 3600:.2f} h (summed over
-the study's runs of the command; this page was written on {r["machine"]}).
+Scale: {_scale_text(r["scale"])}. Wall time of the measurements{so_far}: {seconds / 3600:.2f} h
+(summed over the study's runs of the command; this page was written on {r["machine"]}).
 {_machines(study)}{_pending(study)}
 {chr(10).join(lines)}
 

@@ -73,3 +73,16 @@ def test_verdict_names_the_order_measured_when_a_claim_fails():
     one = _stats(crobo_cpu=(70.0, None), mae=(75.0, 1.0))
     assert verdict(one, ("crobo_cpu", "mae"), higher=False) == "in order (one seed: no interval)"
     assert verdict(_stats(mae=(1.0, None)), ("crobo_cpu", "mae"), higher=True) == "not measured"
+
+
+def test_the_scale_line_reads_as_text_and_a_complete_study_drops_so_far(tmp_path):
+    runs = {"crobo_cpu": [_run(0, 0.10, 0.37)]}
+    study = _study(runs)
+    study["recipe"]["scale"] = {"seeds": 3, "overrides": (), "ceiling_epochs": None,
+                                "bc_args": ("--budget", "quick")}  # fmt: skip
+    page = write_report(study, tmp_path, 3600.0).read_text()
+    assert "Scale: seeds 3, overrides none, ceiling_epochs none, bc_args --budget quick." in page
+    assert "Wall time of the measurements: 1.00 h" in page
+    study["pending"] = ["time_s0"]
+    page = write_report(study, tmp_path, 3600.0).read_text()
+    assert "Wall time of the measurements so far: 1.00 h" in page and "Part-way" in page
