@@ -1,4 +1,5 @@
 import re
+from dataclasses import asdict
 
 import pytest
 import yaml
@@ -22,6 +23,8 @@ def test_every_preset_builds():
         "crobo_vits16_mask90",
         "crobo_vits16_mask95",
         "crobo_demo",
+        "crobo_cpu",
+        "crobo_cpu96",
     ]:
         assert required in names
     for name in names:
@@ -80,6 +83,17 @@ def test_overrides_and_types():
         c.optim.global_batch == 256 and c.views.local_scale == (0.2, 0.5) and c.run.compile is True
     )
     assert c.optim.peak_lr == pytest.approx(1.5e-4)
+
+
+def test_the_96_px_cpu_recipe_changes_only_the_side():
+    """docs/LEARNING.md compares crobo_cpu96 with crobo_cpu as one lever: nothing else differs."""
+    a, b = asdict(load_config("crobo_cpu")), asdict(load_config("crobo_cpu96"))
+    assert (a["model"].pop("img_size"), b["model"].pop("img_size")) == (64, 96)
+    assert (a["run"].pop("out_dir"), b["run"].pop("out_dir")) == (
+        "runs/crobo_cpu",
+        "runs/crobo_cpu96",
+    )
+    assert a == b
 
 
 def test_exponent_notation_is_a_number(tmp_path):

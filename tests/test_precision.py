@@ -48,7 +48,7 @@ def test_bad_precisions_are_refused_with_the_valid_ones():
 
 def test_presets_leave_the_choice_to_the_hardware():
     assert RunConfig().precision == "auto"
-    for preset in ("crobo_vits16", "crobo_cpu", "crobo_demo"):
+    for preset in ("crobo_vits16", "crobo_cpu", "crobo_cpu96", "crobo_demo"):
         assert load_config(preset).run.precision == "auto", preset
     assert load_config("tiny_test").run.precision == "fp32"  # the tests pin fp32
     assert CeilingRecipe().precision == "auto"
