@@ -8,7 +8,8 @@
 # 4000-scene probe set at 96 px, mean 0.446 [0.416, 0.476] over the seeds, against a random
 # ViT-Ti/8 at 96 px of 0.321 and crobo_cpu's 0.363 [0.329, 0.396] at 64 px; context gain 0.062,
 # 0.061 and 0.062. Most of the rise is the input side: the random ViT's floor rises by 0.071
-# from 64 to 96 px, the trained encoder by 0.083.
+# from 64 to 96 px, the trained encoder by 0.083. The supervised ceiling at 96 px reads 0.846, so
+# this recipe is 24% of the way from its floor to its ceiling (crobo_cpu: 19%).
 extends: crobo_cpu
 model: {img_size: 96}
 run: {out_dir: runs/crobo_cpu96}
