@@ -82,7 +82,8 @@ def test_version_1_runs_read_as_the_same_run(tmp_path):
     for key in ("mask_count", "decoder_block", "decoder_hidden", "decoder_dropout"):
         del cfg["model"][key]
     cfg["optim"].update(global_batch=8, micro_batch=4)  # pairs, with data.repeats 2
-    old = build(PretrainConfig, {**cfg, "model": {**cfg["model"], "decoder_block": "self_cross"}})
+    v1_model = {**cfg["model"], "decoder_block": "self_cross", "mask_count": "masked_floor"}
+    old = build(PretrainConfig, {**cfg, "model": v1_model})
     state = PretrainModel(old.model).state_dict()
     ckpt = make_pretrain_checkpoint(state, {}, 3, cfg)
     ckpt["version"] = 1
@@ -91,3 +92,31 @@ def test_version_1_runs_read_as_the_same_run(tmp_path):
     assert (got.optim.global_batch, got.optim.micro_batch) == (4, 2)  # clips
     assert (got.model.decoder_block, got.model.mask_count) == ("self_cross", "masked_floor")
     PretrainModel(got.model).load_state_dict(state)  # the same weights fit
+
+
+def test_version_2_runs_keep_their_own_view_and_mask_rules(tmp_path):
+    """Runs saved before crobo followed the official code (version 2) keep resuming as they ran:
+    box_filter pixels, and masked_floor / frame wherever their config does not name a rule."""
+    from crobo.config import PretrainConfig, build, load_config, to_dict
+
+    cfg = to_dict(
+        load_config("tiny_test", ["model.mask_ratio=0.75", "model.mask_count=visible_int"])
+    )
+    del cfg["views"]["resize_mode"]  # version 2 had no such key
+    named = {**cfg, "model": {**cfg["model"], "mask_count": "masked_floor"}}
+    for name, config, version in (("v2", named, 2), ("v3", cfg, 3)):
+        ckpt = make_pretrain_checkpoint({}, {}, 3, config)
+        ckpt["version"] = version
+        save_atomic(ckpt, tmp_path / f"{name}.pt")
+    old = build(PretrainConfig, load_pretrain_checkpoint(tmp_path / "v2.pt")["config"])
+    assert (old.views.resize_mode, old.model.mask_count) == ("box_filter", "masked_floor")
+    assert old.views.local_from == "global_view"  # named in its config, so kept
+    bare = {**cfg, "model": {k: v for k, v in cfg["model"].items() if k != "mask_count"}}
+    bare["views"] = {k: v for k, v in cfg["views"].items() if k != "local_from"}
+    ckpt = make_pretrain_checkpoint({}, {}, 3, bare)
+    ckpt["version"] = 2
+    save_atomic(ckpt, tmp_path / "bare.pt")
+    got = build(PretrainConfig, load_pretrain_checkpoint(tmp_path / "bare.pt")["config"])
+    assert (got.model.mask_count, got.views.local_from) == ("masked_floor", "frame")
+    new = build(PretrainConfig, load_pretrain_checkpoint(tmp_path / "v3.pt")["config"])
+    assert (new.views.resize_mode, new.model.mask_count) == ("crop_first", "visible_int")

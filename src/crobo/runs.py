@@ -29,7 +29,10 @@ LAST = Path("checkpoints") / "last.pt"
 FORMAT = "crobo.pretrain"
 # 2: optim.global_batch / micro_batch count clips (were view pairs), model.mask_count and
 # model.decoder_block exist (version-1 runs used masked_floor and the self_cross block).
-VERSION = 2
+# 3: views.resize_mode exists (version-1 and -2 runs cut their views with box_filter); the CroBo
+# presets follow the official code (visible_int, local_from global_view), which older runs keep
+# because their configs name their own mask_count and local_from.
+VERSION = 3
 
 
 def save_atomic(obj: dict[str, Any], path: str | Path) -> Path:
@@ -114,6 +117,8 @@ def load_pretrain_checkpoint(path: str | Path) -> dict[str, Any]:
             raise CheckpointError(f"{path} lacks the '{key}' entry of a crobo checkpoint")
     if ckpt.get("version", 0) < 2:
         ckpt = {**ckpt, "config": upgrade_v1_config(ckpt["config"], path)}
+    if ckpt.get("version", 0) < 3:
+        ckpt = {**ckpt, "config": upgrade_v2_config(ckpt["config"], path)}
     return ckpt
 
 
@@ -132,6 +137,19 @@ def upgrade_v1_config(config: dict, path: str | Path) -> dict:
     except (AttributeError, TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: its version-1 config cannot be read ({err})") from None
     return {**config, "optim": optim, "model": model}
+
+
+def upgrade_v2_config(config: dict, path: str | Path) -> dict:
+    """A version-2 (or upgraded version-1) config in version-3 terms, describing the same run: its
+    views were cut with box_filter (PIL's resize with box=), and a config that names no
+    mask_count or local_from ran with masked_floor and frame, the defaults of its day."""
+    if not isinstance(config.get("views", {}), dict) or not isinstance(
+        config.get("model", {}), dict
+    ):
+        raise CheckpointError(f"{path}: its version-2 config cannot be read (views or model)")
+    views = {"resize_mode": "box_filter", "local_from": "frame", **config.get("views", {})}
+    model = {"mask_count": "masked_floor", **config.get("model", {})}
+    return {**config, "views": views, "model": model}
 
 
 def last_checkpoint(run_dir: str | Path) -> Path:

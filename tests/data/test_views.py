@@ -141,3 +141,72 @@ def test_cropmae_views_flip_on_their_own():
 def test_local_from_global_view_needs_a_crop_target():
     with pytest.raises(ConfigError, match="has none"):
         ViewConfig(target="later_frame", local_from="global_view")
+
+
+def textured_frame(H, W, seed=0):
+    """Random texture: every neighbourhood differs, so a filter that reads one pixel beyond a
+    box's border changes the result."""
+    return np.random.default_rng(seed).integers(0, 256, (H, W, 3), dtype=np.uint8)
+
+
+def official_pair(frame, g, local, flip, size):
+    """The official CroBo recipe restated with PIL (KoreanChirs/CroBo
+    pretraining/util/kinetics_mfmae.py, CroBoCrop.__call__): torchvision's resized_crop on a
+    PIL image crops, then resizes bicubic; the local box is in the resized global view's pixels;
+    both views are mirrored together at the end."""
+
+    def resized_crop(img, box):
+        top, left, h, w = box
+        return img.crop((left, top, left + w, top + h)).resize((size, size), Image.BICUBIC)
+
+    global_crop = resized_crop(Image.fromarray(frame), g)
+    local_crop = resized_crop(global_crop, local)
+    if flip:
+        global_crop = global_crop.transpose(Image.FLIP_LEFT_RIGHT)
+        local_crop = local_crop.transpose(Image.FLIP_LEFT_RIGHT)
+    return np.asarray(global_crop), np.asarray(local_crop)
+
+
+@pytest.mark.parametrize("shape", [(256, 456), (224, 298), (360, 640), (128, 128), (480, 270)])
+def test_crobo_views_equal_the_official_recipe_pixel_for_pixel(shape):
+    from crobo.config import load_config
+
+    cfg = load_config("crobo_vits16").views
+    assert (cfg.local_from, cfg.resize_mode, cfg.flip_mode) == (
+        "global_view",
+        "crop_first",
+        "shared",
+    )
+    frame = textured_frame(*shape, seed=shape[0])
+    sampler = ViewSampler(cfg, 224)
+    flips_seen = set()
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        pair = sampler(frame, None, rng)
+        replay = np.random.default_rng(seed)  # the same draws: boxes first, then the flip
+        g, local = sampler.boxes(*shape, replay)
+        flip, _ = sampler.flips(replay)
+        assert pair.flipped == (flip, flip)
+        flips_seen.add(flip)
+        source, target = official_pair(frame, g, local, flip, 224)
+        np.testing.assert_array_equal(pair.source, source)
+        np.testing.assert_array_equal(pair.target, target)
+    assert flips_seen == {False, True}
+
+
+def test_box_filter_reads_beyond_the_box_and_crop_first_does_not():
+    frame = textured_frame(120, 160)
+    box = (30, 40, 50, 70)
+    first = crop_resize(frame, box, 32, False, resize_mode="crop_first")
+    window = crop_resize(frame, box, 32, False, resize_mode="box_filter")
+    # crop_first depends only on the pixels inside the box
+    outside = frame.copy()
+    outside[:30] = outside[80:] = 0
+    outside[:, :40] = outside[:, 110:] = 0
+    np.testing.assert_array_equal(crop_resize(outside, box, 32, False), first)
+    assert not np.array_equal(
+        crop_resize(outside, box, 32, False, resize_mode="box_filter"), window
+    )
+    assert np.abs(first.astype(int) - window.astype(int)).max() > 10
+    with pytest.raises(ConfigError, match="resize_mode"):
+        ViewConfig(resize_mode="nearest")

@@ -7,7 +7,7 @@ from crobo.models.masking import num_masked, num_visible, random_masking
 def test_exact_counts_for_paper_ratios():
     for ratio, expected in [(0.75, 147), (0.9, 176), (0.95, 186), (0.985, 193)]:
         assert num_masked(196, ratio) == expected
-        m = random_masking(torch.rand(5, 196), num_visible(196, ratio))
+        m = random_masking(torch.rand(5, 196), num_visible(196, ratio, "masked_floor"))
         assert (m.mask.sum(1) == expected).all()
         assert m.ids_keep.shape == (5, 196 - expected)
 
@@ -18,16 +18,18 @@ def test_float_error_does_not_lose_a_patch():
 
 @pytest.mark.parametrize(
     "ratio,paper,relatives",
-    # CroBo's paper masks floor(rN): 20 of 196 visible at 0.9. MAE's `random_masking`
+    # CroBo's paper text masks floor(rN): 20 of 196 visible at 0.9. MAE's `random_masking`
     # (facebookresearch/mae models_mae.py line 130: len_keep = int(L * (1 - mask_ratio))), the
     # same line in RSP models_rsp.py 262, ToBo models_tobo.py 309 and CropMAE
     # models/components/mae/models_mae.py 141, keeps int(N (1 - r)): MAE 49 at 0.75, ToBo 19 at
-    # 0.9, SiamMAE 9 at 0.95, CropMAE 2 at 0.985.
-    [(0.75, 49, 49), (0.9, 20, 19), (0.95, 10, 9), (0.985, 3, 2)],
+    # 0.9, SiamMAE 9 at 0.95, CropMAE 2 at 0.985; the official CroBo code (KoreanChirs/CroBo
+    # pretraining/models_crobo.py, random_masking) writes the same line: 4 at 0.975.
+    [(0.75, 49, 49), (0.9, 20, 19), (0.95, 10, 9), (0.975, 5, 4), (0.985, 3, 2)],
 )
 def test_visible_counts_of_the_two_rules(ratio, paper, relatives):
     assert num_visible(196, ratio, "masked_floor") == paper
     assert num_visible(196, ratio, "visible_int") == relatives
+    assert num_visible(196, ratio) == relatives  # the default is the code's rule
     with pytest.raises(ValueError, match="unknown mask count rule"):
         num_visible(196, ratio, "nearest")
 

@@ -10,7 +10,11 @@ from crobo.models.pretrain import (
     unpatchify,
 )
 
-SMALL = dict(size="tiny", img_size=32, decoder_dim=32, decoder_depth=2, decoder_heads=2)
+# 4 patches: the default count (int(N(1-r))) keeps none at 90%, so these keep floor's one
+SMALL = dict(
+    size="tiny", img_size=32, decoder_dim=32, decoder_depth=2, decoder_heads=2,
+    mask_count="masked_floor",
+)  # fmt: skip
 
 
 def batch(B=3, N=4, size=32):

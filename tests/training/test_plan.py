@@ -9,8 +9,9 @@ The numbers follow the sources each preset names:
 - alexandre-eymael/CropMAE scripts/train_cropmae_k400.sh: line 63 batch_size 128 (4 nodes x 4
   GPUs), line 65 blr 1e-4, line 89 repeated_sampling_factor 1, line 93 warmup_epochs_prop 0.05.
 - Visible patches: facebookresearch/mae models_mae.py line 130 `len_keep = int(L * (1 -
-  mask_ratio))` (tobo models_tobo.py 309, RSP models_rsp.py 262), against the CroBo paper's
-  |M| = floor(rN).
+  mask_ratio))` (tobo models_tobo.py 309, RSP models_rsp.py 262), which the official CroBo code
+  writes too (KoreanChirs/CroBo pretraining/models_crobo.py, random_masking): 19 of 196 at 90%,
+  where the CroBo paper's text, |M| = floor(rN), would keep 20.
 """
 
 import json
@@ -31,19 +32,20 @@ def plan(name: str, *overrides: str, world_size: int = 1) -> dict:
 
 # name: (clips/step, pairs/step, peak lr, visible patches, total steps, warm-up steps, passes)
 PLANS = {
-    "crobo_vits16": (1536, 3072, 9e-4, 20, 156 * 200, 156 * 20, 200),
-    "crobo_vitb16": (1536, 3072, 9e-4, 20, 156 * 50, 156 * 10, 50),
-    "crobo_vitl16": (1536, 3072, 9e-4, 20, 156 * 50, 156 * 10, 50),
+    "crobo_vits16": (1536, 3072, 9e-4, 19, 156 * 200, 156 * 20, 200),
+    "crobo_vitb16": (1536, 3072, 9e-4, 19, 156 * 50, 156 * 10, 50),
+    "crobo_vitl16": (1536, 3072, 9e-4, 19, 156 * 50, 156 * 10, 50),
     "tobo_vits16": (1536, 3072, 9e-4, 19, 156 * 200, 156 * 20, 200),
     "mae_vits16": (1536, 3072, 9e-4, 49, 156 * 200, 156 * 20, 200),
     "siammae_vits16": (1536, 3072, 9e-4, 9, 156 * 200, 156 * 20, 200),
     "cropmae_vits16": (2048, 2048, 8e-4, 2, 117 * 400, 117 * 20, 400),
-    "crop_vits16": (1536, 3072, 9e-4, 20, 156 * 50, 156 * 10, 50),
-    "time_vits16": (1536, 3072, 9e-4, 20, 156 * 50, 156 * 10, 50),
-    "timecrop_vits16": (1536, 3072, 9e-4, 20, 156 * 50, 156 * 10, 50),
+    "crop_vits16": (1536, 3072, 9e-4, 19, 156 * 50, 156 * 10, 50),
+    "time_vits16": (1536, 3072, 9e-4, 19, 156 * 50, 156 * 10, 50),
+    "timecrop_vits16": (1536, 3072, 9e-4, 19, 156 * 50, 156 * 10, 50),
     "crobo_vits16_mask75": (1536, 3072, 9e-4, 49, 156 * 50, 156 * 10, 50),
-    "crobo_vits16_mask90": (1536, 3072, 9e-4, 20, 156 * 50, 156 * 10, 50),
-    "crobo_vits16_mask95": (1536, 3072, 9e-4, 10, 156 * 50, 156 * 10, 50),
+    "crobo_vits16_mask90": (1536, 3072, 9e-4, 19, 156 * 50, 156 * 10, 50),
+    "crobo_vits16_mask95": (1536, 3072, 9e-4, 9, 156 * 50, 156 * 10, 50),
+    "crobo_vits16_mask975": (1536, 3072, 9e-4, 4, 156 * 50, 156 * 10, 50),
 }
 
 
@@ -109,7 +111,7 @@ def test_cli_plan_prints_one_json_object_and_writes_nothing(tmp_path):
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     p = json.loads(r.stdout)
-    assert (p["clips_per_step"], p["pairs_per_step"], p["visible_patches"]) == (1536, 3072, 20)
+    assert (p["clips_per_step"], p["pairs_per_step"], p["visible_patches"]) == (1536, 3072, 19)
     assert p["peak_lr"] == pytest.approx(9e-4) and p["method"] == "crobo"
     assert not out.exists() and list(tmp_path.iterdir()) == []
 

@@ -1,7 +1,8 @@
 # CroBo on 2 CPU cores: ViT-Ti/8 at 64 px on CLEVR-style videos (crobo data clevr --videos 3000
 # --frames 12 --size 128 --seed 0). 1,100 steps of 64 view pairs (23.65 passes over the 3,000
 # clips), about 60 minutes in fp32 on 2 idle cores without AMX (19.5 pairs/s, docs/SPEED.md).
-# Measured (docs/LEARNING.md): positions R2 0.372, 0.349 and 0.363 on seeds 0, 1 (fp32) and 2
+# Measured (docs/LEARNING.md) before the presets followed the official code (7 of 64 visible, the
+# local crop cut from the frame; now 6, cut from the resized global view): positions R2 0.372, 0.349 and 0.363 on seeds 0, 1 (fp32) and 2
 # (bf16), mean 0.361 [0.333, 0.390] over the seeds, on the 4000-scene probe set, against a random
 # ViT's 0.250 and the supervised ceiling's 0.840; context gain 0.095 / 0.093 / 0.102. It learns
 # what-is-where, but only ~20% of the way from the floor to the ceiling; 5x the steps

@@ -1,6 +1,7 @@
 # crobo_cpu at 96 px instead of 64: the same ViT-Ti/8, data, lr (5e-4) and 1,100 steps of 64 view
-# pairs, so a target crop has 12 x 12 = 144 patches and 15 visible at 90% masking (crobo_cpu has
-# 64 and 7; the paper's 224 px / patch 16 has 196 and 20). A step is 2.35x crobo_cpu's FLOPs
+# pairs, so a target crop has 12 x 12 = 144 patches and int(144 x 0.1) = 14 visible at 90% masking
+# (crobo_cpu has 64 and 6; the paper's 224 px / patch 16 has 196 and 19). The figures below were
+# measured before the presets followed the official code (15 visible, local crop from the frame). A step is 2.35x crobo_cpu's FLOPs
 # (7.52 against 3.20 GFLOP a view pair): 1,490 s of bf16 at 2 threads on a 2-core AMD EPYC with
 # AVX512-BF16, against 962-987 s for crobo_cpu there (1.5x). Not measured in fp32: an estimated
 # 1.4-2.2 h on 2 cores without native bf16, over the 60-minute budget crobo_cpu keeps.

@@ -2,8 +2,9 @@
 # small decoder, about 6 minutes of training on 2 cores with AMX bf16, 8 with AVX512-BF16 (~5x
 # more on a CPU without native bf16, which trains in fp32: docs/SPEED.md). The recipe is CroBo's
 # and the crobo_cpu preset's (lr 5e-4); only the sizes are small.
-# Patch 8 at 64 px gives an 8 x 8 grid, so a 90%-masked target keeps 7 visible patches (the
-# paper's 14 x 14 keeps 20; a 96 px / patch 16 grid would keep 3, too few to place the crop).
+# Patch 8 at 64 px gives an 8 x 8 grid, so a 90%-masked target keeps int(64 x 0.1) = 6 visible
+# patches (the official code's count; the paper's 14 x 14 keeps 19; a 96 px / patch 16 grid would
+# keep 3, too few to place the crop).
 # Measured (docs/LEARNING.md, seed 0, AMX, 340 s of training): context gain 0.070 [0.059, 0.082],
 # positions R2 0.128 [0.081, 0.175] on the demo's 600-scene probe set against a random ViT's
 # 0.026 [-0.021, 0.073]; objects with a visible patch are rebuilt at their extent in their colour.

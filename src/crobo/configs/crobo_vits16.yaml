@@ -3,7 +3,11 @@
 # The batch counts clips, as RSP's and ToBo's code does: 1536 clips per optimiser step, each
 # giving 2 view pairs (repeated sampling), i.e. 3,072 pairs; lr = 1.5e-4 x 1536 / 256 = 9e-4.
 # 400 epochs with repeated sampling 2 = 200 passes over the videos; 40 warm-up epochs = 20 passes.
-# The target keeps the paper's |M| = floor(0.9 N) masked: 20 of 196 patches visible.
+# Where the paper's text and the official code (KoreanChirs/CroBo at 0874316) differ, this follows
+# the code, which made the paper's numbers: the target keeps int(N (1 - 0.9)) = 19 of 196 patches
+# visible (`random_masking` in pretraining/models_crobo.py; the text's floor(0.9 N) masked would
+# keep 20), and the local crop is cut from the resized 224 x 224 global view, crop then resize,
+# both views mirrored together (CroBoCrop in pretraining/util/kinetics_mfmae.py).
 # Point data.path at the Kinetics root (train/<label>/<id>_<start>_<end>.mp4) and
 # data.annotations at its CSV, e.g.:
 #   crobo pretrain --config crobo_vits16 data.path=/data/k400 data.annotations=/data/k400/train.csv
@@ -14,14 +18,15 @@ model:
   img_size: 224
   patch_size: 16
   mask_ratio: 0.9
-  mask_count: masked_floor
+  mask_count: visible_int
   context: cls
 views:
   target: crop
   global_scale: [0.5, 1.0]
   local_scale: [0.3, 0.6]
   flip_mode: shared
-  local_from: frame
+  local_from: global_view
+  resize_mode: crop_first
   interpolation: bicubic
 data:
   source: kinetics

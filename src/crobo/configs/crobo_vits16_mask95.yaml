@@ -1,4 +1,4 @@
-# Masking-ratio ablation: 95% of the target patches removed (CroBo's count, floor(0.95 N)); the
+# Masking-ratio ablation: 95% of the target patches removed (the official code's count, int(0.05 N) = 9 of 196 visible); the
 # paper's ablation budget: 100 epochs, 20 warm-up.
 extends: crobo_vits16
 model: {mask_ratio: 0.95}

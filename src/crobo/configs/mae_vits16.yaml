@@ -6,5 +6,5 @@
 extends: crobo_vits16
 method: mae
 model: {context: none, mask_ratio: 0.75, mask_count: visible_int}
-views: {target: frame}
+views: {target: frame, local_from: frame}  # no local crop
 run: {out_dir: runs/mae_vits16}

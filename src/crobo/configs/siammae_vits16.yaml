@@ -5,5 +5,5 @@
 extends: crobo_vits16
 method: siammae
 model: {context: patches, mask_ratio: 0.95, mask_count: visible_int, decoder_block: cross_self}
-views: {target: later_frame, frame_gap: [4, 48]}
+views: {target: later_frame, local_from: frame, frame_gap: [4, 48]}
 run: {out_dir: runs/siammae_vits16}

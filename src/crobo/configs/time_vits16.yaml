@@ -3,6 +3,6 @@
 # budget (100 epochs, 20 warm-up). Frame gap 1-96 as ToBo's docs/Train.md (max_distance 96).
 extends: crobo_vits16
 method: time
-views: {target: later_frame, frame_gap: [1, 96]}
+views: {target: later_frame, local_from: frame, frame_gap: [1, 96]}
 optim: {epochs: 100, warmup_epochs: 20}
 run: {out_dir: runs/time_vits16}

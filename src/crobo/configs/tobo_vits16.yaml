@@ -9,5 +9,5 @@ extends: crobo_vits16
 method: tobo
 model: {context: cls, mask_ratio: 0.9, mask_count: visible_int, aux_patches_loss: true,
         decoder_block: cross_self}
-views: {target: later_frame, frame_gap: [1, 96]}
+views: {target: later_frame, local_from: frame, frame_gap: [1, 96]}
 run: {out_dir: runs/tobo_vits16}

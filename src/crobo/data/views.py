@@ -4,15 +4,22 @@ Boxes are (top, left, height, width) in frame pixels. The local box is drawn ins
 box, so the target view always lies within the source view; with a shared flip both views are
 mirrored together and the inclusion holds on pixels too (tests check it).
 
-CropMAE's code (alexandre-eymael/CropMAE `data/util/CropMAEStrategies.py`, GlobalToLocal) cuts
-the local crop from the already resized global view instead, resizes bilinearly and flips each
-view on its own; `local_from`, `interpolation` and `flip_mode` reproduce that.
+The official CroBo code (KoreanChirs/CroBo `pretraining/util/kinetics_mfmae.py`, CroBoCrop) cuts
+the local crop from the already resized 224 x 224 global view and mirrors both views together
+after cutting them (`local_from: global_view`, `flip_mode: shared`); CropMAE's code
+(alexandre-eymael/CropMAE `data/util/CropMAEStrategies.py`, GlobalToLocal) also cuts from the
+global view, but resizes bilinearly and flips each view on its own. Every member's public code
+cuts with torchvision's `resized_crop` on a PIL image, which crops first and then resizes the
+cut-out (`resize_mode: crop_first`): the filter sees only pixels inside the box. crobo before
+checkpoint version 3 resized with PIL's `box=` argument instead (`box_filter`), whose filter
+reads pixels just outside the box at its borders; runs saved then keep that rule.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -23,6 +30,8 @@ from crobo.errors import ConfigError
 Target = Literal["frame", "later_frame", "crop", "later_crop"]
 TARGETS: tuple[str, ...] = ("frame", "later_frame", "crop", "later_crop")
 RESAMPLING = {"bicubic": Image.BICUBIC, "bilinear": Image.BILINEAR}
+ResizeMode = Literal["crop_first", "box_filter"]
+RESIZE_MODES: tuple[str, ...] = ("crop_first", "box_filter")
 
 
 @dataclass(frozen=True)
@@ -39,8 +48,12 @@ class ViewConfig:
         flip_mode: shared (one flip for both views, so the local view stays a sub-region of the
             global one: CroBo) | independent (each view flipped on its own: CropMAE's code).
         local_from: frame (the local box is cut from the full-resolution frame, inside the
-            global box: CroBo) | global_view (cut from the resized global view: CropMAE's code).
+            global box: the CroBo paper's text) | global_view (cut from the resized global view:
+            the official CroBo code and CropMAE's).
         interpolation: bicubic (CroBo, RSP, ToBo) | bilinear (CropMAE's default), antialiased.
+        resize_mode: crop_first (cut the box out, then resize it: torchvision's resized_crop on
+            a PIL image, as every member's code does) | box_filter (PIL's resize with box=,
+            which also reads pixels just outside the box: crobo's rule before version 3).
         frame_gap: range of the later frame's distance (later_* targets), in data.gap_unit.
     """
 
@@ -52,6 +65,7 @@ class ViewConfig:
     flip_mode: Literal["shared", "independent"] = "shared"
     local_from: Literal["frame", "global_view"] = "frame"
     interpolation: Literal["bicubic", "bilinear"] = "bicubic"
+    resize_mode: ResizeMode = "crop_first"
     frame_gap: tuple[float, float] = (4, 48)
 
     def __post_init__(self) -> None:
@@ -60,6 +74,7 @@ class ViewConfig:
             ("flip_mode", self.flip_mode, ("shared", "independent")),
             ("local_from", self.local_from, ("frame", "global_view")),
             ("interpolation", self.interpolation, tuple(RESAMPLING)),
+            ("resize_mode", self.resize_mode, RESIZE_MODES),
         ):
             if value not in valid:
                 raise ConfigError(f"views.{key} '{value}' is not one of {', '.join(valid)}")
@@ -133,17 +148,38 @@ def random_resized_box(
 
 
 def crop_resize(
-    frame: np.ndarray, box: Box, size: int, flip: bool, interpolation: str = "bicubic"
+    frame: np.ndarray | Image.Image,
+    box: Box,
+    size: int,
+    flip: bool,
+    interpolation: str = "bicubic",
+    resize_mode: ResizeMode = "crop_first",
 ) -> np.ndarray:
-    """(H, W, 3) uint8 -> (size, size, 3) uint8: the box, resized (antialiased), maybe
-    mirrored."""
+    """(H, W, 3) uint8 (or a PIL image) -> (size, size, 3) uint8: the box, resized
+    (antialiased), maybe mirrored; `resize_mode` as in ViewConfig."""
+    return np.asarray(_cut(frame, box, size, flip, interpolation, resize_mode))
+
+
+def _cut(
+    frame: np.ndarray | Image.Image,
+    box: Box,
+    size: int,
+    flip: bool,
+    interpolation: str,
+    resize_mode: ResizeMode,
+) -> Image.Image:
     top, left, h, w = box
-    img = Image.fromarray(frame).resize(
-        (size, size), RESAMPLING[interpolation], box=(left, top, left + w, top + h)
-    )
+    img = frame if isinstance(frame, Image.Image) else Image.fromarray(frame)
+    window = (left, top, left + w, top + h)
+    if resize_mode == "crop_first":
+        img = img.crop(window).resize((size, size), RESAMPLING[interpolation])
+    elif resize_mode == "box_filter":
+        img = img.resize((size, size), RESAMPLING[interpolation], box=window)
+    else:
+        raise ValueError(f"unknown resize_mode '{resize_mode}'; valid: {', '.join(RESIZE_MODES)}")
     if flip:
         img = img.transpose(Image.FLIP_LEFT_RIGHT)
-    return np.asarray(img)
+    return img
 
 
 class ViewSampler:
@@ -193,12 +229,17 @@ class ViewSampler:
         src_box, tgt_box = self.boxes(H, W, rng)
         flip_src, flip_tgt = self.flips(rng)
         tgt_frame = later if c.needs_later_frame else frame
-        source = crop_resize(frame, src_box, S, flip_src, c.interpolation)
+        cut = partial(_cut, size=S, interpolation=c.interpolation, resize_mode=c.resize_mode)
         if c.local_from == "global_view":
-            # the local box lies in the unflipped global view of the target frame, (S, S, 3)
-            same = tgt_frame is frame and not flip_src
-            view = source if same else crop_resize(tgt_frame, src_box, S, False, c.interpolation)
-            target = crop_resize(view, tgt_box, S, flip_tgt, c.interpolation)
+            # the official order: the unflipped global view (S, S, 3), the local box cut from it
+            # (in its pixels), then each view mirrored as its flag says
+            view = cut(frame, src_box, flip=False)
+            if tgt_frame is not frame:
+                view_t = cut(tgt_frame, src_box, flip=False)
+            else:
+                view_t = view
+            target = np.asarray(cut(view_t, tgt_box, flip=flip_tgt))
+            source = np.asarray(view.transpose(Image.FLIP_LEFT_RIGHT) if flip_src else view)
             top, left, gh, gw = src_box
             lt, ll, lh, lw = tgt_box
             tgt_box = (
@@ -207,8 +248,10 @@ class ViewSampler:
                 round(lh * gh / S),
                 round(lw * gw / S),
             )  # back in frame pixels, to the rounding of the resize
-        elif c.target == "frame" and flip_src == flip_tgt:
+            return ViewPair(source, target, src_box, tgt_box, (flip_src, flip_tgt))
+        source = np.asarray(cut(frame, src_box, flip=flip_src))
+        if c.target == "frame" and flip_src == flip_tgt:
             target = source
         else:
-            target = crop_resize(tgt_frame, tgt_box, S, flip_tgt, c.interpolation)
+            target = np.asarray(cut(tgt_frame, tgt_box, flip=flip_tgt))
         return ViewPair(source, target, src_box, tgt_box, (flip_src, flip_tgt))

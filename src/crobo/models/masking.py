@@ -4,10 +4,11 @@ The noise comes from the caller (the data pipeline draws it per sample), so the 
 sample do not depend on batch composition, worker count, world size or resume point.
 
 How many patches stay visible is a setting, because the family's sources count differently:
-- `masked_floor`: exactly floor(r*N) patches are removed (the CroBo paper: 20 of 196 visible at
-  r = 0.9);
+- `masked_floor`: exactly floor(r*N) patches are removed (the CroBo paper's text: 20 of 196
+  visible at r = 0.9);
 - `visible_int`: int(N * (1 - r)) patches are kept, the expression of MAE's `random_masking`
-  (facebookresearch/mae `models_mae.py`), which RSP, ToBo and CropMAE reuse: 49 of 196 at 0.75,
+  (facebookresearch/mae `models_mae.py`), which the official CroBo code, RSP, ToBo and CropMAE
+  reuse: 49 of 196 at 0.75,
   19 at 0.9, 9 at 0.95, 2 at 0.985. Its float rounding (196 * (1 - 0.9) = 19.59...) is part of
   the rule, so it is evaluated exactly as written there.
 """
@@ -36,7 +37,7 @@ def num_masked(num_patches: int, ratio: float) -> int:
     return int(math.floor(num_patches * ratio + 1e-9))
 
 
-def num_visible(num_patches: int, ratio: float, rule: MaskCount = "masked_floor") -> int:
+def num_visible(num_patches: int, ratio: float, rule: MaskCount = "visible_int") -> int:
     """K, the patches the encoder sees, under `rule` (see the module docstring)."""
     if rule == "masked_floor":
         return num_patches - num_masked(num_patches, ratio)

@@ -23,9 +23,10 @@ class ModelConfig:
     size: encoder size (tiny / small / base / large).
     img_size, patch_size: view resolution and patch side.
     mask_ratio: share r of target patches removed.
-    mask_count: how r becomes a count (crobo.models.masking): masked_floor removes exactly
-        floor(r*N) (the CroBo paper: 20 of 196 visible at 0.9); visible_int keeps int(N*(1-r))
-        (MAE's code, reused by RSP, ToBo and CropMAE: 19 visible at 0.9, 2 at 0.985).
+    mask_count: how r becomes a count (crobo.models.masking): visible_int keeps int(N*(1-r))
+        (MAE's code, reused by the official CroBo code, RSP, ToBo and CropMAE: 19 visible at
+        0.9, 2 at 0.985); masked_floor removes exactly floor(r*N) (the CroBo paper's text: 20
+        of 196 visible at 0.9; crobo's CroBo presets before checkpoint version 3).
     context: what of the source view reaches the decoder: none / cls / patches.
     aux_patches_loss: add a second decoder pass with cross-attention to all source tokens and
         sum its loss (ToBo's public code does this beside the bottleneck pass).
@@ -45,7 +46,7 @@ class ModelConfig:
     img_size: int = 224
     patch_size: int = 16
     mask_ratio: float = 0.9
-    mask_count: MaskCount = "masked_floor"
+    mask_count: MaskCount = "visible_int"
     context: Context = "cls"
     aux_patches_loss: bool = False
     norm_pix_loss: bool = True

@@ -79,6 +79,8 @@ def plan_summary(cfg: PretrainConfig, plan: RunPlan) -> dict[str, Any]:
         "mask_count": m.mask_count,
         "visible_patches": m.num_visible,
         "target": cfg.views.target,
+        "local_from": cfg.views.local_from,
+        "resize_mode": cfg.views.resize_mode,
         "context": m.context,
         "decoder": decoder_summary(cfg),
     }
