@@ -9,32 +9,16 @@ import platform
 from dataclasses import asdict
 from pathlib import Path
 
+from study_orderings import LABELS, ORDERINGS, difference_text, over_seeds, verdict
 from study_plan import ALIASES, BC_TASKS, MASK_ABLATION, RECIPE, Scale, StudyRun
 from study_stages import Ledger
 
-from crobo.evaluation.common import mean_ci
 from crobo.figures import pyplot, save_figure
 
 SHOWN = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2", "context_gain",
          "curvature_deg", "curvature_iscc_deg")  # fmt: skip
-LABELS = {
-    "crobo_cpu": "CroBo (Crop)", "time": "Time", "timecrop": "Time+Crop", "tobo": "ToBo",
-    "mae": "MAE", "siammae": "SiamMAE", "cropmae": "CropMAE", "mask75": "CroBo mask 75%",
-    "mask90": "CroBo mask 90%", "mask95": "CroBo mask 95%",
-}  # fmt: skip
-# (claim, metric, methods from best to worst, True when higher is better)
-CROP_TIME = ("crobo_cpu", "time", "timecrop")
-MASKS = ("mask95", "mask90", "mask75")
-FAMILY = ("crobo_cpu", "tobo", "mae")
-ORDERINGS = (
-    ("Crop > Time > Time+Crop (positions R2)", "positions_r2", CROP_TIME, True),
-    ("mask 95 > 90 > 75 (positions R2)", "positions_r2", MASKS, True),
-    ("CroBo > ToBo > MAE on what-is-where (positions R2)", "positions_r2", FAMILY, True),
-    ("CroBo > ToBo > MAE on what-is-where (colour grid)", "grid_colour_acc", FAMILY, True),
-    ("CroBo straighter than MAE (curvature, CLEVR)", "curvature_deg", ("crobo_cpu", "mae"), False),
-    ("CroBo straighter than MAE (curvature, real clip)", "curvature_iscc_deg", ("crobo_cpu", "mae"),
-     False),
-)  # fmt: skip
+SPEC = {"positions_r2": ".3f", "motion_r2": ".3f", "grid_colour_acc": ".1%", "count_acc": ".1%",
+        "context_gain": ".4f", "curvature_deg": ".1f", "curvature_iscc_deg": ".1f"}  # fmt: skip
 
 
 # methods whose decoder reads the source through its [CLS] alone, so that their context gain
@@ -145,38 +129,6 @@ decoder needs the source"; within one method, more steps raised both (docs/LEARN
 """
 
 
-def over_seeds(runs: list[dict], key: str) -> dict:
-    """Mean and 95% t-interval half-width over a method's seeds."""
-    values = [r[key] for r in runs if r.get(key) is not None]
-    if not values:
-        return {"mean": None, "ci95": None, "n": 0}
-    return mean_ci(values).as_dict()
-
-
-def verdict(stats: dict, methods: tuple[str, ...], higher: bool) -> str:
-    """'holds' (means in order, adjacent intervals apart), 'in order, intervals overlap',
-    'does not hold' with the order measured, or 'not measured'."""
-    if any(stats.get(m) is None or stats[m]["mean"] is None for m in methods):
-        return "not measured"
-    sign = 1 if higher else -1
-    key = {m: sign * stats[m]["mean"] for m in methods}
-    measured = sorted(methods, key=key.__getitem__, reverse=True)
-    halves = [stats[m]["ci95"] for m in measured]
-    means = [key[m] for m in measured]
-    if any(h is None for h in halves):
-        apart = "one seed: no interval"
-    elif all(a - ha > b + hb for a, b, ha, hb in zip(means, means[1:], halves, halves[1:])):
-        apart = "intervals apart"
-    else:
-        apart = "intervals overlap"
-    if measured != list(methods):
-        better = " > " if higher else " < "  # by the metric: higher or lower is better
-        return f"does not hold: {better.join(LABELS.get(m, m) for m in measured)}, {apart}"
-    if apart == "intervals apart":
-        return "holds"
-    return "in order (one seed: no interval)" if apart.startswith("one") else f"in order, {apart}"
-
-
 def _cell(s: dict | None, spec: str) -> str:
     if not s or s.get("mean") is None:
         return "-"
@@ -230,9 +182,7 @@ def write_report(study: dict, docs: Path, seconds: float) -> Path:
         method: {t: over_seeds([r["bc"] for r in runs], t) for _, t, _ in BC_TASKS}
         for method, runs in study["runs"].items()
     }
-    spec = {"positions_r2": ".3f", "motion_r2": ".3f", "grid_colour_acc": ".1%",
-            "count_acc": ".1%", "context_gain": ".4f", "curvature_deg": ".1f",
-            "curvature_iscc_deg": ".1f"}  # fmt: skip
+    spec = SPEC
     tasks = [t for _, t, _ in BC_TASKS]
     head = ["method", "seeds", *SHOWN, *(f"BC {t}" for t in tasks)]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
@@ -248,10 +198,12 @@ def write_report(study: dict, docs: Path, seconds: float) -> Path:
             cells.append("-" if v is None else format(v, spec[k]))
         cells += ["-" if m.get("bc", {}).get(t) is None else f"{m['bc'][t]:.1f}" for t in tasks]
         lines.append("| " + " | ".join(cells) + " |")
-    order_lines = ["| claim (the paper) | here |", "| --- | --- |"]
+    order_lines = ["| claim (the paper) | here | neighbours in the order measured |",
+                   "| --- | --- | --- |"]  # fmt: skip
     for claim, key, methods, higher in ORDERINGS:
-        got = {m: stats[m][key] for m in methods if m in stats}
-        order_lines.append(f"| {claim} | {verdict(got, methods, higher)} |")
+        got = verdict(study["runs"], key, methods, higher)
+        diffs = "; ".join(difference_text(a, b, d, spec[key]) for a, b, d in got["differences"])
+        order_lines.append(f"| {claim} | {got['verdict']} | {diffs or '-'} |")
     figure = plot_positions(study, stats, docs / "study_positions.png")
     gain = gain_vs_positions(study)
     scatter = plot_gain_positions(study, gain, docs / "study_gain_positions.png")
@@ -285,9 +237,13 @@ Scale: {_scale_text(r["scale"])}. Wall time of the measurements{so_far}: {second
 
 ## The paper's orderings, here
 
-A claim *holds* when the means are in the claimed order and neighbouring 95% intervals over
-seeds do not overlap; *in order, intervals overlap* means the seeds cannot separate them; a
-claim that *does not hold* is followed by the order measured and whether its intervals are apart.
+Every method of a seed is pre-trained from the same initialisation on the same clip order, so
+neighbouring methods are compared **paired by seed**: the mean of their per-seed differences and
+its 95% t-interval over the n seeds they share. A pair is *apart* when that interval excludes 0;
+methods that share fewer than two seeds are compared unpaired, apart when their 95% intervals
+over seeds do not overlap. A claim *holds* when the means are in the claimed order and every
+neighbouring pair is apart; *in order, not apart* means the seeds cannot separate them; a claim
+that *does not hold* is followed by the order measured and whether its neighbours are apart.
 
 {chr(10).join(order_lines)}
 {_gain_text(gain, scatter.name if scatter else None)}"""

@@ -6,7 +6,8 @@ import sys
 from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from study_report import gain_vs_positions, verdict, write_report  # noqa: E402
+from study_orderings import difference, difference_text, over_seeds, verdict  # noqa: E402
+from study_report import gain_vs_positions, write_report  # noqa: E402
 
 
 def _run(seed, gain, pos):
@@ -51,28 +52,63 @@ def test_too_few_runs_say_so_and_draw_nothing(tmp_path):
     assert "needs 3 or more" in page and not (tmp_path / "study_gain_positions.png").exists()
 
 
-def _stats(**means):
-    return {m: {"mean": v[0], "ci95": v[1], "n": 2} for m, v in means.items()}
+def _seeds(key, *values, first=0):
+    return [{"seed": first + i, key: v} for i, v in enumerate(values)]
 
 
 def test_verdict_names_the_order_measured_when_a_claim_fails():
-    claim = ("mask95", "mask90", "mask75")
-    apart = _stats(mask95=(0.5, 0.01), mask90=(0.4, 0.01), mask75=(0.3, 0.01))
-    assert verdict(apart, claim, higher=True) == "holds"
-    near = _stats(mask95=(0.5, 0.1), mask90=(0.4, 0.1), mask75=(0.3, 0.01))
-    assert verdict(near, claim, higher=True) == "in order, intervals overlap"
-    reversed_ = _stats(mask95=(0.33, 0.01), mask90=(0.36, 0.2), mask75=(0.38, 0.01))
-    assert verdict(reversed_, claim, higher=True) == (
-        "does not hold: CroBo mask 75% > CroBo mask 90% > CroBo mask 95%, intervals overlap"
+    claim, pos = ("mask95", "mask90", "mask75"), "positions_r2"
+    apart = {"mask95": _seeds(pos, 0.50, 0.51), "mask90": _seeds(pos, 0.40, 0.41),
+             "mask75": _seeds(pos, 0.30, 0.31)}  # fmt: skip
+    assert verdict(apart, pos, claim, higher=True)["verdict"] == "holds"
+    near = {**apart, "mask90": _seeds(pos, 0.30, 0.50)}  # differences of 0.20 and 0.01
+    assert verdict(near, pos, claim, higher=True)["verdict"] == "in order, not apart"
+    reversed_ = {"mask95": _seeds(pos, 0.33, 0.33), "mask90": _seeds(pos, 0.30, 0.42),
+                 "mask75": _seeds(pos, 0.38, 0.38)}  # fmt: skip
+    assert verdict(reversed_, pos, claim, higher=True)["verdict"] == (
+        "does not hold: CroBo mask 75% > CroBo mask 90% > CroBo mask 95%, not apart"
     )
     # lower is better (curvature): the measured order is listed from the lowest
-    curved = _stats(crobo_cpu=(80.0, 1.0), mae=(75.0, 1.0))
-    assert verdict(curved, ("crobo_cpu", "mae"), higher=False) == (
-        "does not hold: MAE < CroBo (Crop), intervals apart"
+    curve = "curvature_deg"
+    curved = {"crobo_cpu": _seeds(curve, 80.0, 81.0), "mae": _seeds(curve, 75.0, 76.0)}
+    got = verdict(curved, curve, ("crobo_cpu", "mae"), higher=False)
+    assert got["verdict"] == "does not hold: MAE < CroBo (Crop), apart"
+    ((a, b, d),) = got["differences"]
+    assert (a, b, d["paired"], d["mean"]) == ("mae", "crobo_cpu", True, -5.0)
+    one = {"crobo_cpu": _seeds(curve, 70.0), "mae": _seeds(curve, 75.0, 76.0)}
+    assert verdict(one, curve, ("crobo_cpu", "mae"), higher=False)["verdict"] == (
+        "in order (one seed: no interval)"
     )
-    one = _stats(crobo_cpu=(70.0, None), mae=(75.0, 1.0))
-    assert verdict(one, ("crobo_cpu", "mae"), higher=False) == "in order (one seed: no interval)"
-    assert verdict(_stats(mae=(1.0, None)), ("crobo_cpu", "mae"), higher=True) == "not measured"
+    assert verdict({"mae": _seeds(pos, 1.0)}, pos, ("crobo_cpu", "mae"), True)["verdict"] == (
+        "not measured"
+    )
+
+
+def test_methods_sharing_seeds_are_compared_by_their_per_seed_differences():
+    """The same seeds train every method from one initialisation on one clip order: MAE beats
+    CroBo by 0.010 +- 0.002 on each seed while the seeds themselves spread by 0.05, so the
+    methods' intervals over seeds overlap and the paired interval stays clear of 0."""
+    pos = "positions_r2"
+    runs = {"mae": _seeds(pos, 0.310, 0.412, 0.358), "crobo_cpu": _seeds(pos, 0.300, 0.400, 0.350)}
+    a, b = over_seeds(runs["mae"], pos), over_seeds(runs["crobo_cpu"], pos)
+    assert a["mean"] - a["ci95"] < b["mean"] + b["ci95"]  # unpaired: the intervals overlap
+    d = difference(runs["mae"], runs["crobo_cpu"], pos)
+    assert d["paired"] and d["n"] == 3 and abs(d["mean"] - 0.010) < 1e-12
+    # t(2) = 4.303 times the differences' sd (0.002) over sqrt(3): [0.0050, 0.0150]
+    assert abs(d["lo"] - (0.010 - 4.3027 * 0.002 / 3**0.5)) < 1e-4 and d["lo"] > 0
+    claim = ("crobo_cpu", "mae")
+    got = verdict(runs, pos, claim, higher=True)
+    assert got["verdict"] == "does not hold: MAE > CroBo (Crop), apart"
+    assert difference_text(*got["differences"][0], ".3f") == (
+        "MAE − CroBo (Crop) +0.010 [+0.005, +0.015], paired over 3 seeds"
+    )
+    # runs on other seeds share nothing to pair: their own intervals decide, which overlap here
+    apart_seeds = {"mae": runs["mae"], "crobo_cpu": _seeds(pos, 0.30, 0.40, 0.35, first=3)}
+    got = verdict(apart_seeds, pos, claim, higher=True)
+    assert got["verdict"] == "does not hold: MAE > CroBo (Crop), not apart"
+    assert "unpaired: 0.360 ± 0.127 (3 seeds) against 0.350" in difference_text(
+        *got["differences"][0], ".3f"
+    )
 
 
 def test_the_scale_line_reads_as_text_and_a_complete_study_drops_so_far(tmp_path):
