@@ -15,10 +15,18 @@ def _keyframes(path: Path) -> list[int]:
         return [i for i, p in enumerate(container.demux(video=0)) if p.size and p.is_keyframe]
 
 
-def test_output_size_scales_the_short_side_down_only() -> None:
+def test_output_size_follows_make_224scale() -> None:
+    """KoreanChirs/CroBo data_preprocessing/make_224scale.py scales the short side to 224 (up as
+    well as down) and the long one to trunc(224 * long / short / 2) * 2."""
+    assert output_size(340, 256, 224) == (296, 224)  # 297.5 -> 296, not rounded up to 298
+    assert output_size(256, 340, 224) == (224, 296)
+    assert output_size(456, 256, 224) == (398, 224)
+    assert output_size(320, 180, 224) == (398, 224)  # scaled up, as the official script does
+    assert output_size(320, 180, 224, upscale=False) == (320, 180)
+    assert output_size(224, 224, 224) == (224, 224)
     assert output_size(340, 256, 128) == (170, 128)
-    assert output_size(480, 854, 256) == (256, 456)
-    assert output_size(64, 48, 256) == (64, 48)
+    assert output_size(480, 854, 256) == (256, 454)
+    assert EncodeSettings().short_side == 224 and EncodeSettings().upscale
 
 
 def test_prepare_mirrors_resizes_and_sets_keyframes(tmp_path: Path) -> None:

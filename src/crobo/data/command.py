@@ -3,7 +3,7 @@
     crobo data index data/k400/train --workers 16
     crobo data index data/k400 --kind kinetics --annotations data/k400/train.csv --split train \
         --out runs/k400-index.json
-    crobo data prepare /data/k400/train /data/k400-256/train --short-side 256 --workers 16
+    crobo data prepare /data/k400/train /data/k400-224/train --workers 16   # short side 224
 """
 
 from __future__ import annotations
@@ -80,7 +80,15 @@ def prepare_main(argv: list[str]) -> int:
     parser.add_argument("src", help="folder of videos (searched recursively)")
     parser.add_argument("dst", help="output folder (mirrors SRC; must lie outside it)")
     parser.add_argument(
-        "--short-side", type=int, default=256, help="short side in pixels (never upscaled)"
+        "--short-side",
+        type=int,
+        default=224,
+        help="short side in pixels (default 224, the official CroBo code's make_224scale.py)",
+    )
+    parser.add_argument(
+        "--no-upscale",
+        action="store_true",
+        help="keep videos whose short side is already smaller (the official script scales up)",
     )
     parser.add_argument("--keyint", type=int, default=16, help="a keyframe every K frames")
     parser.add_argument("--crf", type=int, default=23, help="x264 quality (lower = better, larger)")
@@ -91,7 +99,9 @@ def prepare_main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.short_side < 16 or args.keyint < 1 or not 0 <= args.crf <= 51:
         raise ConfigError("need --short-side >= 16, --keyint >= 1 and 0 <= --crf <= 51")
-    settings = reencode.EncodeSettings(args.short_side, args.keyint, args.crf, args.preset)
+    settings = reencode.EncodeSettings(
+        args.short_side, not args.no_upscale, args.keyint, args.crf, args.preset
+    )
     start = time.monotonic()
     result = reencode.prepare(args.src, args.dst, settings, workers=args.workers)
     print(

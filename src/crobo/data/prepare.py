@@ -2,12 +2,15 @@
 
 A frame is reached by decoding from the keyframe before it, so a Kinetics download (a
 keyframe every ~250 frames, 340x256 or larger) costs far more per sampled frame than the
-same clip at short side 256 with a keyframe every 16 frames. Outputs mirror the source
-tree as H.264 ``.mp4`` (video only); originals are never touched. Each output is written
-under a temporary name and renamed when complete, so an interrupted run resumes by
-skipping finished files.
+same clip with a keyframe every 16 frames. The default size is the official CroBo code's
+(KoreanChirs/CroBo `pretraining/data_preprocessing/make_224scale.py`): the short side scaled to
+224, smaller videos scaled up too, the long side truncated to an even number as its ffmpeg
+filter does, so the paper's recipe sees the frames it saw. Outputs mirror the source tree as
+H.264 ``.mp4`` (video only; the official script keeps x264's defaults, a keyframe every ~250
+frames, and the audio); originals are never touched. Each output is written under a temporary
+name and renamed when complete, so an interrupted run resumes by skipping finished files.
 
-    crobo data prepare /data/k400/train /data/k400-256/train --short-side 256 --workers 16
+    crobo data prepare /data/k400/train /data/k400-224/train --workers 16
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ PRESETS = (
 class EncodeSettings:
     """How outputs are encoded (libx264, yuv420p)."""
 
-    short_side: int = 256  # outputs are never upscaled: a smaller input keeps its size
+    short_side: int = 224  # the official make_224scale.py's side
+    upscale: bool = True  # scale smaller inputs up to short_side too, as make_224scale.py does
     keyint: int = 16  # a keyframe exactly every `keyint` frames (no scene-cut keyframes)
     crf: int = 23
     preset: str = "veryfast"
@@ -63,10 +67,23 @@ def x264_params(settings: EncodeSettings) -> str:
     )
 
 
-def output_size(width: int, height: int, short_side: int) -> tuple[int, int]:
-    """(width, height) scaled so the short side is ``short_side`` (never up), both even."""
-    scale = min(1.0, short_side / min(width, height))
-    return max(2, round(width * scale / 2) * 2), max(2, round(height * scale / 2) * 2)
+def output_size(width: int, height: int, short_side: int, upscale: bool = True) -> tuple[int, int]:
+    """(width, height) with the short side ``short_side`` (a smaller input kept as it is unless
+    ``upscale``) and the long side scaled alike and truncated to an even number, as the ffmpeg
+    filter of make_224scale.py computes it (``trunc(oh*a/2)*2``)."""
+    short = min(width, height)
+    if short <= short_side and not upscale:
+        side = short
+    else:
+        side = short_side
+    side -= side % 2
+
+    def long_side(length: int) -> int:
+        return max(2, int(length * side / short / 2) * 2)
+
+    if width >= height:
+        return long_side(width), side
+    return side, long_side(height)
 
 
 def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
@@ -79,7 +96,9 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
 
     with VideoReader(src) as reader:
         container, stream = reader._container, reader._stream
-        width, height = output_size(reader.width, reader.height, settings.short_side)
+        width, height = output_size(
+            reader.width, reader.height, settings.short_side, settings.upscale
+        )
         rate = Fraction(
             stream.average_rate
             or stream.guessed_rate
