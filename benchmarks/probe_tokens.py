@@ -13,7 +13,11 @@ things are and the limit is what the [CLS] is made to carry; if its patch grid r
 the random ViT's does, the encoder has not learned it either.
 
     PYTHONPATH=src python benchmarks/probe_tokens.py --data CLEVR_SET --encoder RUN [...]
-        [--no-controls] [--max-videos N] [--threads 2] [--cache FOLDER]
+        [--no-controls] [--max-videos N] [--threads 2] [--cache FOLDER] [--val-fraction 0.2]
+
+`--val-fraction` also reads each readout on a held-out share of the training videos (the
+validation split of `crobo eval probe --val-fraction`), for choosing a readout or a recipe
+without the test videos; the test column is unchanged by it.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from crobo.encoders import FrozenEncoder, load_encoder
 from crobo.evaluation import controls as ctl
 from crobo.evaluation.clevr_targets import load_clevr_set
 from crobo.evaluation.common import embed_clips
-from crobo.evaluation.probe_metrics import probe_features
+from crobo.evaluation.probe_metrics import probe_features, validation_set
 
 GRIDS = (2, 4)
 
@@ -105,6 +109,13 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--cache", type=Path, help="keep the features here (.npz) and reuse them")
     ap.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.0,
+        help="also probe on this share of the training videos, held out (0 = none)",
+    )
+    ap.add_argument("--val-seed", type=int, default=0)
+    ap.add_argument(
         "--readouts",
         default="cls,mean,grid2,grid4",
         help="which to probe, of cls, mean, grid2, grid4 (grid4's 3,072-d fits: ~4-5 min an "
@@ -119,10 +130,13 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     start = time.perf_counter()
     data = load_clevr_set(args.data, 3, args.max_videos)
+    val = validation_set(data, args.val_fraction, args.val_seed) if args.val_fraction else None
     encoders = [ctl.at_resolution(load_encoder(spec)) for spec in args.encoder]
+    ceilings = set()  # trained on every training video: no val figure
     if not args.no_controls:
         cfg = ctl.probe_arch(encoders[0]) if encoders else ctl.parse_arch("tiny/8@64")
         ceiling, _ = ctl.ceiling(data, cfg, "cpu", args.data / "ceilings", progress=False)
+        ceilings.add(len(encoders))
         encoders += [ceiling, ctl.floor(cfg, "cpu")]
     names = [f"{i}:{e.name}" for i, e in enumerate(encoders)]
     readouts = [token_readout(e, name) for e, name in zip(encoders, names)]
@@ -134,8 +148,9 @@ def main() -> None:
         f"the [CLS] only\n"
     )
     head = f"{'encoder':<44} {'readout':<7} {'dim':>5}  {'positions R2 [95% CI]':<24} colour grid"
+    head += "  val positions R2" if val else ""
     print(head + "\n" + "-" * len(head))
-    for r, name in zip(readouts, names):
+    for i, (r, name) in enumerate(zip(readouts, names)):
         feats, cols_of = feats_of[name], columns(r.embed_dim)
         width = next(iter(feats.values())).shape[1]
         if width != cols_of["grid4"].stop:
@@ -147,11 +162,16 @@ def main() -> None:
             m = probe_features(data, sub, 2, gap, "ridge")["metrics"]
             pos, col = m["positions"], m["grid_color"]
             lo, hi = pos["r2_ci95"]
-            print(
+            line = (
                 f"{name[:44]:<44} {readout:<7} {cols.stop - cols.start:>5}  "
-                f"{pos['r2']:.3f} [{lo:.3f}, {hi:.3f}]     {col['accuracy']:.1%}",
-                flush=True,
+                f"{pos['r2']:.3f} [{lo:.3f}, {hi:.3f}]     {col['accuracy']:<11.1%}"
             )
+            if val and i not in ceilings:
+                vpos = probe_features(val, sub, 2, gap, "ridge")["metrics"]["positions"]
+                line += f"  {vpos['r2']:.3f} [{vpos['r2_ci95'][0]:.3f}, {vpos['r2_ci95'][1]:.3f}]"
+            elif val:
+                line += "  -"
+            print(line, flush=True)
     print(f"\ntotal {time.perf_counter() - start:.0f} s")
 
 

@@ -62,3 +62,20 @@ def test_cached_features_are_reused_only_for_the_same_encoders_and_videos(tmp_pa
         assert "features pass ran" in str(err)
     else:
         raise AssertionError("a cache of other videos was reused")
+
+
+def test_a_validation_split_adds_a_val_column(tmp_path, monkeypatch, capsys):
+    root = write_clevr_set(tmp_path / "clevr", videos=12, frames=4, size=32, test=2)
+    argv = ["probe_tokens.py", "--data", str(root), "--encoder", "random:tiny:0", "--no-controls",
+            "--readouts", "cls,mean", "--threads", "1"]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    probe_tokens.main()
+    plain = capsys.readouterr().out
+    monkeypatch.setattr(sys, "argv", [*argv, "--val-fraction", "0.2"])
+    probe_tokens.main()
+    held = capsys.readouterr().out
+    assert "val positions R2" in held and "val positions R2" not in plain
+    rows = [ln for ln in held.splitlines() if ln.startswith("0:")]
+    assert len(rows) == 2 and all(ln.count("[") == 2 for ln in rows)  # test and val intervals
+    # the test column is what it was without the split
+    assert [ln[:90] for ln in rows] == [ln[:90] for ln in plain.splitlines() if ln.startswith("0:")]

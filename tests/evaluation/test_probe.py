@@ -184,3 +184,24 @@ def test_ridge_path_matches_a_direct_solve_at_every_penalty():
         np.testing.assert_allclose(
             got.predict(X), Ridge(alpha).fit(X, Y, mask).predict(X), rtol=1e-12
         )
+
+
+def test_a_validation_split_adds_val_figures_and_leaves_the_test_ones(tmp_path):
+    """Choices read the "val" figures, on held-out training videos; the test figures are the
+    ones the probe gives without the option, to the digit."""
+    root = write_clevr_set(tmp_path / "clevr", videos=12, frames=4, size=32, test=2)
+    base = ["eval", "probe", "--encoder", "random:tiny", "--data", root, "--stride", "1"]
+    base += ["--gap", "2", "--threads", "1"]
+    plain = run_cli_here(*base, "--out", tmp_path / "plain")
+    held = run_cli_here(*base, "--out", tmp_path / "val", "--val-fraction", "0.2")
+    assert "random-tiny (val): positions R2" in held.stdout and "(val)" not in plain.stdout
+    a = json.loads((tmp_path / "plain" / "results.json").read_text())
+    b = json.loads((tmp_path / "val" / "results.json").read_text())
+    val = b["results"]["random-tiny"].pop("val")
+    assert b["results"] == a["results"] and a["val"] is None  # the test figures unchanged
+    assert b["val"]["fraction"] == 0.2 and len(b["val"]["videos"]) == 2
+    assert set(b["val"]["videos"]) < set(b["videos"]["train"])
+    assert np.isfinite(val["positions_r2"]) and set(val["by_probe"]) == {"ridge"}
+    lo, hi = val["positions_r2_ci95"]
+    assert lo <= val["positions_r2"] <= hi
+    assert val["positions_r2"] != a["results"]["random-tiny"]["positions_r2"]  # other videos

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from clevr_writer import write_clevr_set
 
+from crobo.errors import CroboError
 from crobo.evaluation.clevr_targets import load_clevr_set
 from crobo.evaluation.intervals import per_video_sums, ratio_interval
 from crobo.evaluation.linear_probe import fit_regression
@@ -12,6 +13,7 @@ from crobo.evaluation.probe_metrics import (
     flat_metrics,
     probe_features,
     r2,
+    validation_set,
 )
 
 
@@ -81,3 +83,21 @@ def test_effective_rank_counts_the_directions_used():
     two = np.concatenate([rng.normal(size=(4000, 2)), 1e-3 * rng.normal(size=(4000, 14))], 1)
     assert 2.0 < effective_rank(two) < 2.5
     assert effective_rank(np.ones((10, 4))) == 1.0
+
+
+def test_the_validation_split_is_a_seeded_share_of_the_training_videos(tmp_path):
+    root = write_clevr_set(tmp_path / "clevr", videos=12, frames=2, test=2)
+    data = load_clevr_set(root)
+    train = {v.name for v in data.split("train")}
+    val = validation_set(data, 0.2, seed=0)
+    held = [v.name for v in val.split("test")]
+    assert len(held) == 2 and set(held) < train  # round(0.2 x 10) whole training videos
+    assert {v.name for v in val.split("train")} == train - set(held)  # the rest fit the probe
+    assert not {v.name for v in data.split("test")} & {v.name for v in val.videos}  # test unseen
+    assert [v.name for v in validation_set(data, 0.2, seed=0).split("test")] == held
+    others = {tuple(v.name for v in validation_set(data, 0.2, seed=s).split("test"))
+              for s in range(1, 6)}  # fmt: skip
+    assert others - {tuple(held)}  # another seed draws other videos
+    for bad in (0.0, 1.0, 0.01, 0.99):  # none held out, or nothing left to fit on
+        with pytest.raises(CroboError, match="--val-fraction"):
+            validation_set(data, bad)

@@ -236,6 +236,14 @@ def probe_main(argv: list[str]) -> int:
     parser.add_argument(
         "--max-videos", type=int, default=0, help="use the first N videos of each split (0 = all)"
     )
+    parser.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.0,
+        help="hold out this share of the training videos (whole videos) and report the probes' "
+        "figures on it as 'val', for choices; the test figures are unchanged (0 = none)",
+    )
+    parser.add_argument("--val-seed", type=int, default=0, help="which videos --val-fraction draws")
     add_force_arg(parser)
     args = parser.parse_args(argv)
     if args.grid < 1 or args.stride < 1:
@@ -263,9 +271,13 @@ def probe_main(argv: list[str]) -> int:
         resolution=args.resolution,
         ceiling_dir=args.ceiling_dir,
         recipe=recipe,
+        val_fraction=args.val_fraction,
+        val_seed=args.val_seed,
     )
     for label, m in res["results"].items():
         print(probe.summary_line(label, m))
+        if m.get("val"):
+            print(probe.summary_line(f"{label} (val)", m["val"]))
     t = res["timing"]
     print(
         f"wrote {out / 'results.json'} (features {t['features_seconds']:.0f} s, probes "

@@ -11,6 +11,15 @@ from resampling test videos. `--controls` adds, per architecture under test, a s
 and raw pooled pixels, all through the same probe. results.json keeps per encoder and control the
 flat figures positions_r2, grid_colour_acc, grid_shape_acc, count_acc, motion_r2 (each with
 `_ci95`) and the image-free baselines (docs/ANALYSIS.md).
+
+Choices made with the probe (which lr, how many steps) belong on a validation split, not on the
+test videos: `--val-fraction 0.2` holds out a seeded fifth of the training videos (whole
+videos, `--val-seed`), fits the same probes on the rest, and keeps their figures under each
+result's "val". The test figures are untouched: the same probes on the same videos as without
+it. The ceiling is trained on every training video, so it has no val figures.
+
+    crobo eval probe --encoder runs/a --encoder runs/b --data data/clevr --out out/choice \
+        --val-fraction 0.2
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ from crobo.evaluation.ceiling_cache import arch_label
 from crobo.evaluation.clevr_targets import load_clevr_set
 from crobo.evaluation.common import embed_clips, labels_for, write_json
 from crobo.evaluation.intervals import BOOTSTRAP, LEVEL
-from crobo.evaluation.probe_metrics import PROBES, flat_metrics, probe_features
+from crobo.evaluation.probe_metrics import PROBES, flat_metrics, probe_features, validation_set
 from crobo.figures import pyplot, save_figure
 
 
@@ -91,9 +100,13 @@ def run(
     resolution: int | None = None,
     ceiling_dir: str | Path | None = None,
     recipe: CeilingRecipe | None = None,
+    val_fraction: float = 0.0,
+    val_seed: int = 0,
 ) -> dict:
     """Features for every video, the probes per encoder (and control), figures and results.json
-    under `out`. `archs`: ViTConfigs that get controls even without an encoder of theirs."""
+    under `out`. `archs`: ViTConfigs that get controls even without an encoder of theirs.
+    `val_fraction` > 0: also "val" figures on that share of the training videos (module
+    docstring), the test figures unchanged."""
     if gap < 1 or gap % stride:
         raise CroboError(f"--gap {gap} must be a positive multiple of --stride {stride}")
     if not probes or any(p not in PROBES for p in probes):
@@ -101,6 +114,7 @@ def run(
     if not encoders and not controls:
         raise CroboError("nothing to probe: give --encoder SPEC or --controls")
     data = load_clevr_set(data_dir, grid, max_videos)
+    val = validation_set(data, val_fraction, val_seed) if val_fraction else None
     encoders = [ctl.at_resolution(e, resolution) for e in encoders]
     timing: dict[str, float] = {}
     roles = {i: ("encoder", None) for i in range(len(encoders))}
@@ -150,6 +164,10 @@ def run(
             **primary,
             "by_probe": {k: flat_metrics(v["metrics"]) for k, v in by_probe.items()},
         }
+        if val is not None:  # the ceiling learnt the val videos' labels: no val figures
+            results[label]["val"] = None if role == "ceiling" else _val_figures(
+                val, traj.features[label], stride, gap, probes
+            )  # fmt: skip
     timing["probe_seconds"] = time.perf_counter() - start
     figures = {}
     for key, title in (
@@ -159,6 +177,10 @@ def run(
         if all(key in p for p in preds.values()):
             path = plot_predictions(preds, key, title, out / f"probe_{key}.png")
             figures[key] = str(path.relative_to(out))
+    val_info = None
+    if val is not None:
+        val_info = {"fraction": val_fraction, "seed": val_seed,
+                    "videos": [v.name for v in val.split("test")]}  # fmt: skip
     res = {
         "analysis": "probe",
         "data": str(data_dir),
@@ -168,6 +190,7 @@ def run(
         "probes": list(probes),
         "intervals": f"{LEVEL:.0%} percentile bootstrap over test videos ({BOOTSTRAP} resamples)",
         "videos": {s: [v.name for v in data.split(s)] for s in ("train", "test")},
+        "val": val_info,
         "slots": "one per colour (the most visible object of that colour in a video's first frame)",
         "input": "the whole frame resized to each encoder's input side (no crop)",
         "encoders": {
@@ -182,6 +205,14 @@ def run(
     }
     write_json(out / "results.json", res)
     return res
+
+
+def _val_figures(val, feats: dict, stride: int, gap: int, probes: tuple[str, ...]) -> dict:
+    """The flat figures of each probe fitted on the training videos outside the validation
+    split and scored on it (the first probe's also at the top level)."""
+    by_probe = {k: flat_metrics(probe_features(val, feats, stride, gap, k)["metrics"])
+                for k in probes}  # fmt: skip
+    return {**by_probe[probes[0]], "by_probe": by_probe}
 
 
 def _arch_of(enc) -> str | None:

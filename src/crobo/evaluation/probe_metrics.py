@@ -1,7 +1,8 @@
 """The what-is-where probes on one feature set: rows, fits, metrics and their intervals.
 
 Every probe is fitted on the set's training videos (the last 20% by name choose its
-hyper-parameters, see `clevr_targets.fit_val_split`) and scored on its test videos:
+hyper-parameters, see `clevr_targets.fit_val_split`) and scored on its test videos (or, for
+choices made with the probe, on a validation split of the training videos: `validation_set`):
 - positions: the pixel centre of the object of each colour: R^2 (about the training mean, so > 0
   means better than guessing it) and mean error in pixels;
 - grid: which colour and which shape sits in each cell of a G x G grid (or none): accuracy;
@@ -21,10 +22,12 @@ directions the [CLS] spreads the training frames over, whatever the labels.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
 
+from crobo.errors import CroboError
 from crobo.evaluation import linear_probe, mlp_probe
 from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets, fit_val_split
 from crobo.evaluation.intervals import per_video_sums, ratio_interval
@@ -232,6 +235,27 @@ def probe_features(
     res["rows"] = {"fit": int(len(f["X"])), "val": int(len(va["X"])), "test": int(len(te["X"]))}
     res["test_videos"] = V
     return {"metrics": res, "predictions": preds}
+
+
+def validation_set(data: ClevrSet, fraction: float, seed: int = 0) -> ClevrSet:
+    """The set for choices (a recipe's lr, budget, loss, decoder): a seeded draw of `fraction`
+    of its training videos, whole videos, becomes the "test" split, the other training videos
+    stay "train", and the test videos are left out. Probed on it, an encoder gets "val" figures
+    that can choose between runs while the test videos inform no choice."""
+    if not 0 < fraction < 1:
+        raise CroboError(f"--val-fraction {fraction} must lie strictly between 0 and 1")
+    train = sorted(data.split("train"), key=lambda v: v.name)
+    n = round(fraction * len(train))
+    if not 0 < n < len(train):
+        raise CroboError(
+            f"--val-fraction {fraction} of {len(train)} training videos holds out {n}: "
+            "the validation split and the probe's fit both need at least one video"
+        )
+    picked = set(np.random.default_rng(seed).choice(len(train), n, replace=False).tolist())
+    videos = tuple(
+        dataclasses.replace(v, split="test") if i in picked else v for i, v in enumerate(train)
+    )
+    return dataclasses.replace(data, videos=videos)
 
 
 def flat_metrics(nested: dict) -> dict:
