@@ -4,6 +4,7 @@
     crobo data index data/k400 --kind kinetics --annotations data/k400/train.csv --split train \
         --out runs/k400-index.json
     crobo data prepare /data/k400/train /data/k400-224/train --workers 16   # short side 224
+    crobo data prepare /data/k400/train /data/k400-shards --format shards  # JPEG frames in tars
 """
 
 from __future__ import annotations
@@ -73,12 +74,24 @@ def index_main(argv: list[str]) -> int:
 
 
 def prepare_main(argv: list[str]) -> int:
-    """``crobo data prepare``: re-encode a video folder for fast sampling."""
+    """``crobo data prepare``: re-encode a video folder for fast sampling, or (--format shards)
+    write any source's frames as JPEG shards."""
     parser = argparse.ArgumentParser(
         prog="crobo data prepare", description=reencode.__doc__.split("\n\n")[0]
     )
-    parser.add_argument("src", help="folder of videos (searched recursively)")
+    parser.add_argument(
+        "src",
+        help="folder of videos (searched recursively); with --format shards any source: "
+        "--kind says which",
+    )
     parser.add_argument("dst", help="output folder (mirrors SRC; must lie outside it)")
+    parser.add_argument(
+        "--format",
+        choices=["mp4", "shards"],
+        default="mp4",
+        help="mp4: H.264 with frequent keyframes (default); shards: JPEG frames in tar shards "
+        "with an offset index, one read + one decode per frame (crobo.data.shards)",
+    )
     parser.add_argument(
         "--short-side",
         type=int,
@@ -90,13 +103,38 @@ def prepare_main(argv: list[str]) -> int:
         action="store_true",
         help="keep videos whose short side is already smaller (the official script scales up)",
     )
-    parser.add_argument("--keyint", type=int, default=16, help="a keyframe every K frames")
-    parser.add_argument("--crf", type=int, default=23, help="x264 quality (lower = better, larger)")
+    parser.add_argument("--keyint", type=int, default=16, help="mp4: a keyframe every K frames")
+    parser.add_argument(
+        "--crf", type=int, default=23, help="mp4: x264 quality (lower = better, larger)"
+    )
     parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     parser.add_argument(
-        "--preset", default="veryfast", choices=reencode.PRESETS, help="x264 speed preset"
+        "--preset", default="veryfast", choices=reencode.PRESETS, help="mp4: x264 speed preset"
     )
+    shards = parser.add_argument_group("--format shards")
+    shards.add_argument(
+        "--kind",
+        choices=["video_folder", "kinetics", "list", "frames", "images"],
+        default=None,
+        help="what SRC is, as data.source (default: video_folder for a folder, list for a file)",
+    )
+    shards.add_argument("--annotations", help="Kinetics annotation CSV (with --kind kinetics)")
+    shards.add_argument("--split", help="Kinetics split (train, val, ...)")
+    shards.add_argument("--quality", type=int, default=90, help="JPEG quality (default 90)")
+    shards.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        help="keep every K-th frame (default 1: all, the recipe's sampling unchanged)",
+    )
+    shards.add_argument("--clips-per-shard", type=int, default=64, help="clips per tar file")
     args = parser.parse_args(argv)
+    if args.format == "shards":
+        return _prepare_shards(args)
+    if args.kind not in (None, "video_folder"):
+        raise ConfigError(
+            f"--kind {args.kind} needs --format shards; --format mp4 re-encodes a folder of videos"
+        )
     if args.short_side < 16 or args.keyint < 1 or not 0 <= args.crf <= 51:
         raise ConfigError("need --short-side >= 16, --keyint >= 1 and 0 <= --crf <= 51")
     settings = reencode.EncodeSettings(
@@ -112,4 +150,31 @@ def prepare_main(argv: list[str]) -> int:
         raise DataError(
             f"no video under {args.src} could be re-encoded; first error: {result['errors'][0]}"
         )
+    return 0
+
+
+def _prepare_shards(args: argparse.Namespace) -> int:
+    from crobo.data.shard_writer import ShardSettings, prepare_shards
+
+    if not Path(args.src).exists():
+        raise DataError(f"{args.src} does not exist; give a folder, a list file or a Kinetics root")
+    kind = args.kind or ("video_folder" if Path(args.src).is_dir() else "list")
+    settings = ShardSettings(
+        args.short_side, not args.no_upscale, args.quality, args.every, args.clips_per_shard
+    )
+    cfg = DataConfig(source=kind, path=args.src, annotations=args.annotations, split=args.split)
+    source = build_source(cfg).source  # the listed clips (missing files warned about)
+    root = Path(args.src) if Path(args.src).is_dir() else Path(args.src).parent
+    start = time.monotonic()
+    result = prepare_shards(source, root, args.dst, settings, workers=args.workers)
+    seconds = time.monotonic() - start
+    clips = max(result["clips"], 1)
+    print(
+        f"wrote {result['written']} shards, kept {result['kept']} already done: "
+        f"{result['clips']} clips, {result['frames']} frames, {result['broken']} left out as "
+        f"broken, {result['bytes'] / 1e6:.1f} MB ({result['bytes'] / clips / 1e6:.2f} MB a "
+        f"clip), in {seconds:.1f} s -> {args.dst}"
+    )
+    if not result["clips"]:
+        raise DataError(f"no clip of {args.src} could be prepared; see the errors above")
     return 0

@@ -51,6 +51,11 @@ class FrameFolderSource:
     def __len__(self) -> int:
         return len(self.folders)
 
+    @property
+    def frame_files(self) -> list[list[str]]:
+        """Per clip (folder), its frame files in order."""
+        return self._frames
+
     def describe(self, index: int) -> str:
         return self.folders[index]
 

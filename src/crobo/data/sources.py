@@ -33,7 +33,7 @@ from crobo.data.robust import RobustSource
 from crobo.data.video import VIDEO_EXTENSIONS, VideoInfo, sample_clip
 from crobo.errors import ConfigError, DataError
 
-SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images")
+SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images", "shards")
 WORKER_STARTS = ("spawn", "fork")
 
 
@@ -274,7 +274,8 @@ class DataConfig:
     """Where frames come from and how they are loaded (`build_source(cfg)` reads the first six).
 
     Args:
-        source: video_folder | kinetics | list | frames | images.
+        source: video_folder | kinetics | list | frames | images | shards (JPEG frames in tar
+            shards written by `crobo data prepare --format shards`; crobo.data.shards).
         path: the data root (for list: the list file). Required.
         annotations: Kinetics annotation CSV (kinetics source; default: looked up under path).
         split: Kinetics split name (train / val).
@@ -296,7 +297,9 @@ class DataConfig:
         repeats: repeated sampling: view pairs drawn per clip visit (RSP / ToBo: 2).
     """
 
-    source: Literal["video_folder", "kinetics", "list", "frames", "images"] = "video_folder"
+    source: Literal["video_folder", "kinetics", "list", "frames", "images", "shards"] = (
+        "video_folder"
+    )
     path: str = ""
     annotations: str | None = None
     split: str | None = None
@@ -341,16 +344,19 @@ def build_source(cfg: DataConfig, index_workers: int | None = None) -> RobustSou
             "e.g. data.path=/data/k400"
         )
     kind, path, gap_unit, manifest = cfg.source, cfg.path, cfg.gap_unit, cfg.manifest
-    if kind in ("frames", "images"):
+    if kind in ("frames", "images", "shards"):
         if manifest is not None:
             raise ConfigError(
                 f"data.manifest indexes video files; the '{kind}' source does not use it"
             )
-        inner: ClipSource = (
-            FrameFolderSource(path, gap_unit=gap_unit)
-            if kind == "frames"
-            else ImageFolderSource(path)
-        )
+        if kind == "shards":
+            from crobo.data.shards import ShardSource
+
+            inner: ClipSource = ShardSource(path, gap_unit=gap_unit)
+        elif kind == "frames":
+            inner = FrameFolderSource(path, gap_unit=gap_unit)
+        else:
+            inner = ImageFolderSource(path)
         return RobustSource(inner, cfg.max_bad_fraction)
     if kind == "video_folder":
         inner = VideoFolderSource(path, gap_unit=gap_unit)
