@@ -77,3 +77,49 @@ def test_autocast_is_none_for_fp32_and_refuses_an_unresolved_precision():
         assert (x @ x).dtype == torch.bfloat16
     with pytest.raises(ConfigError, match="resolved precision"):
         autocast("cpu", "auto")
+
+
+def scaler_steps(scaler, finite: list[bool]) -> None:
+    """One optimiser step per entry of `finite`: a skipped (inf gradient) or a taken one."""
+    p = torch.nn.Parameter(torch.ones(2))
+    opt = torch.optim.SGD([p], lr=0.1)
+    for ok in finite:
+        scaler.scale((p * (1.0 if ok else float("inf"))).sum()).backward()
+        scaler.step(opt)
+        scaler.update()
+        opt.zero_grad(set_to_none=True)
+
+
+def test_a_loss_scaler_survives_a_weights_only_checkpoint(tmp_path):
+    """Three inf steps back the scale off, two good ones advance the growth tracker; a fresh
+    scaler given the saved state continues identically."""
+    from crobo.precision import loss_scaler, restore_scaler, scaler_state
+
+    used = loss_scaler("cpu", "fp16")
+    scaler_steps(used, [False, False, False, True, True])
+    assert used.get_scale() == 65536.0 / 8 and used.state_dict()["_growth_tracker"] == 2
+    torch.save({"scaler": scaler_state(used)}, tmp_path / "c.pt")
+    saved = torch.load(tmp_path / "c.pt", weights_only=True)["scaler"]
+
+    fresh = loss_scaler(torch.device("cpu"), "fp16")
+    assert restore_scaler(fresh, saved) == "loss scale 8192 restored"
+    assert fresh.state_dict() == used.state_dict()
+    scaler_steps(used, [True, False])
+    scaler_steps(fresh, [True, False])
+    assert fresh.state_dict() == used.state_dict()
+
+
+def test_without_a_saved_scaler_a_resume_starts_as_before():
+    from crobo.errors import CheckpointError
+    from crobo.precision import loss_scaler, restore_scaler, scaler_state
+
+    for precision in ("bf16", "fp32"):
+        off = loss_scaler("cpu", precision)
+        assert not off.is_enabled() and scaler_state(off) is None
+        assert restore_scaler(off, None) == ""
+        assert "unused" in restore_scaler(off, {"scale": 2.0})  # an fp16 run resumed in bf16
+    fresh = loss_scaler("cpu", "fp16")
+    assert "initial one: the checkpoint holds no scaler state" in restore_scaler(fresh, None)
+    assert fresh.get_scale() == 65536.0
+    with pytest.raises(CheckpointError, match="lacks growth_factor, backoff_factor"):
+        restore_scaler(fresh, {"scale": 2.0, "growth_interval": 10, "_growth_tracker": 1})

@@ -6,6 +6,10 @@ torch emulates bf16 matmuls in software and a bf16 step is slower than an fp32 o
 2048^3 at 30 GFLOP/s in bf16 against 105-120 in fp32, and the `crobo_cpu` step at 8.0 view
 pairs/s in bf16 against 19.5 in fp32. On the 2-core machine with AMX the project measured first,
 bf16 ran at 1,030 GFLOP/s.
+
+fp16 trains with torch's dynamic loss scaler (GradScaler at its defaults, as the official CroBo
+code does); its scale and growth tracker go into every checkpoint, so a resumed run scales its
+next step as the interrupted one would have.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import contextlib
 
 import torch
 
-from crobo.errors import ConfigError
+from crobo.errors import CheckpointError, ConfigError
 
 PRECISIONS: tuple[str, ...] = ("auto", "bf16", "fp16", "fp32")
 
@@ -60,3 +64,54 @@ def autocast(device: torch.device | str, precision: str):
     device_type = device if isinstance(device, str) else device.type
     dtype = torch.bfloat16 if precision == "bf16" else torch.float16
     return torch.autocast(device_type=device_type, dtype=dtype)
+
+
+SCALER_KEYS: tuple[str, ...] = (
+    "scale",
+    "growth_factor",
+    "backoff_factor",
+    "growth_interval",
+    "_growth_tracker",
+)
+
+
+def loss_scaler(device: torch.device | str, precision: str) -> torch.amp.GradScaler:
+    """The loss scaler for a resolved precision on `device`: dynamic for fp16, disabled (scaling
+    by 1, stepping plainly) for bf16 and fp32, which need none."""
+    device_type = device if isinstance(device, str) else device.type
+    return torch.amp.GradScaler(device_type, enabled=precision == "fp16")
+
+
+def scaler_state(scaler: torch.amp.GradScaler) -> dict[str, float | int] | None:
+    """What a checkpoint keeps of `scaler`: its state_dict (scale, growth tracker, growth and
+    backoff settings) as Python numbers, which torch.load(weights_only=True) reads; None when the
+    scaler is disabled (bf16, fp32). Call it after scaler.update(), as torch's state_dict says."""
+    if not scaler.is_enabled():
+        return None
+    state = scaler.state_dict()
+    return {
+        k: int(state[k]) if k in ("growth_interval", "_growth_tracker") else float(state[k])
+        for k in SCALER_KEYS
+    }
+
+
+def restore_scaler(scaler: torch.amp.GradScaler, state: dict | None) -> str:
+    """Puts a checkpoint's scaler_state back into a fresh `scaler`; returns what happened, for the
+    log ("" when neither has a scaler). A checkpoint without one (a bf16 or fp32 run, or one from
+    before crobo stored it) leaves the scaler at its initial scale; a disabled scaler ignores a
+    saved state (an fp16 run resumed in bf16 or fp32, as `auto` on a newer GPU, needs no scale)."""
+    if not scaler.is_enabled():
+        return "" if state is None else "the saved fp16 loss scale is unused"
+    if state is None:
+        return (
+            f"loss scale {scaler.get_scale():.10g}, the initial one: the checkpoint holds no "
+            "scaler state (a bf16 or fp32 run, or one saved before crobo stored it)"
+        )
+    missing = [k for k in SCALER_KEYS if k not in state]
+    if missing:
+        raise CheckpointError(
+            f"the checkpoint's loss scaler state lacks {', '.join(missing)} (it holds "
+            f"{', '.join(map(str, state)) or 'nothing'})"
+        )
+    scaler.load_state_dict({k: state[k] for k in SCALER_KEYS})
+    return f"loss scale {scaler.get_scale():.10g} restored"

@@ -31,6 +31,7 @@ def test_run_folder_and_exact_resume(tmp_path, memory_source):
     last = load_pretrain_checkpoint(full / "checkpoints" / "last.pt")
     assert last["step"] == 8 and last["config"]["run"]["out_dir"] == str(full)
     assert all(k.startswith(("encoder.", "decoder.")) for k in last["model"])
+    assert "scaler" not in last  # fp32: no loss scaler, nothing to keep
 
     # continue from the step-4 checkpoint in another folder: the same losses, to the bit
     mid = load_pretrain_checkpoint(full / "checkpoints" / "step_0000004.pt")
@@ -40,6 +41,41 @@ def test_run_folder_and_exact_resume(tmp_path, memory_source):
     assert sorted(again) == [5, 6, 7, 8]
     assert all(again[s] == ref[s] for s in again), (again, ref)
     end = load_pretrain_checkpoint(resumed / "checkpoints" / "last.pt")
+    for k, v in last["model"].items():
+        torch.testing.assert_close(end["model"][k], v, rtol=0, atol=0)
+
+
+def test_fp16_resume_continues_with_the_saved_loss_scale(
+    tmp_path, memory_source, monkeypatch, capsys
+):
+    """fp16 forced onto the CPU (resolve_precision allows it on CUDA only) with a scaler whose
+    scale moves every step, doubling after a finite step and halving after an fp16 overflow (at
+    2^22 this run takes step 1 and overflows in step 2): a run resumed from step 1 ends with the
+    full run's scale and weights; a fresh scale would be off by a factor of 2 and step 2 with it."""
+    monkeypatch.setattr(loop, "resolve_precision", lambda requested, device: ("fp16", "forced"))
+    monkeypatch.setattr(
+        loop,
+        "loss_scaler",
+        lambda device, precision: torch.amp.GradScaler(
+            "cpu", init_scale=2.0**22, growth_interval=1
+        ),
+    )
+    full = tmp_path / "full"
+    overrides = ["optim.global_batch=2", "optim.epochs=1", "optim.warmup_epochs=0.5"]
+    overrides += ["run.keep_every=1"]  # 2 steps of one micro-batch, checkpoints after each
+    loop.train(load_config("tiny_test", [f"run.out_dir={full}", *overrides]))
+    last = load_pretrain_checkpoint(full / "checkpoints" / "last.pt")
+    mid = load_pretrain_checkpoint(full / "checkpoints" / "step_0000001.pt")  # weights_only
+    assert last["step"] == 2 and mid["scaler"]["scale"] != 2.0**22
+
+    resumed = tmp_path / "resumed"
+    capsys.readouterr()
+    loop.train(load_config(None, [f"run.out_dir={resumed}"], base=mid["config"]), resume=mid)
+    scale = mid["scaler"]["scale"]
+    assert f"resuming at step 1 (loss scale {scale:.10g} restored)" in capsys.readouterr().err
+    end = load_pretrain_checkpoint(resumed / "checkpoints" / "last.pt")
+    assert end["scaler"] == last["scaler"]
+    assert losses(resumed) == {2: losses(full)[2]}
     for k, v in last["model"].items():
         torch.testing.assert_close(end["model"][k], v, rtol=0, atol=0)
 

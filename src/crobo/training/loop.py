@@ -24,7 +24,7 @@ from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import save_reconstruction_figure
-from crobo.precision import autocast, resolve_precision
+from crobo.precision import autocast, loss_scaler, resolve_precision, restore_scaler, scaler_state
 from crobo.runs import last_checkpoint, make_pretrain_checkpoint, save_atomic
 from crobo.training import distributed
 from crobo.training.folder_lock import hold_run_folder
@@ -131,6 +131,7 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
     torch.manual_seed(cfg.run.seed)
     model = PretrainModel(cfg.model).to(dist.device)
     optimizer = build_optimizer(model, cfg.optim)
+    scaler = loss_scaler(dist.device, precision)  # resolved fp16 is CUDA only
     start_step = 0
     skipped_total = 0  # draws that hit a broken clip and were replaced, all ranks
     if resume is not None:
@@ -138,6 +139,7 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
         optimizer.load_state_dict(resume["optimizer"])
         start_step = int(resume["step"])
         skipped_total = int(resume.get("skipped_clips", 0))
+        scaling = restore_scaler(scaler, resume.get("scaler"))
     net = (
         DistributedDataParallel(
             model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None
@@ -146,7 +148,6 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
         else model
     )
     forward = torch.compile(net) if cfg.run.compile else net
-    scaler = torch.amp.GradScaler(enabled=precision == "fp16")  # resolved fp16 is CUDA only
 
     sampler = MicroBatchSampler(plan, cfg.run.seed, dist.rank, start_step, total_steps)
     workers = cfg.data.num_workers
@@ -170,19 +171,20 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
         f"pairs per step = {dist.world_size} proc x {plan.micro_batch} clips x "
         f"{plan.accum_steps} accum, {cfg.model.num_visible}/{cfg.model.vit.num_patches} target "
         f"patches visible, peak lr {cfg.optim.peak_lr:.3e}, device {dist.device}, "
-        f"{precision} ({why})" + (f", resuming at step {start_step}" if start_step else "")
+        f"{precision} ({why})"
+        + (f", resuming at step {start_step}" if resume is not None else "")
+        + (f" ({scaling})" if resume is not None and scaling else "")
     )
     ckpt_path = last_checkpoint(out)
 
     def save(step: int) -> None:
         if not dist.is_main:
             return
+        extra = {"total_steps": total_steps, "method": cfg.method, "skipped_clips": skipped_total}
+        if (state := scaler_state(scaler)) is not None:
+            extra["scaler"] = state  # fp16: the loss scale and its growth tracker
         ckpt = make_pretrain_checkpoint(
-            model.state_dict(),
-            optimizer.state_dict(),
-            step,
-            to_dict(cfg),
-            {"total_steps": total_steps, "method": cfg.method, "skipped_clips": skipped_total},
+            model.state_dict(), optimizer.state_dict(), step, to_dict(cfg), extra
         )
         save_atomic(ckpt, ckpt_path)
         if cfg.run.keep_every and step % cfg.run.keep_every == 0:
