@@ -26,6 +26,7 @@ from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS
 from crobo.envs.dmc_experts import evaluate_expert, expert_path, load_expert, write_expert_info
 from crobo.errors import CheckpointError
 
+# The paper's four; cheetah/run has neither yet (its CortexBench demo return is not measured here).
 REFERENCE = {"walker/stand": 971, "walker/walk": 918, "reacher/easy": 963, "finger/spin": 743}
 TARGET = {"walker/stand": 900, "walker/walk": 850, "reacher/easy": 900, "finger/spin": 700}
 
@@ -54,8 +55,8 @@ def main(argv: list[str]) -> int:
         returns = [float(r) for r in evaluate_expert(expert, task, seeds, args.action_repeat)]
         mean = float(np.mean(returns))
         print(
-            f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}{TARGET[task]:8d}"
-            f"{REFERENCE[task]:10d}  {time.time() - start:.0f}"
+            f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}"
+            f"{TARGET.get(task, '-'):>8}{REFERENCE.get(task, '-'):>10}  {time.time() - start:.0f}"
         )
         path = expert_path(task).with_suffix(".json")
         if args.no_write or not path.is_file():

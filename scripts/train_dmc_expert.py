@@ -1,15 +1,19 @@
 """Train a DMC expert with stable-baselines3 SAC on the flattened state; export the actor.
 
     PYTHONPATH=src nice -n 19 python scripts/train_dmc_expert.py \
-        --task walker/stand --steps 500000 \
+        --task walker/stand --steps 300000 \
         > runs/dmc_experts/walker_stand.log 2>&1 &
+    MUJOCO_GL=egl PYTHONPATH=src python scripts/train_dmc_expert.py \
+        --task cheetah/run --steps 1000000 --action-repeat 2      # the official script's fifth
 
-Needs the `rl` extra (pip install 'crobo[rl]'). Run it again with the same arguments to resume:
-the SAC model, its optimiser and replay buffer are checkpointed into --work-dir every
---ckpt-minutes (temp file + rename). Every --eval-every steps the deterministic actor is copied
-into a crobo StateMLP and scored on --eval-episodes fixed seeds; when the mean return beats the
-best so far it is written to src/crobo/assets/experts/<domain>_<task>.safetensors with a JSON
-holding that measured return, the seeds and this command. Torch runs on one thread.
+Works on any registered task; --steps defaults to the task's entry in
+`crobo.envs.dmc_experts.TRAIN_STEPS`, --action-repeat to 2 (CortexBench's demos). Needs the `rl`
+extra (pip install 'crobo[rl]'). Run it again with the same arguments to resume: the SAC model,
+its optimiser and replay buffer are checkpointed into --work-dir every --ckpt-minutes (temp file
++ rename). Every --eval-every steps the deterministic actor is copied into a crobo StateMLP and
+scored on --eval-episodes fixed seeds; when the mean return beats the best so far it is written
+to src/crobo/assets/experts/<domain>_<task>.safetensors with a JSON holding that measured return,
+the seeds and this command. Torch runs on one thread.
 
 reacher/easy has a scripted expert: `--task reacher/easy` only scores it on --eval-episodes
 seeds and writes reacher_easy.json (no weights).
@@ -31,6 +35,7 @@ import torch
 from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, DMCEnv, get_task
 from crobo.envs.dmc_experts import (
     EXPERT_DIR,
+    TRAIN_STEPS,
     MLPExpert,
     ReacherExpert,
     StateMLP,
@@ -114,7 +119,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", required=True)
     p.add_argument(
-        "--steps", type=int, default=500_000, help="total environment steps (agent decisions)"
+        "--steps",
+        type=int,
+        default=None,
+        help="total environment steps (agent decisions); default: the task's TRAIN_STEPS entry",
     )
     p.add_argument("--action-repeat", type=int, default=DEFAULT_ACTION_REPEAT)
     p.add_argument("--seed", type=int, default=0)
@@ -146,6 +154,11 @@ def main(argv: list[str]) -> int:
     eval_seeds = list(range(10_000, 10_000 + args.eval_episodes))  # disjoint from demo seeds
     if args.task == "reacher/easy":
         return score_scripted(args, eval_seeds, command)
+    if args.steps is None and args.task not in TRAIN_STEPS:
+        raise SystemExit(f"--steps is needed: {args.task} has no entry in TRAIN_STEPS")
+    total = TRAIN_STEPS[args.task] if args.steps is None else args.steps
+    if args.steps is None:  # the recorded command stays exact if TRAIN_STEPS changes later
+        command += f" --steps {total}"
     work = args.work_dir or Path("runs/dmc_experts") / f"{spec.domain}_{spec.task}"
     work.mkdir(parents=True, exist_ok=True)
     state_path, model_path, buffer_path = (
@@ -217,8 +230,8 @@ def main(argv: list[str]) -> int:
             n = self.num_timesteps
             if n % 2_000 == 0:
                 rate = (n - self.n0) / max(time.time() - self.t0, 1e-6)
-                eta = (args.steps - n) / max(rate, 1e-6) / 60
-                print(f"step {n}/{args.steps}  {rate:.0f} steps/s  ETA {eta:.0f} min", flush=True)
+                eta = (total - n) / max(rate, 1e-6) / 60
+                print(f"step {n}/{total}  {rate:.0f} steps/s  ETA {eta:.0f} min", flush=True)
             if n % args.eval_every == 0:
                 mlp = actor_to_mlp(model)
                 returns = evaluate_expert(
@@ -253,7 +266,7 @@ def main(argv: list[str]) -> int:
                 self.last_ckpt = time.time()
             return True
 
-    remaining = args.steps - model.num_timesteps
+    remaining = total - model.num_timesteps
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Monitor(), reset_num_timesteps=False)
         checkpoint()

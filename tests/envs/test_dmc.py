@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from crobo.envs.dmc import TASKS, DMCEnv, get_task, make_env
+from crobo.envs.dmc import OFFICIAL_TASKS, PAPER_TASKS, TASKS, DMCEnv, get_task, make_env
 from crobo.errors import ConfigError
 
 
@@ -25,8 +25,26 @@ def test_every_task_resets_steps_and_renders_to_spec(name):
 
 
 def test_unknown_task_lists_valid_names():
-    with pytest.raises(ConfigError, match="walker/stand, walker/walk, reacher/easy, finger/spin"):
+    valid = "walker/stand, walker/walk, reacher/easy, cheetah/run, finger/spin"
+    with pytest.raises(ConfigError, match=valid):
         get_task("walker/run")
+
+
+def test_the_paper_reports_four_tasks_and_the_official_script_runs_five():
+    assert PAPER_TASKS == ("walker/stand", "walker/walk", "reacher/easy", "finger/spin")
+    assert OFFICIAL_TASKS[3] == "cheetah/run" and set(OFFICIAL_TASKS) == set(TASKS)
+    assert not get_task("cheetah/run").paper
+
+
+def test_cheetah_run_is_1000_control_steps_of_10_ms():
+    with DMCEnv("cheetah/run", action_repeat=10, render=False) as env:
+        assert env._env.control_timestep() == pytest.approx(0.01)  # dm_control: 10 s episodes
+        assert (env.action_dim, env.state_dim, env.max_steps) == (6, 17, 100)
+        env.reset(seed=0)
+        decisions = 1
+        while not env.step(np.ones(6)).last:
+            decisions += 1
+        assert decisions == 100 and env.physics.data.time == pytest.approx(10.0)
 
 
 def test_seeded_reset_is_reproducible_and_seeds_differ():

@@ -1,4 +1,5 @@
 import json
+import re
 
 import numpy as np
 import pytest
@@ -7,6 +8,7 @@ import torch
 from crobo.envs.dmc import TASKS, DMCEnv
 from crobo.envs.dmc_experts import (
     EXPERT_DIR,
+    TRAIN_STEPS,
     ReacherExpert,
     StateMLP,
     evaluate_expert,
@@ -41,7 +43,46 @@ def test_missing_or_corrupt_expert_is_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="cannot read"):
         load_mlp_expert("finger/spin", root=tmp_path)
     with pytest.raises(ConfigError, match="Valid"):
+        load_expert("cheetah/walk")
+
+
+def test_no_expert_for_cheetah_run_names_the_command_that_trains_one(tmp_path, monkeypatch):
+    monkeypatch.setattr("crobo.envs.dmc_experts.EXPERT_DIR", tmp_path)  # as before any training
+    command = (
+        "MUJOCO_GL=egl PYTHONPATH=src python scripts/train_dmc_expert.py --task cheetah/run "
+        "--steps 1000000 --action-repeat 2"
+    )
+    with pytest.raises(CheckpointError) as err:
         load_expert("cheetah/run")
+    assert "there is no expert for cheetah/run" in str(err.value)
+    assert str(err.value).endswith(command) and "resume" in str(err.value)
+    with pytest.raises(CheckpointError, match=re.escape(f"--export-root {tmp_path / 'x'}") + "$"):
+        load_mlp_expert("cheetah/run", root=tmp_path / "x")
+
+
+def test_every_learned_task_has_a_training_length():
+    assert set(TRAIN_STEPS) == set(TASKS) - {"reacher/easy"}
+
+
+def test_the_expert_trainer_runs_cheetah_run_on_state():
+    pytest.importorskip("gymnasium")  # the `rl` extra; stable-baselines3 is imported in main()
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "train_dmc_expert.py"
+    spec = importlib.util.spec_from_file_location("train_dmc_expert", path)
+    trainer = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(trainer)
+    args = trainer.parse_args(["--task", "cheetah/run"])
+    assert args.steps is None and args.action_repeat == 2  # --steps: TRAIN_STEPS["cheetah/run"]
+    env = trainer.StateEnv("cheetah/run", args.action_repeat, seed=0)
+    try:
+        state, _ = env.reset(seed=0)
+        assert state.shape == env.observation_space.shape == (17,)
+        _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        assert np.isfinite(reward) and not terminated and not truncated
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("task", [t for t in TASKS if t != "reacher/easy"])

@@ -7,9 +7,15 @@
     env.close()
 
 Episodes are 1,000 control steps of dm_control (walker 25 s / 0.025 s, reacher and finger
-20 s / 0.02 s); with action repeat k an agent sees 1,000 / k decisions and the reward summed
-over the k physics steps, so returns stay on the 0-1,000 scale for any k. Frames come from
-camera 0 and are rendered headless (MUJOCO_GL defaults to egl when the first env is made).
+20 s / 0.02 s, cheetah 10 s / 0.01 s); with action repeat k an agent sees 1,000 / k decisions
+and the reward summed over the k physics steps, so returns stay on the 0-1,000 scale for any k.
+Frames come from camera 0 and are rendered headless (MUJOCO_GL defaults to egl when the first
+env is made).
+
+The registry holds the five tasks of the official CroBo DMC evaluation (KoreanChirs/CroBo at
+0874316, eval-DMC/eval_run.sh), in that script's order. The paper reports four of them
+(`paper=True`, PAPER_TASKS); cheetah/run is the official script's fifth, run only when asked
+for by name.
 """
 
 from __future__ import annotations
@@ -28,19 +34,32 @@ DEFAULT_ACTION_REPEAT = 2
 
 @dataclass(frozen=True)
 class DMCTask:
-    """One task of the registry: the dm_control (domain, task) pair and its episode length."""
+    """One task of the registry: the dm_control (domain, task) pair, its episode length, and
+    whether the paper reports it."""
 
     domain: str
     task: str
     episode_steps: int = 1000  # control steps at action repeat 1 (dm_control's time limit)
+    paper: bool = True  # among the paper's nine BC tasks (its DMC four)
 
 
-TASKS: dict[str, DMCTask] = {
+TASKS: dict[str, DMCTask] = {  # in eval_run.sh's order
     "walker/stand": DMCTask("walker", "stand"),
     "walker/walk": DMCTask("walker", "walk"),
     "reacher/easy": DMCTask("reacher", "easy"),
+    "cheetah/run": DMCTask("cheetah", "run", paper=False),  # run by eval_run.sh, not reported
     "finger/spin": DMCTask("finger", "spin"),
 }
+# The paper's four, in its table's order (the registry's, less cheetah/run).
+PAPER_TASKS: tuple[str, ...] = tuple(name for name, spec in TASKS.items() if spec.paper)
+# eval_run.sh's `env=dmc_{walker_stand, walker_walk, reacher_easy, cheetah_run, finger_spin}-v1`.
+OFFICIAL_TASKS: tuple[str, ...] = (
+    "walker/stand",
+    "walker/walk",
+    "reacher/easy",
+    "cheetah/run",
+    "finger/spin",
+)
 
 
 def get_task(name: str) -> DMCTask:

@@ -7,12 +7,14 @@
 Learned experts are SAC actors trained on the flattened state (scripts/train_dmc_expert.py);
 only the deterministic actor is shipped, as a small MLP state dict in safetensors, so loading
 needs neither stable-baselines3 nor pickle. Each weight file has a JSON beside it with the
-measured mean return and the exact command that produced it.
+measured mean return and the exact command that produced it. A task without shipped weights
+(cheetah/run for now) fails to load with the command that trains its expert (`train_command`).
 """
 
 from __future__ import annotations
 
 import json
+import shlex
 from importlib import resources
 from pathlib import Path
 from typing import Protocol
@@ -21,10 +23,22 @@ import numpy as np
 import torch
 from torch import nn
 
-from crobo.envs.dmc import TASKS, DMCEnv, get_task
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS, DMCEnv, get_task
 from crobo.errors import CheckpointError, ConfigError
 
 EXPERT_DIR = Path(str(resources.files("crobo") / "assets" / "experts"))
+
+# SAC training length of each learned expert, in agent decisions at action repeat 2 (CortexBench's
+# demos act every 2nd control step): scripts/train_dmc_expert.py's default --steps, which
+# scripts/train_dmc_experts.sh uses. The best actor so far is exported at every evaluation, so a
+# run stopped early keeps it. cheetah/run (the official eval_run.sh's fifth task) gets walker/walk's
+# budget, untried: no cheetah expert has been trained yet.
+TRAIN_STEPS = {
+    "walker/stand": 300_000,
+    "finger/spin": 500_000,
+    "walker/walk": 1_000_000,
+    "cheetah/run": 1_000_000,
+}
 
 
 class Expert(Protocol):
@@ -70,7 +84,7 @@ class MLPExpert:
     @torch.no_grad()
     def act(self, env: DMCEnv, state: np.ndarray) -> np.ndarray:
         out = self.model(torch.as_tensor(state, dtype=torch.float32)[None])[0].numpy()
-        # tanh gives [-1, 1]; map onto the task's box (all four tasks use [-1, 1], kept general).
+        # tanh gives [-1, 1]; map onto the task's box (every registered task uses [-1, 1]).
         return env.action_low + (out + 1.0) * 0.5 * (env.action_high - env.action_low)
 
 
@@ -169,6 +183,19 @@ def write_expert_info(task: str, info: dict, root: Path | None = None) -> Path:
     return meta
 
 
+def train_command(task: str, root: Path | None = None) -> str:
+    """The shell command, run from the repository root, that trains `task`'s expert and writes
+    it under `root` (default: the shipped experts' folder)."""
+    get_task(task)
+    args = ["--task", task]
+    if task in TRAIN_STEPS:
+        args += ["--steps", str(TRAIN_STEPS[task])]
+    args += ["--action-repeat", str(DEFAULT_ACTION_REPEAT)]
+    if root is not None and Path(root).resolve() != EXPERT_DIR.resolve():
+        args += ["--export-root", shlex.quote(str(root))]
+    return "MUJOCO_GL=egl PYTHONPATH=src python scripts/train_dmc_expert.py " + " ".join(args)
+
+
 def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
     """Load a learned expert's StateMLP; a missing or corrupt file raises CheckpointError."""
     from safetensors.torch import load_file
@@ -176,8 +203,9 @@ def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
     path = expert_path(task, root)
     if not path.is_file():
         raise CheckpointError(
-            f"no expert weights for {task} at {path}. Train one with "
-            f"scripts/train_dmc_expert.py --task {task}"
+            f"there is no expert for {task}: no weights at {path}. Train one from the repository "
+            f"root (needs `pip install 'crobo[rl]'`, hours on one core; run the same command again "
+            f"to resume from its last checkpoint) with:\n    {train_command(task, root)}"
         )
     try:
         tensors = load_file(str(path))

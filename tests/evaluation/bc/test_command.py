@@ -78,9 +78,9 @@ def test_bad_inputs_give_clear_errors(reacher_demos, tmp_path):
         main(base + ["--tasks", "walker/stand", "--demos", str(reacher_demos)])
     with pytest.raises(ConfigError, match="Valid: walker/stand"):
         main(base + ["--tasks", "reacher/hard"])
-    with pytest.raises(ConfigError, match="Valid: kitchen, dmc, all"):
+    with pytest.raises(ConfigError, match="Valid: kitchen, dmc, dmc_official, all"):
         main(base + ["--suite", "atari", "--tasks", "pong"])
-    with pytest.raises(ConfigError, match="applies to the dmc suite"):
+    with pytest.raises(ConfigError, match="applies to the dmc and dmc_official suites"):
         main(base + ["--suite", "kitchen", "--tasks", "light_on", "--pickle-action-repeat", "2"])
     assert not (tmp_path / "o").exists()  # every refusal above left no --out folder behind
 
@@ -109,8 +109,27 @@ def test_suites_and_tasks_are_chosen_in_the_papers_order(tmp_path):
         chosen("--suite", "all", "--tasks", "kettle")
     with pytest.raises(ConfigError, match="--steps applies"):
         chosen("--suite", "dmc", "--steps", "10")
-    with pytest.raises(ConfigError, match="Valid: kitchen, dmc, all"):
+    with pytest.raises(ConfigError, match="Valid: kitchen, dmc, dmc_official, all"):
         chosen("--suite", "kitchen,atari")
+
+
+def test_cheetah_run_runs_only_when_named(tmp_path):
+    from crobo.evaluation.bc.command import choose_suites, parse_args
+
+    def chosen(*extra):
+        args = parse_args(["--encoders", "state", "--out", str(tmp_path), *extra])
+        return {name: tasks for name, (_, tasks) in choose_suites(args).items()}
+
+    paper = ["walker/stand", "walker/walk", "reacher/easy", "finger/spin"]
+    assert chosen() == {"dmc": paper}  # the default suite, dmc
+    assert chosen("--suite", "all")["dmc"] == paper  # the paper's nine, no cheetah/run
+    assert chosen("--tasks", "cheetah/run") == {"dmc": ["cheetah/run"]}
+    named = chosen("--suite", "all", "--tasks", "cheetah/run", "walker/stand", "light_on")
+    assert named == {"kitchen": ["light_on"], "dmc": ["walker/stand", "cheetah/run"]}
+    official = paper[:3] + ["cheetah/run", "finger/spin"]  # eval_run.sh's five, in its order
+    assert chosen("--suite", "dmc_official") == {"dmc_official": official}
+    with pytest.raises(ConfigError, match="suites dmc and dmc_official both run walker/stand"):
+        chosen("--suite", "dmc,dmc_official")
 
 
 @pytest.mark.slow

@@ -4,9 +4,9 @@ import pickle
 import numpy as np
 import pytest
 
-from crobo.errors import ConfigError, DataError
+from crobo.errors import CheckpointError, ConfigError, DataError
 from crobo.evaluation.bc.dmc import DMCSuite
-from crobo.evaluation.bc.dmc_demos import load_demos, record
+from crobo.evaluation.bc.dmc_demos import load_demos, main, record
 
 
 def test_recorded_demos_are_aligned_and_indexed(reacher_demos):
@@ -93,3 +93,12 @@ def test_cortexbench_pickle_is_read(tmp_path):
     path.write_bytes(pickle.dumps({"not": "a list"}))
     with pytest.raises(DataError, match="list of path dicts"):
         load_demos(path)
+
+
+def test_demos_of_a_task_without_an_expert_name_the_training_command(tmp_path, monkeypatch):
+    monkeypatch.setattr("crobo.envs.dmc_experts.EXPERT_DIR", tmp_path / "experts")  # none trained
+    out = tmp_path / "cheetah_run"
+    with pytest.raises(CheckpointError, match="there is no expert for cheetah/run") as err:
+        main(["cheetah/run", "--episodes", "1", "--out", str(out)])
+    assert "python scripts/train_dmc_expert.py --task cheetah/run --steps" in str(err.value)
+    assert not out.exists()  # refused before anything was written

@@ -1,4 +1,4 @@
-"""`crobo eval bc`: behavior cloning with frozen encoders on a suite's tasks, or on all nine.
+"""`crobo eval bc`: behavior cloning with frozen encoders on a suite's tasks, or the paper's nine.
 
     crobo eval bc --suite dmc --tasks reacher/easy walker/stand --encoders runs/crobo random:small \
         --demos demos --out results/bc_dmc --budget quick
@@ -6,13 +6,18 @@
         --demos demos --out results/ceiling
     crobo eval bc --suite all --encoders state random:tiny runs/crobo \
         --demos demos --out results/bc --budget quick          # the paper's nine tasks
+    crobo eval bc --suite dmc_official --encoders runs/crobo \
+        --demos demos --out results/bc_dmc5                    # eval_run.sh's five DMC tasks
 
 Writes <out>/runs/<task>/<encoder>/seed<k>.json per run (a finished run is kept and reused when
 the command is run again with the same settings), <out>/curves_<task>.png, and
 <out>/summary.md + summary.json (rows = encoders, columns = tasks in the paper's order, mean ±
-95% CI over runs). Without --tasks every task of the chosen suites runs; `--suite all` is the
-kitchen then DMC. Features are cached in --cache (default <out>/features), so a second run
-encodes nothing. --out is created only once the demos and encoders are accepted.
+95% CI over runs). Without --tasks every default task of the chosen suites runs; `--suite all`
+is the paper's nine: the kitchen's five, then DMC's four. cheetah/run, the fifth task of the
+official eval-DMC/eval_run.sh, runs only when asked for: `--tasks cheetah/run` (with the dmc
+suite, the default, or all) or `--suite dmc_official` (that script's five). Features are cached
+in --cache (default <out>/features), so a second run encodes nothing. --out is created only once
+the demos and encoders are accepted.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import dataclasses
 import importlib
 import json
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -31,11 +37,24 @@ from crobo.evaluation.bc.core import Budget, Evaluator, Suite, run_bc
 from crobo.evaluation.bc.features import load_featurizer
 from crobo.evaluation.bc.summary import plot_curves, summarize, write_summary
 
-# name -> "module:class"; a suite module is imported only when chosen. In the paper's order
-# (its BC table has the kitchen's five tasks, then DMC's four).
+
+@dataclass(frozen=True)
+class SuiteEntry:
+    """One `--suite` name: what builds the suite, and how the command line treats it."""
+
+    target: str  # "module:callable" returning the suite; the module is imported only when chosen
+    paper: bool = True  # part of `--suite all`, the paper's nine tasks
+    pickle_action_repeat: bool = False  # takes --pickle-action-repeat (reads CortexBench pickles)
+
+
+# In the paper's order (its BC table has the kitchen's five tasks, then DMC's four).
 SUITES = {
-    "kitchen": "crobo.evaluation.bc.kitchen:KitchenSuite",
-    "dmc": "crobo.evaluation.bc.dmc:DMCSuite",
+    "kitchen": SuiteEntry("crobo.evaluation.bc.kitchen:KitchenSuite"),
+    "dmc": SuiteEntry("crobo.evaluation.bc.dmc:DMCSuite", pickle_action_repeat=True),
+    # the five tasks of the official eval-DMC/eval_run.sh: DMC's four and cheetah/run
+    "dmc_official": SuiteEntry(
+        "crobo.evaluation.bc.dmc:official_suite", paper=False, pickle_action_repeat=True
+    ),
 }
 
 
@@ -43,8 +62,14 @@ def get_suite(name: str, **kwargs) -> Suite:
     """Instantiate a registered suite; unknown names fail with the list of valid names."""
     if name not in SUITES:
         raise ConfigError(f"unknown BC suite '{name}'. Valid: {', '.join(SUITES)}")
-    module, cls = SUITES[name].split(":")
+    module, cls = SUITES[name].target.split(":")
     return getattr(importlib.import_module(module), cls)(**kwargs)
+
+
+def runnable_tasks(suite: Suite) -> tuple[str, ...]:
+    """Every task a suite runs when named: its default `tasks`, then the `optional_tasks` that
+    some suites have (DMC: cheetah/run)."""
+    return tuple(suite.tasks) + tuple(getattr(suite, "optional_tasks", ()))
 
 
 def slug(text: str) -> str:
@@ -74,16 +99,22 @@ def resolve_budget(suite: Suite, args: argparse.Namespace) -> Budget:
 
 def choose_suites(args: argparse.Namespace) -> dict[str, tuple[Suite, list[str]]]:
     """Suite name -> (suite, its tasks to run) from --suite (a name, names joined by commas,
-    or 'all') and --tasks (default: all of the suites' tasks), in the paper's order."""
-    names = list(SUITES) if args.suite == "all" else args.suite.split(",")
+    or 'all': the paper's suites) and --tasks (default: the suites' default tasks; a suite's
+    optional tasks run only when named), in the paper's order."""
+    if args.suite == "all":
+        names = [n for n, entry in SUITES.items() if entry.paper]
+    else:
+        names = args.suite.split(",")
     for name in names:
         if name not in SUITES:
             raise ConfigError(f"unknown BC suite '{name}'. Valid: {', '.join(SUITES)}, all")
     names = [n for n in SUITES if n in names]
     if args.pickle_action_repeat is not None:
-        if "dmc" not in names:
+        takers = [n for n, entry in SUITES.items() if entry.pickle_action_repeat]
+        if not any(n in takers for n in names):
             raise ConfigError(
-                f"--pickle-action-repeat applies to the dmc suite, not '{args.suite}'"
+                f"--pickle-action-repeat applies to the {' and '.join(takers)} suites, "
+                f"not '{args.suite}'"
             )
         if args.pickle_action_repeat < 1:
             raise ConfigError(
@@ -92,15 +123,25 @@ def choose_suites(args: argparse.Namespace) -> dict[str, tuple[Suite, list[str]]
     chosen = {}
     for name in names:
         options = {}
-        if name == "dmc" and args.pickle_action_repeat is not None:
+        if SUITES[name].pickle_action_repeat and args.pickle_action_repeat is not None:
             options["pickle_action_repeat"] = args.pickle_action_repeat
         suite = get_suite(name, **options)
-        tasks = [t for t in suite.tasks if args.tasks is None or t in args.tasks]
+        if args.tasks is None:
+            tasks = list(suite.tasks)
+        else:
+            tasks = [t for t in runnable_tasks(suite) if t in args.tasks]
         chosen[name] = (suite, tasks)
-    valid = [t for suite, _ in chosen.values() for t in suite.tasks]
+    owner: dict[str, str] = {}
+    for name, (suite, _) in chosen.items():
+        for task in runnable_tasks(suite):
+            if task in owner:
+                raise ConfigError(
+                    f"suites {owner[task]} and {name} both run {task}; choose one of them"
+                )
+            owner[task] = name
     for task in args.tasks or []:
-        if task not in valid:
-            raise ConfigError(f"unknown {args.suite} task '{task}'. Valid: {', '.join(valid)}")
+        if task not in owner:
+            raise ConfigError(f"unknown {args.suite} task '{task}'. Valid: {', '.join(owner)}")
     units = {suite.budget(args.budget).schedule.unit for suite, _ in chosen.values()}
     for flag, unit in (("--epochs", "epoch"), ("--steps", "step")):
         if getattr(args, flag[2:]) is not None and unit not in units:
@@ -127,9 +168,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument(
         "--suite",
         default="dmc",
-        help=f"one of {', '.join(SUITES)}, several joined by commas, or all (the nine tasks)",
+        help=f"one of {', '.join(SUITES)}, several joined by commas, or all (the paper's nine "
+        "tasks); dmc_official: the official eval_run.sh's five DMC tasks, with cheetah/run",
     )
-    p.add_argument("--tasks", nargs="+", default=None, help="default: every task of the suites")
+    p.add_argument(
+        "--tasks",
+        nargs="+",
+        default=None,
+        help="default: every default task of the suites (optional ones, e.g. cheetah/run, run "
+        "only when named here)",
+    )
     p.add_argument(
         "--variants",
         nargs="+",
@@ -175,8 +223,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--pickle-action-repeat",
         type=int,
         default=None,
-        help="dmc only: the action repeat CortexBench demo pickles were recorded with (default 2, "
-        "see docs/bc_dmc.md); crobo demo folders record their own",
+        help="dmc suites only: the action repeat CortexBench demo pickles were recorded with "
+        "(default 2, see docs/bc_dmc.md); crobo demo folders record their own",
     )
     return p.parse_args(argv)
 

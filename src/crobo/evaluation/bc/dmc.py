@@ -8,6 +8,9 @@ Evaluation: after epochs 6, 11, ..., 96 and 100 (the reference's 0-based epoch i
 95 and the last), 10 rollouts on the same 10 seeds each time, score = mean episode return;
 normalized score = peak mean return / 10 (returns are at most 1,000). Rollouts use the demos'
 render size, action repeat (2 by default, see docs/bc_dmc.md) and horizon.
+
+Tasks: `DMCSuite()` runs the paper's four by default and cheetah/run only when named
+(`optional_tasks`); `official_suite()` runs the five of the official eval-DMC/eval_run.sh.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS, get_task
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, OFFICIAL_TASKS, PAPER_TASKS, TASKS, get_task
 from crobo.envs.gl import use_headless_gl
 from crobo.errors import DataError
 from crobo.evaluation.bc.core import Budget, DemoSet, Schedule, pick_budget
@@ -70,14 +73,20 @@ def _action_dim(task: str) -> int:
 
 @dataclass
 class DMCSuite:
-    """DMC tasks for the BC core. `pickle_action_repeat` is assumed for CortexBench pickles."""
+    """DMC tasks for the BC core. `pickle_action_repeat` is assumed for CortexBench pickles.
+    `tasks` run when none are named; `optional_tasks` only when named (`--tasks cheetah/run`)."""
 
     history: int = 3
     pickle_action_repeat: int = DEFAULT_ACTION_REPEAT
     name: str = "dmc"
-    tasks: tuple[str, ...] = tuple(TASKS)
+    tasks: tuple[str, ...] = PAPER_TASKS
+    optional_tasks: tuple[str, ...] = tuple(t for t in TASKS if t not in PAPER_TASKS)
     score_name: str = "mean return"
     report_name: str = "normalized score (mean return / 10)"
+
+    def __post_init__(self) -> None:
+        for task in self.tasks + self.optional_tasks:
+            get_task(task)  # an unknown name fails with the registry's names
 
     def budget(self, name: str) -> Budget:
         return pick_budget(BUDGETS, name)
@@ -173,3 +182,14 @@ class DMCSuite:
 
     def normalize(self, score: float) -> float:
         return score / 10.0  # returns are at most 1,000: 100 = a perfect episode
+
+
+def official_suite(pickle_action_repeat: int = DEFAULT_ACTION_REPEAT) -> DMCSuite:
+    """The five tasks of the official CroBo DMC evaluation (KoreanChirs/CroBo at 0874316,
+    eval-DMC/eval_run.sh), in its order: the paper's four and cheetah/run."""
+    return DMCSuite(
+        pickle_action_repeat=pickle_action_repeat,
+        name="dmc_official",
+        tasks=OFFICIAL_TASKS,
+        optional_tasks=(),
+    )

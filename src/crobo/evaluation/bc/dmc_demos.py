@@ -6,7 +6,9 @@
 Episode i is rolled out from seed `--seed + i`, so a folder can be extended or finished after a
 kill: finished `episode_XXXX.npz` files are kept (each is written to a temp file and renamed),
 and only missing ones are recorded. Settings (size, action repeat, horizon) must match the
-folder's index, so one folder never mixes renders of different sizes.
+folder's index, so one folder never mixes renders of different sizes. A task without an expert
+(cheetah/run until one is trained) is refused before anything is written, with the command that
+trains its expert.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from crobo.envs.dmc import DEFAULT_ACTION_REPEAT
+from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.demos import (
     FORMAT,
@@ -92,7 +94,7 @@ def record(
     from crobo.envs.dmc_experts import load_expert
 
     get_task(task)
-    expert = load_expert(task).name  # fail before any work if the expert is missing
+    expert = load_expert(task).name  # no expert (cheetah/run): fail before any work
     settings = {
         "size": size,
         "action_repeat": action_repeat,
@@ -235,7 +237,7 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(
         prog="crobo demos dmc", description="Record expert demonstrations on a DMC task."
     )
-    p.add_argument("task", help="walker/stand, walker/walk, reacher/easy or finger/spin")
+    p.add_argument("task", help=f"one of {', '.join(TASKS)}")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--size", type=int, default=256, help="rendered frame size in pixels (square)")
