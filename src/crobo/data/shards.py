@@ -134,6 +134,11 @@ class ShardSource:
     def summary(self) -> dict[str, int]:
         return {"clips": len(self), **self.known_bad}
 
+    @property
+    def largest_frame(self) -> tuple[int, int]:
+        """(H, W) holding every stored frame (crops on the device pad frames to it)."""
+        return max(c["height"] for c in self.clips), max(c["width"] for c in self.clips)
+
     def _table(self) -> np.ndarray:
         if self._frames is None:
             path = self.root / FRAMES_NAME

@@ -35,6 +35,7 @@ from crobo.errors import ConfigError, DataError
 
 SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images", "shards")
 WORKER_STARTS = ("spawn", "fork")
+CROPS = ("pil", "torch", "device")
 
 
 def worker_context(cfg: DataConfig) -> multiprocessing.context.BaseContext | None:
@@ -295,6 +296,13 @@ class DataConfig:
             any spawned worker, a script that calls crobo's training needs an
             `if __name__ == "__main__":` guard.
         repeats: repeated sampling: view pairs drawn per clip visit (RSP / ToBo: 2).
+        crops: where and with what the views are cut; the boxes and flips are the same draws
+            in all three. pil: Pillow in the loader (crobo.data.views, the reference). torch:
+            torch's uint8 antialiased resize in the loader, within 2 grey levels of pil and
+            ~3.5x faster (crobo.data.torch_views). device: the loader only decodes frames and
+            draws boxes, the training device cuts the micro-batch's views in one batched
+            resampling equal to pil's (crobo.data.device_views; data.source shards, crop
+            targets).
     """
 
     source: Literal["video_folder", "kinetics", "list", "frames", "images", "shards"] = (
@@ -309,6 +317,7 @@ class DataConfig:
     num_workers: int = 8
     worker_start: Literal["spawn", "fork"] = "spawn"
     repeats: int = 2
+    crops: Literal["pil", "torch", "device"] = "pil"
 
     def __post_init__(self) -> None:
         if self.source not in SOURCE_KINDS:
@@ -321,6 +330,8 @@ class DataConfig:
             )
         if self.repeats < 1:
             raise ConfigError(f"data.repeats must be >= 1, got {self.repeats}")
+        if self.crops not in CROPS:
+            raise ConfigError(f"data.crops '{self.crops}' is not one of {', '.join(CROPS)}")
         if self.num_workers < 0:
             raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
         if self.worker_start not in WORKER_STARTS:

@@ -17,8 +17,10 @@ from torch.utils.data import DataLoader
 
 from crobo.config import PretrainConfig, dump_yaml, to_dict
 from crobo.data.dataset import PretrainDataset, flatten_repeats
+from crobo.data.device_views import FrameDataset, canvas_for, views_of
 from crobo.data.sampler import MicroBatchSampler
 from crobo.data.sources import build_source, worker_context
+from crobo.data.torch_views import TorchViewSampler
 from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
 from crobo.errors import CroboError
@@ -37,18 +39,29 @@ class TrainingDiverged(CroboError):
     """The loss became NaN or infinite."""
 
 
-def pretrain_dataset(cfg: PretrainConfig, source) -> PretrainDataset:
-    """The dataset a run of `cfg` trains on, over `source` (build_source(cfg.data))."""
-    views = ViewSampler(cfg.views, cfg.model.img_size)
-    return PretrainDataset(source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed)
+def pretrain_dataset(cfg: PretrainConfig, source) -> PretrainDataset | FrameDataset:
+    """The dataset a run of `cfg` trains on, over `source` (build_source(cfg.data)); with
+    data.crops device its samples are frames and boxes, cut by `to_device`."""
+    sampler = TorchViewSampler if cfg.data.crops == "torch" else ViewSampler
+    views = sampler(cfg.views, cfg.model.img_size)
+    dataset = PretrainDataset(
+        source, views, cfg.data.repeats, cfg.model.vit.num_patches, cfg.run.seed
+    )
+    if cfg.data.crops == "device":
+        return FrameDataset(dataset, canvas_for(source))
+    return dataset
 
 
-def to_device(batch: dict[str, torch.Tensor], device: torch.device) -> tuple[torch.Tensor, ...]:
-    """uint8 (B, S, S, 3) views -> normalised (B, 3, S, S) on the device; noise (B, N)."""
+def to_device(
+    batch: dict[str, torch.Tensor], device: torch.device, cfg: PretrainConfig | None = None
+) -> tuple[torch.Tensor, ...]:
+    """uint8 (B, S, S, 3) views -> normalised (B, 3, S, S) on the device; noise (B, N). A batch
+    of frames and boxes (data.crops device) has its views cut on the device first (`cfg`)."""
     nb = device.type == "cuda"
-    src = normalize_uint8(batch["source"].to(device, non_blocking=nb))
-    tgt = normalize_uint8(batch["target"].to(device, non_blocking=nb))
-    return src, tgt, batch["noise"].to(device, non_blocking=nb)
+    batch = {k: v.to(device, non_blocking=nb) for k, v in batch.items()}
+    if "frames" in batch:
+        batch = views_of(batch, cfg.views, cfg.model.img_size)
+    return normalize_uint8(batch["source"]), normalize_uint8(batch["target"]), batch["noise"]
 
 
 def skipped_report(source, skipped: int) -> str:
@@ -76,13 +89,11 @@ def write_preview(
 ) -> Path:
     """Reconstructions of the first clips' first view pairs (the same samples every time)."""
     n = min(4, len(dataset))
+    samples = [dataset[(0, i)] for i in range(n)]
     batch = flatten_repeats(
-        {
-            k: torch.stack([dataset[(0, i)][k][0:1] for i in range(n)])
-            for k in ("source", "target", "noise")
-        }
+        {k: torch.stack([s[k][0:1] for s in samples]) for k in samples[0] if k != "skipped"}
     )
-    src, tgt, noise = to_device(batch, device)
+    src, tgt, noise = to_device(batch, device, cfg)
     was_training = model.training
     model.eval()
     with autocast(device, precision):
@@ -201,7 +212,7 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
         for micro in range(plan.accum_steps):
             batch = next(batches)
             skipped += batch["skipped"].sum().to(skipped)
-            src, tgt, noise = to_device(flatten_repeats(batch), dist.device)
+            src, tgt, noise = to_device(flatten_repeats(batch), dist.device, cfg)
             sync = micro == plan.accum_steps - 1 or not dist.distributed
             with (
                 contextlib.nullcontext() if sync else net.no_sync(),
