@@ -77,7 +77,9 @@ def make_clips(folder: Path, clips: int) -> tuple[Path, Path]:
                 out.mux(stream.encode(frame))
             out.mux(stream.encode())
         encode(
-            raw / f"clip{c}.mp4", prepared / f"clip{c}.mp4", EncodeSettings(256, 16, 23, "veryfast")
+            raw / f"clip{c}.mp4",
+            prepared / f"clip{c}.mp4",
+            EncodeSettings(short_side=256, keyint=16, crf=23, preset="veryfast"),
         )
     return prepared, raw
 
