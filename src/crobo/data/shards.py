@@ -54,16 +54,6 @@ def import_simplejpeg():
     return simplejpeg
 
 
-def decode_jpeg(data: bytes, where: str) -> np.ndarray:
-    """JPEG bytes -> (H, W, 3) uint8 RGB; BadClipError naming `where` when they do not decode."""
-    try:
-        return import_simplejpeg().decode_jpeg(data, colorspace="RGB")
-    except ValueError as err:
-        raise BadClipError(
-            where, "decode_error", f"the stored JPEG does not decode: {err}"
-        ) from err
-
-
 def stored_gap(gap: tuple[int, int], every: int, where: str) -> tuple[int, int]:
     """A gap in the video's frames as a gap in stored frames (every `every`-th kept), rounded
     inwards so no draw lies outside the asked range."""
@@ -113,6 +103,7 @@ class ShardSource:
             self.known_bad[bad["reason"]] = self.known_bad.get(bad["reason"], 0) + 1
         if not self.clips:
             raise DataError(f"the shard index {index_path} lists no readable clip")
+        self._paths = [str(self.root / name) for name in self.shards]
         self._frames: np.ndarray | None = None  # (F, 2) offset, length; mapped when first read
         self._fds: dict[int, int] = {}
 
@@ -129,7 +120,7 @@ class ShardSource:
 
     def describe(self, index: int) -> str:
         clip = self.clips[index]
-        return f"{self.root / self.shards[clip['shard']]}:{clip['name']}"
+        return f"{self._paths[clip['shard']]}:{clip['name']}"
 
     def summary(self) -> dict[str, int]:
         return {"clips": len(self), **self.known_bad}
@@ -143,32 +134,41 @@ class ShardSource:
         if self._frames is None:
             path = self.root / FRAMES_NAME
             try:
-                self._frames = np.load(path, mmap_mode="r")
+                # a plain array over the mapped pages: indexing a np.memmap is slower
+                self._frames = np.asarray(np.load(path, mmap_mode="r"))
             except (OSError, ValueError) as err:
                 raise DataError(f"the frame table {path} cannot be read: {err}") from err
         return self._frames
 
-    def _fd(self, shard: int, where: str) -> int:
+    def _fd(self, shard: int, index: int) -> int:
         if shard not in self._fds:
             try:
-                self._fds[shard] = os.open(self.root / self.shards[shard], os.O_RDONLY)
+                self._fds[shard] = os.open(self._paths[shard], os.O_RDONLY)
             except OSError as err:
-                raise BadClipError(where, "missing", f"cannot open the shard: {err}") from err
+                raise BadClipError(
+                    self.describe(index), "missing", f"cannot open the shard: {err}"
+                ) from err
         return self._fds[shard]
 
     def frame(self, index: int, frame: int) -> np.ndarray:
         """Stored frame `frame` of clip `index`: one pread and one JPEG decode."""
         clip = self.clips[index]
-        where = self.describe(index)
-        offset, length = (int(v) for v in self._table()[clip["first"] + frame])
-        data = os.pread(self._fd(clip["shard"], where), length, offset)
+        offset, length = self._table()[clip["first"] + frame].tolist()
+        data = os.pread(self._fd(clip["shard"], index), length, offset)
         if len(data) < length:
             raise BadClipError(
-                where,
+                self.describe(index),
                 "truncated",
                 f"the shard ends before frame {frame} ({len(data)} of {length} bytes)",
             )
-        return decode_jpeg(data, f"{where} frame {frame}")
+        try:
+            return import_simplejpeg().decode_jpeg(data, colorspace="RGB")
+        except ValueError as err:
+            raise BadClipError(
+                f"{self.describe(index)} frame {frame}",
+                "decode_error",
+                f"the stored JPEG does not decode: {err}",
+            ) from err
 
     def read(
         self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None
