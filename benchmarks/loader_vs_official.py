@@ -136,6 +136,52 @@ def folder_bytes(folder: Path, pattern: str) -> int:
     return sum(p.stat().st_size for p in folder.glob(pattern))
 
 
+def frame_access(folder: Path, seconds: float) -> dict[str, float]:
+    """Microseconds of CPU to fetch one random stored frame's bytes (no decoding): crobo's
+    pread at the index's offset; tarfile's extractfile with its member list already loaded; and
+    a whole clip's members read in order, as a sequential tar reader (webdataset) must do to use
+    one random frame of a clip, per frame used (2 of the clip's frames used per clip read)."""
+    import tarfile
+
+    from crobo.data.shards import ShardSource
+
+    source = ShardSource(folder)
+    clip = source.clips[0]
+    path = folder / source.shards[clip["shard"]]
+    table = np.load(folder / "crobo-shards-frames.npy")
+    rng = np.random.default_rng(0)
+    out = {}
+    with open(path, "rb") as handle, tarfile.open(path) as tar:
+        members = [m for m in tar.getmembers() if m.name.startswith("000000/")]
+
+        def pread():
+            offset, length = table[clip["first"] + int(rng.integers(clip["frames"]))].tolist()
+            os.pread(handle.fileno(), length, offset)
+
+        def extract():
+            tar.extractfile(members[int(rng.integers(len(members)))]).read()
+
+        def sequential():
+            with tarfile.open(path, mode="r|") as stream:  # a stream, as a shard reader reads
+                for member in stream:
+                    if member.name.startswith("000000/"):
+                        stream.extractfile(member).read()
+                    elif member.name.startswith("000001/"):
+                        break
+
+        for name, fn, per in (
+            ("pread", pread, 1),
+            ("tarfile", extract, 1),
+            ("clip", sequential, 2),
+        ):
+            cpu, n = time.process_time(), 0
+            while time.process_time() - cpu < seconds:
+                fn()
+                n += per
+            out[name] = (time.process_time() - cpu) / n * 1e6
+    return out
+
+
 # ---- the official loader, restated ------------------------------------------------------------
 MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
 STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
@@ -313,6 +359,13 @@ def main() -> None:
                 print(f"prepared / official on the same clips: {ratios[content]}")
             device = rates[content, f"shards, {CROPS['device']}", "long GOP -> shards"]
             print(f"crops on the device: {1e3 / device:.2f} ms of loader CPU per pair")
+        access = frame_access(disk[0][1]["shards"], max(0.2, args.seconds / 20))
+        print(
+            f"\nFetching one random stored frame's bytes, CPU: {access['pread']:.0f} us by pread "
+            f"at the index's offset, {access['tarfile']:.0f} us by tarfile's extractfile (members "
+            f"listed once), {access['clip']:.0f} us per frame used when a clip's whole sample is "
+            "read in order, as a sequential tar reader (webdataset) does (2 frames used a clip)"
+        )
         print("\n| clips | disk per clip: long GOP mp4 / keyint 16 mp4 / shards | shards: prepare")
         print("| --- | --- | --- |")
         for content, sets, frames in disk:
