@@ -281,16 +281,21 @@ def random_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
 
 def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors,
-    random:<size>[/<patch>@<side>][:<seed>]."""
+    random:<size>[/<patch>@<side>][:<seed>], local-dir:PATH or hf-hub:ORG/NAME[@REVISION] (a
+    folder in timm's hub layout, `crobo.hub`)."""
     text = str(spec)
     if text.startswith("random:"):
         return random_vit(text)
+    if text.startswith(("hf-hub:", "local-dir:")):  # timm's hub layout (crobo.hub)
+        from crobo.hub import load_hub_vit
+
+        return load_hub_vit(text)
     if Path(spec).exists():
         path = resolve_run(spec, also=("last.pt", "encoder.safetensors"))
     else:
         raise CheckpointError(
-            f"encoder '{spec}' does not exist (give a run folder, .pt, .safetensors or "
-            "random:<size>)"
+            f"encoder '{spec}' does not exist (give a run folder, .pt, .safetensors, "
+            "random:<size>, local-dir:PATH or hf-hub:ORG/NAME)"
         )
     if path.suffix == ".safetensors":
         from safetensors import SafetensorError, safe_open
@@ -339,7 +344,8 @@ def load_encoder(
     """A frozen encoder mapping uint8 RGB images to [CLS] features (see module docstring).
 
     Args:
-        spec: run folder, .pt checkpoint, .safetensors, random:<size>[/<patch>@<side>][:<seed>].
+        spec: run folder, .pt checkpoint, .safetensors, random:<size>[/<patch>@<side>][:<seed>],
+            local-dir:PATH or hf-hub:ORG/NAME[@REVISION] (timm's hub layout, `crobo.hub`).
         resolution: side of the centre crop the ViT sees; default: `default_resolution`.
         resize: short side before the crop; default: round(resolution * 256 / 224).
     """
