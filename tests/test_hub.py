@@ -316,11 +316,12 @@ print(json.dumps(out))
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     got = json.loads(proc.stdout.strip().splitlines()[-1])
-    print(json.dumps(got, indent=1))  # the figures, with pytest -s
+    print({k: v["max_abs_diff"] if isinstance(v, dict) else v for k, v in got.items()})
     for spec in (f"local-dir:{out}", "hf-hub:crobo-test/tiny8"):
         assert got[spec]["max_abs_diff"] < 1e-5, got
         cfg = got[spec]["data_config"]
         assert cfg["input_size"] == [3, 64, 64] and cfg["crop_pct"] == 0.875
     theirs = torch.load(tmp_path / "timm_io.pt")
     mine = load_encoder(f"local-dir:{tmp_path / 'from_timm'}").vit(theirs["x"])
+    print("crobo on timm's folder: max abs diff", (mine - theirs["f"]).abs().max().item())
     assert (mine - theirs["f"]).abs().max().item() < 1e-5
