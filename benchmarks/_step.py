@@ -135,6 +135,32 @@ def measure(
     }
 
 
+def device_crop_ms(preset: str, device: torch.device, reps: int = 5) -> float:
+    """Milliseconds to cut one micro-batch's views on `device` (data.crops device): the preset's
+    micro-batch of view pairs from 398x224 frames (a 16:9 clip at short side 224), boxes drawn
+    by the preset's ViewSampler; the median of `reps` after one warm-up."""
+    import numpy as np
+
+    from crobo.data.device_views import cut_batch
+    from crobo.data.views import ViewSampler
+
+    cfg = load_config(preset)
+    pairs = cfg.optim.micro_batch * cfg.data.repeats
+    views, rng = ViewSampler(cfg.views, cfg.model.img_size), np.random.default_rng(0)
+    drawn = [(views.boxes(224, 398, rng), views.flips(rng)) for _ in range(pairs)]
+    boxes = torch.tensor([b for b, _ in drawn], device=device)  # (B, 2, 4)
+    flips = torch.tensor([f for _, f in drawn], device=device)  # (B, 2)
+    frames = torch.randint(0, 256, (pairs, 224, 398, 3), dtype=torch.uint8, device=device)
+    times = []
+    for _ in range(reps + 1):
+        sync(device)
+        t = time.perf_counter()
+        cut_batch(frames, boxes, flips, cfg.views, cfg.model.img_size)
+        sync(device)
+        times.append(time.perf_counter() - t)
+    return statistics.median(times[1:]) * 1e3
+
+
 def loader_rate(preset: str, videos: str, workers: int, batches: int) -> float:
     """View pairs/s of crobo's loader (the preset's source kind, views, repeats and micro-batch,
     the loop's DataLoader settings) over `videos`: `batches` micro-batches timed after each

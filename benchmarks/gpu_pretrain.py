@@ -15,7 +15,8 @@ TF32 matmuls on CUDA, fixed synthetic views; pairs/s from the median of --steps 
 pair are counted by FlopCounterMode (eager model) and by crobo.models.flops; the share divides
 pairs/s x FLOPs by an n^3 bf16 matmul's rate measured before and after the steps (the mean of
 both). Compile s is the compiled model's first step less a timed one. Peak memory is
-torch.cuda.max_memory_allocated (on a CPU: peak RSS growth, a proxy).
+torch.cuda.max_memory_allocated (on a CPU: peak RSS growth, a proxy). Then the time to cut a
+micro-batch's views on the device (data.crops device, crobo.data.device_views) beside the step.
 The loader is crobo's (the preset's views, repeats and micro-batch; the loop's DataLoader
 settings) over --videos, or over --clips clips it cuts from the iscc-samples video
 (benchmarks/video_loader.py; 340x256 download-like files and their `crobo data prepare` form);
@@ -34,7 +35,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import torch
-from _step import loader_rate, matmul_rate, measure
+from _step import device_crop_ms, loader_rate, matmul_rate, measure
 
 from crobo.config import load_config
 
@@ -142,6 +143,13 @@ def main() -> None:
         "the steps; the shares use their mean)\n"
     )
     best = print_steps(rows, (before + after) / 2)
+    print()
+    for preset in args.presets:
+        cfg = load_config(preset)
+        pairs = cfg.optim.micro_batch * cfg.data.repeats
+        ms = device_crop_ms(preset, device)
+        step = f", {ms / 1e3 * best[preset] / pairs:.1%} of a step" if preset in best else ""
+        print(f"data.crops device, {preset}: {ms:.1f} ms to cut {pairs} view pairs{step}")
     with tempfile.TemporaryDirectory() as tmp:
         if args.videos:
             folders = {Path(args.videos).name: args.videos}

@@ -36,6 +36,7 @@ def test_gpu_pretrain_benchmark_runs_small_on_cpu(video_folder):
     )
     assert proc.returncode == 0, proc.stderr
     assert "bf16 matmul" in proc.stdout
+    assert "data.crops device, tiny_test:" in proc.stdout  # the device-crop timing line
     rows = [line.split("|")[1:-1] for line in proc.stdout.splitlines() if "| tiny_test |" in line]
     step, loader = (
         (r for r in rows if r[2].strip() == "no"),
