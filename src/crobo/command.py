@@ -33,10 +33,12 @@ def export_main(argv: list[str]) -> int:
     parser.add_argument(
         "--license", default="apache-2.0", help="the weights' license for the card (apache-2.0)"
     )
-    parser.add_argument("--force", action="store_true", help="overwrite an existing file")
+    parser.add_argument(
+        "--force", action="store_true", help="overwrite an existing file or hub folder"
+    )
     args = parser.parse_args(argv)
     if not (args.out or args.hub):
-        raise CroboError("crobo export: give --out FILE.safetensors, --hub DIR, or both")
+        raise CroboError("give --out FILE.safetensors, --hub DIR, or both")
     result: dict = {}
     if args.out:
         result = export_encoder(args.source, args.out, args.force)

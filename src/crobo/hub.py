@@ -369,15 +369,8 @@ def load_hub_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
     mean, std = pretrained.get("mean"), pretrained.get("std")
     for what, got, ref in (("mean", mean, IMAGENET_MEAN), ("std", std, IMAGENET_STD)):
         if got is not None and any(abs(a - b) > 1e-4 for a, b in zip(got, ref)):
-            log.warning(
-                "%s: its pretrained_cfg normalises with %s %s; crobo applies the protocols' "
-                "ImageNet %s %s",
-                spec,
-                what,
-                got,
-                what,
-                list(ref),
-            )
+            msg = "%s: its pretrained_cfg normalises with %s %s; crobo applies ImageNet's %s"
+            log.warning(msg, spec, what, got, list(ref))  # the protocols' preprocessing
     info_crobo = cfg.get("crobo", {})
     made = info_crobo.get("format") == ENCODER_FORMAT and info_crobo.get("source") == "crobo"
     name = info_crobo.get("name") or (spec.split(":", 1)[1].rstrip("/").split("/")[-1])
