@@ -55,7 +55,14 @@ def test_relatives_checkpoint_dicts_load(tmp_path):
     prefixes."""
     torch.manual_seed(0)
     pm = PretrainModel(
-        ModelConfig(size="tiny", img_size=32, decoder_dim=32, decoder_depth=1, decoder_heads=2)
+        ModelConfig(
+            size="tiny",
+            img_size=32,
+            decoder_dim=32,
+            decoder_depth=1,
+            decoder_heads=2,
+            mask_count="masked_floor",
+        )  # fmt: skip
     )
     enc_sd = pm.encoder.state_dict()
     foreign = {f"module.{k}": v for k, v in enc_sd.items()}
@@ -271,6 +278,6 @@ def test_a_run_below_224_px_is_evaluated_at_its_own_resolution(tmp_path):
         load_encoder(run, resolution=40)
     # external encoders and random ones keep the protocols' 256 / 224
     assert load_encoder("random:tiny").resolution == 224
-    pm = PretrainModel(ModelConfig(size="tiny", img_size=32))
+    pm = PretrainModel(ModelConfig(size="tiny", img_size=32, mask_count="masked_floor"))
     torch.save({"model": pm.state_dict()}, tmp_path / "mae.pth")
     assert load_encoder(tmp_path / "mae.pth").resolution == 224

@@ -138,7 +138,11 @@ def prepare_main(argv: list[str]) -> int:
     if args.short_side < 16 or args.keyint < 1 or not 0 <= args.crf <= 51:
         raise ConfigError("need --short-side >= 16, --keyint >= 1 and 0 <= --crf <= 51")
     settings = reencode.EncodeSettings(
-        args.short_side, not args.no_upscale, args.keyint, args.crf, args.preset
+        short_side=args.short_side,
+        upscale=not args.no_upscale,
+        keyint=args.keyint,
+        crf=args.crf,
+        preset=args.preset,
     )
     start = time.monotonic()
     result = reencode.prepare(args.src, args.dst, settings, workers=args.workers)

@@ -39,9 +39,10 @@ PRESETS = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EncodeSettings:
-    """How outputs are encoded (libx264, yuv420p)."""
+    """How outputs are encoded (libx264, yuv420p). Keyword-only: a field added later cannot
+    shift the meaning of positional arguments."""
 
     short_side: int = 224  # the official make_224scale.py's side
     upscale: bool = True  # scale smaller inputs up to short_side too, as make_224scale.py does
