@@ -3,6 +3,7 @@
     python benchmarks/family_study.py                  # the whole study, resumable (hours)
     python benchmarks/family_study.py --toy --work /tmp/study --results /tmp/study/out  # minutes
     python benchmarks/family_study.py --report-only    # the JSON and report from the ledger
+    python benchmarks/family_study.py --rekey          # after a config field is added to crobo
 
 Every method of the family (benchmarks/study_plan.py scales each paper preset onto the CPU
 recipe `crobo_cpu`) is pre-trained on the same CLEVR-style videos with the same budget, for
@@ -13,8 +14,10 @@ several seeds, and each run is measured by the same instruments:
 - curvature of [CLS] trajectories on held-out CLEVR videos and on a real clip (iscc-samples);
 - quick behaviour cloning on reacher/easy and sdoor_open (left camera) beside the state ceiling
   and a random ViT.
-Each stage writes its own folder under --work and is skipped when its result is there, so the
-command can be stopped and started again. It ends by writing --results/family_study.json and
+Each stage writes its own folder under --work and is skipped when its result is there and was
+made by the same recipe (the run's resolved config, the Scale, the seed and the stage's own
+settings, kept beside it), so the command can be stopped and started again; output of another
+recipe is moved aside and made again. It ends by writing --results/family_study.json and
 docs/STUDY.md (tables with mean and 95% interval over seeds, figures).
 """
 
@@ -24,7 +27,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -33,10 +35,12 @@ from study_plan import (  # noqa: E402
     ALIASES,
     BC_TASKS,
     METHODS,
-    RECIPE,
     TOY,
     Scale,
     StudyRun,
+    controls_recipe,
+    recipe_arch,
+    run_recipe,
     study_runs,
 )
 from study_report import assemble_study, write_report  # noqa: E402
@@ -50,7 +54,6 @@ from study_stages import (  # noqa: E402
     stage,
 )
 
-from crobo.config import load_config  # noqa: E402
 from crobo.evaluation.common import write_json  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,35 +68,43 @@ def make_data(scale: Scale, paths: Paths, progress: Progress) -> None:
         (paths.probe, scale.probe_videos, scale.probe_frames, 11),
         (paths.curve, scale.curve_videos, scale.curve_frames, 13),
     ):
+        args = ("--videos", videos, "--frames", frames, "--size", scale.size, "--seed", seed)
         stage(
             progress,
             f"render {path.name} ({videos} videos x {frames} frames)",
             path / "meta.json",
-            lambda p=path, v=videos, f=frames, s=seed: crobo(
-                "data", "clevr", "--out", p, "--videos", v, "--frames", f, "--size",
-                scale.size, "--seed", s, "--workers", 2, "--no-progress",
+            lambda p=path, a=args: crobo(
+                "data", "clevr", "--out", p, *a, "--workers", 2, "--no-progress"
             ),
+            measured({}, "data clevr", *args),
+            made=path,
         )  # fmt: skip
     reacher = paths.demos / "reacher_easy"
+    args = ("--episodes", scale.bc_demos, "--size", scale.bc_size, *scale.dmc_demo_args)
     stage(
         progress,
         "demos reacher/easy",
         reacher / "index.json",
-        lambda: crobo(
-            "demos", "dmc", "reacher/easy", "--episodes", scale.bc_demos, "--out", reacher,
-            "--size", scale.bc_size, *scale.dmc_demo_args,
-        ),
-    )  # fmt: skip
+        lambda: crobo("demos", "dmc", "reacher/easy", "--out", reacher, *args),
+        measured({}, "demos dmc reacher/easy", *args),
+        made=reacher,
+    )
     sdoor = paths.demos / "sdoor_open_left_cap2"
+    args = ("--camera", "left_cap2", "--episodes", scale.bc_demos, "--size", scale.bc_size)
     stage(
         progress,
         "demos sdoor_open (left camera)",
         sdoor / "index.json",
-        lambda: crobo(
-            "demos", "kitchen", "sdoor_open", "--camera", "left_cap2", "--episodes",
-            scale.bc_demos, "--out", sdoor, "--size", scale.bc_size,
-        ),
-    )  # fmt: skip
+        lambda: crobo("demos", "kitchen", "sdoor_open", "--out", sdoor, *args),
+        measured({}, "demos kitchen sdoor_open", *args),
+        made=sdoor,
+    )
+
+
+def measured(recipe: dict, *argv) -> dict:
+    """A stage's recipe: `recipe` (a run's or the controls') and the settings its command is
+    given, paths left out (they do not change the figures)."""
+    return {**recipe, "measure": [str(a) for a in argv]}
 
 
 def probe_metrics(m: dict) -> dict:
@@ -117,14 +128,18 @@ def bc_scores(out: Path, encoder: str) -> dict:
     return {task: (row.get(task) or {}).get("mean") for _, task, _ in BC_TASKS}
 
 
-def run_bc(scale: Scale, paths: Paths, encoders: list[str], out: Path) -> None:
-    """Quick BC on the study's two tasks (kitchen from the left camera only), one command."""
-    crobo(
-        "eval", "bc", "--suite", ",".join(s for s, _, _ in BC_TASKS),
-        "--tasks", *(t for _, t, _ in BC_TASKS),
-        "--variants", *(v for _, _, v in BC_TASKS if v),
-        "--encoders", *encoders, "--demos", paths.demos, "--out", out, *scale.bc_args,
+def bc_args(scale: Scale) -> tuple:
+    """`crobo eval bc`'s settings: the study's two tasks (kitchen from the left camera only)."""
+    return (
+        "--suite", ",".join(s for s, _, _ in BC_TASKS), "--tasks", *(t for _, t, _ in BC_TASKS),
+        "--variants", *(v for _, _, v in BC_TASKS if v), *scale.bc_args,
     )  # fmt: skip
+
+
+def run_bc(scale: Scale, paths: Paths, encoders: list[str], out: Path) -> None:
+    """Quick BC on the study's two tasks, one command."""
+    crobo("eval", "bc", *bc_args(scale), "--encoders", *encoders, "--demos", paths.demos,
+          "--out", out)  # fmt: skip
 
 
 def curve_sets(scale: Scale, paths: Paths) -> tuple:
@@ -142,18 +157,22 @@ def iscc_clip() -> str:
     return str(Path(iscc_samples.__file__).parent / "files" / "video" / "demo.mp4")
 
 
-def measure_controls(scale: Scale, paths: Paths, arch: str, progress: Progress) -> dict:
+def measure_controls(
+    scale: Scale, paths: Paths, arch: str, progress: Progress, recipe: dict
+) -> dict:
     """Ceiling, random floor and pixels through the probe; their curvature; BC of the state
-    ceiling and the random ViT."""
+    ceiling and the random ViT. `recipe`: the controls' (study_plan.controls_recipe)."""
     out = paths.work / "controls"
+    probe_args = ("--controls", "--arch", arch, "--probe", "ridge,mlp", *scale.probe_args)
 
     def probe() -> None:
-        crobo(
-            "eval", "probe", "--controls", "--arch", arch, "--probe", "ridge,mlp", "--data",
-            paths.probe, "--out", out / "probe", "--force", *scale.probe_args,
-        )  # fmt: skip
+        crobo("eval", "probe", *probe_args, "--data", paths.probe, "--out", out / "probe",
+              "--force")  # fmt: skip
 
-    res = stage(progress, "controls: probe", out / "probe" / "results.json", probe)
+    res = stage(
+        progress, "controls: probe", out / "probe" / "results.json", probe,
+        measured(recipe, "eval probe", *probe_args), made=out / "probe",
+    )  # fmt: skip
 
     def curves() -> None:
         from crobo.evaluation import controls as ctl
@@ -174,7 +193,11 @@ def measure_controls(scale: Scale, paths: Paths, arch: str, progress: Progress) 
                         "pixels": r["summary"]["pixels"]}  # fmt: skip
         write_json(out / "curves.json", got)
 
-    cur = stage(progress, "controls: curvature", out / "curves.json", curves)
+    frames = [f"{key} --frames {f}" for key, _, _, f in curve_sets(scale, paths)]
+    cur = stage(
+        progress, "controls: curvature", out / "curves.json", curves,
+        measured(recipe, "straightness.run", *frames),
+    )  # fmt: skip
 
     def bc() -> None:
         run_bc(scale, paths, ["state", f"random:{arch}"], out / "bc")
@@ -184,7 +207,10 @@ def measure_controls(scale: Scale, paths: Paths, arch: str, progress: Progress) 
              "random": bc_scores(out / "bc", f"random:{arch}")},
         )  # fmt: skip
 
-    bcs = stage(progress, "controls: BC (state, random ViT)", out / "bc.json", bc)
+    bcs = stage(
+        progress, "controls: BC (state, random ViT)", out / "bc.json", bc,
+        measured(recipe, "eval bc", *bc_args(scale), "state", f"random:{arch}"), made=out / "bc",
+    )  # fmt: skip
     ctl_labels = res["controls"]
     labels = {
         "ceiling": ctl_labels["ceiling"][arch],
@@ -203,8 +229,11 @@ def measure_controls(scale: Scale, paths: Paths, arch: str, progress: Progress) 
     return controls
 
 
-def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -> dict:
-    """Pre-train one run (resuming a killed one), then its probe, context gain, curvature, BC."""
+def measure_run(
+    scale: Scale, paths: Paths, run: StudyRun, progress: Progress, recipe: dict
+) -> dict:
+    """Pre-train one run (resuming a killed one of the same recipe), then its probe, context
+    gain, curvature, BC. `recipe`: the run's (study_plan.run_recipe)."""
     root = paths.run(run.name)
     pre = root / "pretrain"
 
@@ -224,32 +253,40 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
         print(f"{run.name}: pre-training used {cores:.2f} cores for {wall:.0f} s", flush=True)
         write_json(root / "pretrain.json", {"seconds": wall, "cores_used": cores})
 
-    took = stage(progress, f"{run.name}: pre-train", root / "pretrain.json", pretrain)
+    took = stage(
+        progress, f"{run.name}: pre-train", root / "pretrain.json", pretrain, recipe, made=pre
+    )
+    probe_args = ("--probe", "ridge,mlp", *scale.probe_args)
     res = stage(
         progress,
         f"{run.name}: probe",
         root / "probe" / "results.json",
         lambda: crobo(
-            "eval", "probe", "--encoder", pre, "--probe", "ridge,mlp", "--data", paths.probe,
-            "--out", root / "probe", "--force", *scale.probe_args,
+            "eval", "probe", "--encoder", pre, *probe_args, "--data", paths.probe,
+            "--out", root / "probe", "--force",
         ),
+        measured(recipe, "eval probe", *probe_args),
+        made=root / "probe",
     )  # fmt: skip
     from crobo.datasets.clevr.labels import load_meta
 
     test_videos = [str(v.video) for v in load_meta(paths.probe).videos if v.split == "test"]
     test_videos = test_videos[: scale.gain_videos]
     # MAE's decoder has no source view: there is no [CLS] whose gain could be measured
-    uses_source = load_config(run.preset, list(run.overrides)).model.context != "none"
+    uses_source = recipe["config"]["model"]["context"] != "none"
     gain = {"context_gain": {"gain": None, "gain_ci95": None}}
     if uses_source:
+        recon_args = ("--samples", 8, "--gain-pairs", scale.gain_pairs)
         gain = stage(
             progress,
             f"{run.name}: context gain",
             root / "recon" / "results.json",
             lambda: crobo(
                 "eval", "recon", "--encoder", pre, "--videos", *test_videos, "--out",
-                root / "recon", "--samples", 8, "--gain-pairs", scale.gain_pairs, "--force",
+                root / "recon", *recon_args, "--force",
             ),
+            measured(recipe, "eval recon", *recon_args, f"{len(test_videos)} test videos"),
+            made=root / "recon",
         )  # fmt: skip
     curves = {}
     for key, _, videos, frames in curve_sets(scale, paths):
@@ -261,13 +298,18 @@ def measure_run(scale: Scale, paths: Paths, run: StudyRun, progress: Progress) -
                 "eval", "straightness", "--encoder", pre, "--videos", *v, "--frames", f,
                 "--plots", 1, "--out", root / f"curve_{k}", "--force",
             ),
+            measured(recipe, "eval straightness", key, "--frames", frames),
+            made=root / f"curve_{key}",
         )  # fmt: skip
 
     def bc() -> None:
         run_bc(scale, paths, [str(pre)], root / "bc")
         write_json(root / "bc.json", bc_scores(root / "bc", str(pre)))
 
-    bcs = stage(progress, f"{run.name}: BC", root / "bc.json", bc)
+    bcs = stage(
+        progress, f"{run.name}: BC", root / "bc.json", bc,
+        measured(recipe, "eval bc", *bc_args(scale)), made=root / "bc",
+    )  # fmt: skip
     label = next(lb for lb, m in res["results"].items() if m["role"] == "encoder")
     m = probe_metrics(res["results"][label])
     g = gain["context_gain"]
@@ -299,7 +341,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="measure nothing: rewrite the results file and the report from the ledger",
     )
+    p.add_argument(
+        "--rekey",
+        action="store_true",
+        help="re-key ledger entries whose recipe differs only by settings added to crobo since "
+        "they were measured (check first that those describe what they measured), then "
+        "--report-only",
+    )
     args = p.parse_args(argv)
+    args.report_only |= args.rekey
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
@@ -311,18 +361,19 @@ def main(argv: list[str] | None = None) -> int:
         scale.overrides,
     )  # fmt: skip
 
-    cfg = load_config(RECIPE, list(scale.overrides))
-    arch = f"{cfg.model.size}/{cfg.model.patch_size}@{cfg.model.img_size}"
+    arch = recipe_arch(scale)
     ledger = Ledger(args.results / "family_study_runs")
     # the controls do not depend on the runs' pre-training budget (the arch carries the model's)
-    no_runs = {
-        k: v for k, v in asdict(scale).items() if k not in ("overrides", "seeds", "mask_seeds")
-    }
-    ctl_key = recipe_key(scale=no_runs, arch=arch, controls=True)
-    keys = {r.name: recipe_key(scale=asdict(scale), preset=r.preset, overrides=r.overrides,
-                               seed=r.seed) for r in runs}  # fmt: skip
-    controls = ledger.get("controls", ctl_key)
-    done = {r.name: m for r in runs if (m := ledger.get(r.name, keys[r.name])) is not None}
+    recipes = {"controls": controls_recipe(scale), **{r.name: run_recipe(r, scale) for r in runs}}
+    keys = {name: recipe_key(**recipe) for name, recipe in recipes.items()}
+    for name, recipe in recipes.items() if args.rekey else ():
+        if (new := ledger.rekey(name, recipe)) is not None:
+            print(f"{name}: re-keyed to {keys[name]}, taking as measured: {'; '.join(new)}")
+    controls = ledger.get("controls", keys["controls"], recipes["controls"])
+    done = {
+        r.name: m for r in runs
+        if (m := ledger.get(r.name, keys[r.name], recipes[r.name])) is not None
+    }  # fmt: skip
     prior = {  # (seconds a stage, stages measured) from the ledger's entries, for the ETA
         kind: (sec / stages, stages * len(names & ledger.names()))
         for kind, names, stages in (
@@ -346,8 +397,9 @@ def main(argv: list[str] | None = None) -> int:
     progress.begin("controls")
     if controls is None:
         t0 = time.perf_counter()
-        controls = measure_controls(scale, paths, arch, progress)
-        ledger.put("controls", ctl_key, controls, time.perf_counter() - t0)
+        controls = measure_controls(scale, paths, arch, progress, recipes["controls"])
+        ledger.put("controls", keys["controls"], controls, time.perf_counter() - t0,
+                   recipes["controls"])  # fmt: skip
     else:
         progress.ledger("controls", CONTROL_STAGES)
     progress.begin("run")
@@ -359,8 +411,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"family study: stopping after {args.stop_after} h; run again to go on")
             break
         t0 = time.perf_counter()
-        done[run.name] = measure_run(scale, paths, run, progress)
-        ledger.put(run.name, keys[run.name], done[run.name], time.perf_counter() - t0)
+        done[run.name] = measure_run(scale, paths, run, progress, recipes[run.name])
+        seconds = time.perf_counter() - t0
+        ledger.put(run.name, keys[run.name], done[run.name], seconds, recipes[run.name])
     args.results.mkdir(parents=True, exist_ok=True)
     results_file = args.results / "family_study.json"
     shown = results_file.relative_to(REPO) if results_file.is_relative_to(REPO) else results_file

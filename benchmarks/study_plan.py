@@ -17,14 +17,21 @@ baseline as its code builds it) and takes the CPU recipe's scale:
   paper gap (96 frames) -> `max_gap` frames;
 - mask: each preset's ratio and counting rule; where the rule would leave no visible patch on the
   recipe's smaller grid (CropMAE: int(64 x 0.015) = 0), the ratio is lowered just enough to keep
-  one (98% on 64 patches), the nearest the grid allows to CropMAE's 2 of 196.
+  one (98% on 64 patches), the nearest the grid allows to CropMAE's 2 of 196;
+- the rules the study was measured under (`AS_MEASURED`), pinned for every run, so that a later
+  preset edit does not change what a run of the study is.
+
+A run's recipe (`run_recipe`) is its resolved config (preset + overrides, built) without the
+paths that do not change the learning, the study's Scale and the seed: the study keys its ledger
+and its stages' outputs by it, so editing a preset's YAML changes the key of every run built
+from it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
-from crobo.config import PretrainConfig, load_config
+from crobo.config import PretrainConfig, load_config, to_dict
 from crobo.models.masking import num_visible
 
 RECIPE = "crobo_cpu"
@@ -47,6 +54,26 @@ METHODS: dict[str, str] = {
     "mask95": "crobo_vits16_mask95",
 }
 MASK_ABLATION = ("mask75", "mask90", "mask95")
+# The study's 25 runs were measured before crobo followed the official code's visible count and
+# crop; these overrides keep them describing what ran. Then CroBo's presets (and those extending
+# them) removed floor(rN) patches (masked_floor: 7 of 64 visible at 90%, where visible_int keeps
+# 6) and cut the local box from the full-resolution frame (local_from frame), MAE's relatives kept
+# int(N(1-r)) (visible_int), CropMAE cut from the resized global view, and every view was resized
+# with PIL's box= argument (views.resize_mode box_filter, before crop_first existed) in the loader
+# (data.crops pil). local_from only acts on crop targets; it is pinned for every run all the
+# same, so no run reads a preset's. A setting added to crobo later changes every run's recipe
+# key: pin here what the runs did, then `family_study.py --rekey`.
+_FLOOR = ("model.mask_count=masked_floor", "views.local_from=frame")
+_INT = ("model.mask_count=visible_int", "views.local_from=frame")
+_BOX = ("views.resize_mode=box_filter", "data.crops=pil")
+AS_MEASURED: dict[str, tuple[str, ...]] = {
+    **{m: (*_FLOOR, *_BOX) for m in ("crobo_cpu", "time", "timecrop", *MASK_ABLATION)},
+    **{m: (*_INT, *_BOX) for m in ("tobo", "mae", "siammae")},
+    "cropmae": ("model.mask_count=visible_int", "views.local_from=global_view", *_BOX),
+}
+# Settings that say where files are, not what is learned: left out of a run's recipe, so the
+# same run from another work folder (or machine) keeps its key.
+WHERE = (("data", "path"), ("data", "annotations"), ("data", "manifest"), ("run", "out_dir"))
 # Quick BC of every run: (suite, task, variant); the kitchen task from the left camera only.
 BC_TASKS = (("dmc", "reacher/easy", ""), ("kitchen", "sdoor_open", "left_cap2"))
 
@@ -98,11 +125,13 @@ def _scaled_mask(paper: PretrainConfig, cpu: PretrainConfig) -> list[str]:
 
 
 def scaled_overrides(method: str, max_gap: int, extra: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """key=value overrides that put `method`'s paper preset on the CPU recipe's scale."""
-    cpu = load_config(RECIPE, list(extra))
+    """key=value overrides that put `method`'s paper preset on the CPU recipe's scale, under the
+    rules it was measured by (`AS_MEASURED`); `extra` (the Scale's) comes last."""
+    pinned = AS_MEASURED[method]
+    cpu = load_config(RECIPE, [*pinned, *extra])
     if method == "crobo_cpu":
-        return extra
-    paper, ref = load_config(METHODS[method]), load_config(REFERENCE)
+        return (*pinned, *extra)
+    paper, ref = load_config(METHODS[method], list(pinned)), load_config(REFERENCE)
     clips = paper.optim.global_batch * cpu.optim.global_batch / ref.optim.global_batch
     clips = max(1, round(clips))
     lr = paper.optim.peak_lr * cpu.optim.peak_lr / ref.optim.peak_lr
@@ -128,6 +157,7 @@ def scaled_overrides(method: str, max_gap: int, extra: tuple[str, ...] = ()) -> 
         f"run.preview_every={cpu.run.preview_every}",
         *_scaled_gap(paper, max_gap),
         *_scaled_mask(paper, cpu),
+        *pinned,
     ]
     return (*out, *extra)
 
@@ -148,6 +178,47 @@ def study_runs(
             if seed < (mask_seeds if method in MASK_ABLATION else seeds):
                 runs.append(StudyRun(method, seed, preset, (*overrides, f"run.seed={seed}")))
     return runs
+
+
+def resolved_config(preset: str, overrides: tuple[str, ...] | list[str]) -> dict:
+    """The built config of `preset` + `overrides` as a plain dict, without the WHERE settings."""
+    cfg = to_dict(load_config(preset, list(overrides)))
+    for section, key in WHERE:
+        cfg[section].pop(key)
+    return cfg
+
+
+def run_recipe(run: StudyRun, scale: Scale) -> dict:
+    """What a run's figures depend on, as JSON-able parts: its resolved config, the study's Scale
+    (data sizes and the measurements' settings) and its seed. The ledger's key for the run and
+    the recipe kept beside each of its stages' outputs are this (the measurement stages add what
+    their command is given)."""
+    return {
+        "config": resolved_config(run.preset, run.overrides),
+        "scale": asdict(scale),
+        "seed": run.seed,
+    }
+
+
+def recipe_arch(scale: Scale) -> str:
+    """The recipe's encoder as the controls name it: SIZE/PATCH@SIDE."""
+    m = load_config(RECIPE, list(scale.overrides)).model
+    return f"{m.size}/{m.patch_size}@{m.img_size}"
+
+
+def controls_recipe(scale: Scale) -> dict:
+    """What the controls' figures depend on: the Scale less the runs' own settings (budget,
+    seeds), the ViT they build (recipe_arch, resolved to its config) and the ceiling's training
+    recipe."""
+    from crobo.evaluation.ceiling import CeilingRecipe
+    from crobo.evaluation.controls import parse_arch
+
+    runs_own = ("overrides", "seeds", "mask_seeds")
+    no_runs = {k: v for k, v in asdict(scale).items() if k not in runs_own}
+    epochs = scale.ceiling_epochs
+    ceiling = CeilingRecipe(epochs=epochs) if epochs else CeilingRecipe()
+    vit = asdict(parse_arch(recipe_arch(scale)))
+    return {"scale": no_runs, "vit": vit, "ceiling": asdict(ceiling), "controls": True}
 
 
 @dataclass(frozen=True)

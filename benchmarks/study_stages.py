@@ -2,10 +2,13 @@
 
     progress = Progress(totals={"run": 3})
     progress.begin("run")
-    res = stage(progress, "probe", out / "results.json", lambda: crobo("eval", "probe", ...))
+    res = stage(progress, "probe", out / "results.json", lambda: crobo("eval", "probe", ...),
+                recipe={"config": ..., "scale": ..., "measure": [...]}, made=out)
 
-A stage is skipped when the file its command writes is there (so the study can be stopped and
-started again) and prints a line with its time, the stages left and an ETA.
+A stage is skipped when the file its command writes is there and was made by the same recipe
+(so the study can be stopped and started again), and prints a line with its time, the stages
+left and an ETA. Its recipe is kept beside its output (`<output>.recipe.json`); output made by
+another recipe is moved aside, not deleted, and the stage runs again, saying what changed.
 """
 
 from __future__ import annotations
@@ -76,17 +79,95 @@ class Progress:
         self.stage(f"{name} (from the ledger, {stages} stages)", None, count=stages)
 
 
-def stage(progress: Progress, name: str, done_file: Path, work) -> dict:
-    """Run `work()` unless `done_file` exists; either way return the JSON it holds."""
-    if done_file.exists():
-        progress.stage(name, None)
-    else:
-        start = time.perf_counter()
-        work()
-        if not done_file.exists():
-            raise RuntimeError(f"stage {name} finished without writing {done_file}")
-        progress.stage(name, time.perf_counter() - start)
+def stage(
+    progress: Progress, name: str, done_file: Path, work, recipe: dict, made: Path | None = None
+) -> dict:
+    """Run `work()` unless `done_file` exists and was made by `recipe`; either way return the
+    JSON `done_file` holds.
+
+    `made` is what the stage writes (its output folder; default `done_file`), `recipe` the
+    JSON-able parts its output depends on. The recipe is written beside `made` before the work
+    starts, so a stage stopped part-way is known to be of its recipe (a pre-training resumes
+    from its checkpoint only then). Output made by another recipe, or with none recorded, is
+    moved aside (`<made>.stale-<its key>`, with `done_file` where that lies outside `made`) and
+    the stage runs again; a line says what changed."""
+    made = made or done_file
+    record = recipe_file(made)
+    key = recipe_key(**recipe)
+    old = json.loads(record.read_text()) if record.exists() else None
+    if old is not None and old.get("key") == key:
+        if done_file.exists():
+            progress.stage(name, None)
+            return json.loads(done_file.read_text())
+    else:  # a new stage, or output of another recipe: keep that output, out of the way
+        stale = [p for p in (made, done_file) if p.exists()]
+        if stale:
+            tag = old["key"] if old else "unrecorded"
+            moved = [move_aside(p, tag) for p in stale if p.exists()]  # done_file may move in made
+            if old is not None:  # the stale output keeps its recipe beside it
+                record.rename(recipe_file(moved[0]))
+            print(f"{name}: {why_stale(old, recipe)}; moved aside to "
+                  f"{', '.join(map(str, moved))}; running it again", flush=True)  # fmt: skip
+        from crobo.evaluation.common import write_json
+
+        write_json(record, {"key": key, "recipe": recipe})
+    start = time.perf_counter()
+    work()
+    if not done_file.exists():
+        raise RuntimeError(f"stage {name} finished without writing {done_file}")
+    progress.stage(name, time.perf_counter() - start)
     return json.loads(done_file.read_text())
+
+
+def recipe_file(made: Path) -> Path:
+    """Where the recipe of a stage's output `made` (a folder or a file) is kept: beside it."""
+    return made.with_name(made.name + ".recipe.json")
+
+
+def move_aside(path: Path, tag: str) -> Path:
+    """Rename `path` to `<path>.stale-<tag>` (then -2, -3, ... if taken); return the new path."""
+    dest, n = path.with_name(f"{path.name}.stale-{tag}"), 1
+    while dest.exists():
+        n += 1
+        dest = path.with_name(f"{path.name}.stale-{tag}-{n}")
+    return path.rename(dest)
+
+
+def why_stale(old: dict | None, recipe: dict, shown: int = 4) -> str:
+    """What differs between the recipe an output was made by and `recipe`, as dotted keys."""
+    if old is None:
+        return "no recipe is recorded beside its output (made before recipes were kept)"
+    was, now = _leaves(old.get("recipe", {})), _leaves(recipe)
+    changed = [k for k in sorted(set(was) | set(now)) if was.get(k, "-") != now.get(k, "-")]
+    parts = [f"{k} {was.get(k, '-')} -> {now.get(k, '-')}" for k in changed[:shown]]
+    more = f" and {len(changed) - shown} more" if len(changed) > shown else ""
+    return f"made by another recipe ({'; '.join(parts)}{more})"
+
+
+def recipe_change(entry: dict, recipe: dict | None) -> str:
+    """What differs between the recipe a ledger entry keeps and `recipe`: changed settings, and
+    settings the entry's recipe lacks (new since it was measured)."""
+    if not entry.get("recipe") or recipe is None:
+        return "the entry keeps no recipe to compare"
+    was, now = _leaves(entry["recipe"]), _leaves(recipe)
+    changed = [f"{k} {was[k]} -> {now.get(k, '-')}" for k in was if now.get(k) != was[k]]
+    new = [f"{k} = {now[k]}" for k in now if k not in was]
+    parts = ([f"changed: {'; '.join(changed[:4])}"] if changed else []) + (
+        [f"new settings: {'; '.join(new[:4])}"] if new else []
+    )
+    return ", ".join(parts) or "the same recipe under another hash"
+
+
+def _leaves(parts: dict, prefix: str = "") -> dict[str, str]:
+    """{"config.model.mask_count": "masked_floor", ...}: a nested recipe's values by dotted key,
+    as JSON text (so a tuple and the list it was stored as compare equal)."""
+    out: dict[str, str] = {}
+    for k, v in parts.items():
+        if isinstance(v, dict):
+            out.update(_leaves(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = json.dumps(v, default=list)
+    return out
 
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".webm", ".mov")
@@ -151,41 +232,87 @@ class Paths:
 
 
 class Ledger:
-    """Finished measurements kept as one small JSON file each (`<name>.json`: recipe key and
-    figures), so the study can go on from another machine: keep the folder (it lives beside the
-    results, in the repo), and an entry found there under the same recipe key is not measured
-    again. The work folder (videos, checkpoints) is then only needed for what is still to do.
+    """Finished measurements kept as one small JSON file each (`<name>.json`: recipe key,
+    figures, and the recipe itself), so the study can go on from another machine: keep the
+    folder (it lives beside the results, in the repo), and an entry found there under the same
+    recipe key is not measured again. The work folder (videos, checkpoints) is then only needed
+    for what is still to do.
 
-    An entry measured under another key (the recipe or the scale changed) is refused, not
-    overwritten: delete it to measure it again."""
+    An entry measured under another key is refused, not overwritten, with what differs: delete
+    it to measure it again. Where the only difference is settings that did not exist when it
+    was measured (a config field added since), `rekey` takes them as what it measured, once a
+    person has checked that they are (pinning the as-measured value in study_plan.AS_MEASURED
+    where a new default differs from what ran)."""
 
     def __init__(self, folder: Path):
         self.folder = folder
 
-    def get(self, name: str, key: str) -> dict | None:
+    def _read(self, name: str) -> dict | None:
         path = self.folder / f"{name}.json"
         if not path.exists():
             return None
         try:
             entry = json.loads(path.read_text())
-            got = entry["key"], entry["metrics"]
-        except (ValueError, KeyError, TypeError) as e:
+        except ValueError as e:
             raise SystemExit(
                 f"family study: ledger entry {path} is unreadable ({e}); fix or delete it"
             ) from e
-        if got[0] != key:
+        if not isinstance(entry, dict) or not {"key", "metrics"} <= set(entry):
             raise SystemExit(
-                f"family study: ledger entry {path} was measured under recipe key {got[0]}, "
-                f"this study's is {key} (the scale or the run's preset changed); delete the "
-                "entry to measure it again"
+                f"family study: ledger entry {path} is unreadable (no key and metrics); fix or "
+                "delete it"
             )
-        return got[1]
+        return entry
 
-    def put(self, name: str, key: str, metrics: dict, seconds: float) -> None:
+    def get(self, name: str, key: str, recipe: dict | None = None) -> dict | None:
+        """The figures of entry `name` if it was measured under `key` (None if there is none);
+        `recipe` (what `key` hashes) names what differs when it was not."""
+        entry = self._read(name)
+        if entry is None:
+            return None
+        if entry["key"] != key:
+            raise SystemExit(
+                f"family study: ledger entry {self.folder / name}.json was measured under recipe "
+                f"key {entry['key']}, this study's is {key} ({recipe_change(entry, recipe)}); "
+                "delete the entry to measure it again, or, where only settings new since it was "
+                "measured differ and they describe what it measured, re-key it: "
+                "benchmarks/family_study.py --rekey"
+            )
+        return entry["metrics"]
+
+    def put(
+        self, name: str, key: str, metrics: dict, seconds: float, recipe: dict | None = None
+    ) -> None:
         from crobo.evaluation.common import write_json
 
         entry = {"key": key, "seconds": seconds, "machine": machine(), "metrics": metrics}
-        write_json(self.folder / f"{name}.json", entry)
+        write_json(self.folder / f"{name}.json", {**entry, "recipe": recipe})
+
+    def rekey(self, name: str, recipe: dict) -> list[str] | None:
+        """Re-key entry `name` to `recipe` where the recipe it keeps differs only by settings it
+        lacks (new since); return those settings, or None when it already has this key. A
+        changed or removed setting, or an entry without a recipe, is refused: such an entry
+        needs measuring again."""
+        from crobo.evaluation.common import write_json
+
+        entry, key = self._read(name), recipe_key(**recipe)
+        if entry is None or entry["key"] == key:
+            return None
+        was, now = _leaves(entry.get("recipe") or {}), _leaves(recipe)
+        changed = [k for k in was if now.get(k) != was[k]]
+        if not was or changed:
+            raise SystemExit(
+                f"family study: ledger entry {self.folder / name}.json cannot be re-keyed "
+                f"({recipe_change(entry, recipe)}): delete it to measure it again"
+            )
+        new = [f"{k} = {now[k]}" for k in now if k not in was]
+        legacy = entry.get("legacy_key", entry["key"])
+        rest = {k: v for k, v in entry.items() if k not in ("key", "legacy_key", "recipe")}
+        write_json(
+            self.folder / f"{name}.json",
+            {"key": key, "legacy_key": legacy, **rest, "recipe": recipe},
+        )
+        return new
 
     def _entries(self) -> dict[str, dict]:
         files = sorted(self.folder.glob("*.json")) if self.folder.is_dir() else []

@@ -1,5 +1,5 @@
-"""The family study end to end at toy size: every stage, the JSON's contract, the report, and a
-second run that reuses every finished stage."""
+"""The family study end to end at toy size: every stage, the JSON's contract, the report, a
+second run that reuses every finished stage, and a stage of another recipe made again."""
 
 import json
 import os
@@ -7,6 +7,9 @@ import subprocess
 import sys
 
 from conftest import REPO
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+from study_stages import recipe_key  # noqa: E402
 
 KEYS = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2", "curvature_deg")
 
@@ -46,6 +49,21 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     stages = [ln for ln in again.stdout.splitlines() if ln.startswith("[study ")]
     assert stages and all("reused" in ln for ln in stages), stages
     assert "$ crobo" not in again.stdout
+    # Not in the ledger, the run's stages are served from the work folder, each under the recipe
+    # kept beside it; one made by another recipe (here: other probe settings) is made again.
+    entry = tmp_path / "out" / "family_study_runs" / "crobo_cpu_s0.json"
+    entry.unlink()
+    record = tmp_path / "work" / "runs" / "crobo_cpu_s0" / "probe.recipe.json"
+    kept = json.loads(record.read_text())
+    assert kept["recipe"]["config"]["model"]["mask_count"] == "masked_floor"  # as measured
+    other = {**kept["recipe"], "measure": ["eval probe", "--probe", "ridge"]}
+    record.write_text(json.dumps({"key": recipe_key(**other), "recipe": other}))
+    rerun = _study(tmp_path)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert "$ crobo eval probe --encoder" in rerun.stdout and "$ crobo pretrain" not in rerun.stdout
+    assert "crobo_cpu_s0: probe: made by another recipe (measure" in rerun.stdout
+    assert (record.parent / f"probe.stale-{recipe_key(**other)}" / "results.json").exists()
+    assert json.loads(record.read_text()) == kept and entry.exists()
     # Another machine: no work folder (videos, checkpoints), only the ledger beside the results.
     elsewhere = _study(tmp_path, work="elsewhere")
     assert elsewhere.returncode == 0, elsewhere.stderr[-3000:]
@@ -56,7 +74,6 @@ def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     assert all(m["auto_precision"] in ("bf16", "fp32") for m in redo["machines"].values())
     assert "Measured on:" in (tmp_path / "docs" / "STUDY.md").read_text()
     # An entry measured under another recipe is refused, and left as it was.
-    entry = tmp_path / "out" / "family_study_runs" / "crobo_cpu_s0.json"
     stale = json.loads(entry.read_text())
     stale["key"] = "0" * 16
     entry.write_text(json.dumps(stale))

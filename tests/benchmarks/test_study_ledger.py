@@ -1,14 +1,17 @@
-"""The family study's ledger: entries round-trip under their key; a stale or broken entry is
-refused with its path named, and left on disk as it was."""
+"""The family study's ledger and stages: entries round-trip under their key; a stale or broken
+entry is refused with its path named, and left on disk as it was; a stage's output is served
+only to the recipe that made it, and output of another recipe is moved aside and made again."""
 
 import json
 import sys
+from dataclasses import replace
 
 import pytest
 from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
-from study_stages import Ledger, Progress, recipe_key, shown  # noqa: E402
+from study_plan import Scale, run_recipe, study_runs  # noqa: E402
+from study_stages import Ledger, Progress, recipe_key, shown, stage  # noqa: E402
 
 
 def test_ledger_round_trip_and_seconds(tmp_path):
@@ -87,3 +90,126 @@ def test_printed_commands_cut_long_video_lists():
     )
     short = ["eval", "straightness", "--videos", "a.mp4", "b.mp4", "--frames", "24"]
     assert shown(short) == " ".join(short)
+
+
+def _work(calls, name, out, made_by=1):
+    """A stage's work: note the call, write its output folder and done file."""
+
+    def work():
+        calls.append(name)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps({"made_by": made_by}))
+
+    return work
+
+
+def _run_stages(work_dir, recipes, calls, made_by):
+    """Pre-train and probe stages of each run, as measure_run lays them out."""
+    progress = Progress(totals={"run": 2 * len(recipes)})
+    got = {}
+    for name, recipe in recipes.items():
+        root = work_dir / name
+        for part in ("pretrain", "probe"):
+            got[name, part] = stage(
+                progress, f"{name}: {part}", root / part / "results.json",
+                _work(calls, f"{name}: {part}", root / part, made_by),
+                {**recipe, "measure": [part]}, made=root / part,
+            )["made_by"]  # fmt: skip
+    return got
+
+
+def test_a_changed_recipe_reruns_only_its_methods_stages(tmp_path, capsys):
+    scale = Scale()
+    runs = {r.method: r for r in study_runs(["crobo_cpu", "mae"], 1, 1, scale.max_gap)}
+    recipes = {m: run_recipe(r, scale) for m, r in runs.items()}
+    calls: list[str] = []
+    _run_stages(tmp_path, recipes, calls, made_by="first")
+    assert len(calls) == 4 and (tmp_path / "mae" / "pretrain.recipe.json").exists()
+    calls.clear()
+    got = _run_stages(tmp_path, recipes, calls, made_by="second")
+    assert calls == [] and set(got.values()) == {"first"}  # the same recipes: served from disk
+    # One override of MAE's changes: its two stages run again, CroBo's are reused.
+    old_key = recipe_key(**{**recipes["mae"], "measure": ["pretrain"]})
+    mae = runs["mae"]
+    recipes["mae"] = run_recipe(
+        replace(mae, overrides=(*mae.overrides, "model.mask_ratio=0.8")), scale
+    )
+    capsys.readouterr()
+    got = _run_stages(tmp_path, recipes, calls, made_by="third")
+    assert calls == ["mae: pretrain", "mae: probe"]
+    assert got == {("crobo_cpu", "pretrain"): "first", ("crobo_cpu", "probe"): "first",
+                   ("mae", "pretrain"): "third", ("mae", "probe"): "third"}  # fmt: skip
+    out = capsys.readouterr().out
+    assert "mae: pretrain: made by another recipe (config.model.mask_ratio 0.75 -> 0.8)" in out
+    stale = tmp_path / "mae" / f"pretrain.stale-{old_key}"
+    assert json.loads((stale / "results.json").read_text()) == {"made_by": "first"}  # kept
+
+
+def test_output_without_a_recorded_recipe_is_moved_aside_and_made_again(tmp_path, capsys):
+    out = tmp_path / "probe"
+    out.mkdir()
+    (out / "results.json").write_text('{"old": true}')  # made before recipes were kept
+    calls: list[str] = []
+    progress = Progress(totals={"run": 1})
+    got = stage(progress, "probe", out / "results.json", _work(calls, "probe", out), {"a": 1},
+                made=out)  # fmt: skip
+    assert calls == ["probe"] and got == {"made_by": 1}
+    assert json.loads((tmp_path / "probe.stale-unrecorded" / "results.json").read_text()) == {
+        "old": True
+    }
+    assert "no recipe is recorded" in capsys.readouterr().out
+
+
+def test_a_stopped_stage_of_the_same_recipe_keeps_its_partial_output(tmp_path):
+    """A pre-training killed part-way (its recipe recorded, no done file) resumes in place; of
+    another recipe, its folder is moved aside first and the run starts afresh."""
+    pre, done = tmp_path / "pretrain", tmp_path / "pretrain.json"
+    progress = Progress(totals={"run": 3})
+    seen = []
+
+    def killed():
+        pre.mkdir()
+        (pre / "last.pt").write_text("step 200")
+        raise KeyboardInterrupt
+
+    def pretrain():
+        seen.append((pre / "last.pt").read_text() if (pre / "last.pt").exists() else None)
+        pre.mkdir(exist_ok=True)
+        done.write_text("{}")
+
+    with pytest.raises(KeyboardInterrupt):
+        stage(progress, "pre-train", done, killed, {"lr": 1}, made=pre)
+    stage(progress, "pre-train", done, pretrain, {"lr": 1}, made=pre)
+    assert seen == ["step 200"]  # resumed from the checkpoint of its own recipe
+    done.unlink()
+    (pre / "last.pt").write_text("step 400")
+    stage(progress, "pre-train", done, pretrain, {"lr": 2}, made=pre)
+    assert seen == ["step 200", None]  # another recipe: a fresh folder
+    stale = tmp_path / f"pretrain.stale-{recipe_key(lr=1)}"
+    assert (stale / "last.pt").read_text() == "step 400"
+    assert (tmp_path / f"pretrain.stale-{recipe_key(lr=1)}.recipe.json").exists()
+
+
+def test_a_setting_added_since_is_named_and_can_be_taken_as_measured(tmp_path, capsys):
+    """A config field added to crobo changes every resolved recipe: the entry is refused with
+    the new setting named, and `rekey` takes it as what the entry measured; a changed setting it
+    refuses, leaving the entry as it was."""
+    ledger = Ledger(tmp_path)
+    old = {"config": {"lr": 1, "views": {"target": "crop"}}, "seed": 0}
+    ledger.put("crobo_cpu_s0", recipe_key(**old), {"positions_r2": 0.36}, 60.0, old)
+    grown = {**old, "config": {**old["config"], "views": {"target": "crop", "mode": "box"}}}
+    with pytest.raises(SystemExit, match=r'new settings: config.views.mode = "box".*--rekey'):
+        ledger.get("crobo_cpu_s0", recipe_key(**grown), grown)
+    changed = {**grown, "config": {**grown["config"], "lr": 2}}
+    before = (tmp_path / "crobo_cpu_s0.json").read_text()
+    with pytest.raises(SystemExit, match=r"cannot be re-keyed \(changed: config.lr 1 -> 2"):
+        ledger.rekey("crobo_cpu_s0", changed)
+    assert (tmp_path / "crobo_cpu_s0.json").read_text() == before
+    assert ledger.rekey("crobo_cpu_s0", grown) == ['config.views.mode = "box"']
+    assert ledger.get("crobo_cpu_s0", recipe_key(**grown), grown) == {"positions_r2": 0.36}
+    entry = json.loads((tmp_path / "crobo_cpu_s0.json").read_text())
+    assert entry["legacy_key"] == recipe_key(**old) and entry["recipe"]["config"] == grown["config"]
+    assert ledger.rekey("crobo_cpu_s0", grown) is None  # already under this key
+    ledger.put("mae_s0", "k", {}, 1.0)  # no recipe kept: nothing to compare, nothing re-keyed
+    with pytest.raises(SystemExit, match="keeps no recipe"):
+        ledger.rekey("mae_s0", grown)
