@@ -200,6 +200,34 @@ def run_recipe(run: StudyRun, scale: Scale) -> dict:
     }
 
 
+def run_summary(run: StudyRun, scale: Scale) -> dict:
+    """What a run is, from its config: the target's visible patches and its count rule, the frame
+    gap (later-frame targets; with the paper preset's), the budget (view pairs per step, steps)
+    and the model FLOPs (crobo.models.flops: analytic, forward + backward, a multiply-add 2) a
+    view pair and in all."""
+    from crobo.models.flops import pretrain_step_flops
+    from crobo.training.plan import make_plan
+
+    cfg = load_config(run.preset, list(run.overrides))
+    m, plan = cfg.model, make_plan(cfg, scale.pre_videos, 1)
+    pairs = plan.batch.pairs_per_step * plan.total_steps
+    per_pair = pretrain_step_flops(m)
+    later = cfg.views.needs_later_frame
+    return {
+        "mask_ratio": m.mask_ratio,
+        "mask_count": m.mask_count,
+        "visible": m.num_visible,
+        "patches": m.vit.num_patches,
+        "frame_gap": list(cfg.views.frame_gap) if later else None,
+        "paper_frame_gap": list(load_config(run.preset).views.frame_gap) if later else None,
+        "pairs_per_step": plan.batch.pairs_per_step,
+        "steps": plan.total_steps,
+        "pairs": pairs,
+        "flops_per_pair": per_pair,
+        "flops": per_pair * pairs,
+    }
+
+
 def recipe_arch(scale: Scale) -> str:
     """The recipe's encoder as the controls name it: SIZE/PATCH@SIDE."""
     m = load_config(RECIPE, list(scale.overrides)).model

@@ -6,14 +6,16 @@ from __future__ import annotations
 
 import os
 import platform
+import textwrap
 from dataclasses import asdict
 from pathlib import Path
 
 from study_orderings import LABELS, ORDERINGS, difference_text, over_seeds, verdict
-from study_plan import ALIASES, BC_TASKS, MASK_ABLATION, RECIPE, Scale, StudyRun
+from study_plan import ALIASES, BC_TASKS, MASK_ABLATION, RECIPE, Scale, StudyRun, run_summary
 from study_stages import Ledger
 
 from crobo.figures import pyplot, save_figure
+from crobo.models.masking import num_visible
 
 SHOWN = ("positions_r2", "grid_colour_acc", "count_acc", "motion_r2", "context_gain",
          "curvature_deg", "curvature_iscc_deg")  # fmt: skip
@@ -37,17 +39,23 @@ def assemble_study(
     ledger: Ledger,
     results_file: str,
 ) -> dict:
-    """The study's JSON: the recipe, the controls, each method's measured runs in the plan's
-    order (whichever session measured them; an alias such as mask90 shares its target's runs),
-    the ledger's seconds and machines, and which runs are still pending."""
+    """The study's JSON: the recipe, what each method's runs are (`what_ran`: mask, frame gap,
+    budget, FLOPs), the controls, each method's measured runs in the plan's order (whichever
+    session measured them; an alias such as mask90 shares its target's runs), the ledger's
+    seconds and machines, and which runs are still pending."""
     results: dict[str, list[dict]] = {}
+    what_ran: dict[str, dict] = {}
     for run in runs:
+        if run.method not in what_ran:  # the same for every seed
+            what_ran[run.method] = run_summary(run, scale)
         if run.name in done:
             results.setdefault(run.method, []).append(done[run.name])
     for alias, target in ALIASES.items():
         if alias in methods and target in results:
             n = scale.mask_seeds if alias in MASK_ABLATION else scale.seeds
             results[alias] = results[target][:n]
+        if alias in methods and target in what_ran:
+            what_ran[alias] = what_ran[target]
     pending = [r.name for r in runs if r.name not in done]
     return {
         "recipe": {
@@ -58,6 +66,7 @@ def assemble_study(
             "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores",
             "methods": {r.name: {"preset": r.preset, "overrides": list(r.overrides)} for r in runs},
         },
+        "what_ran": {m: what_ran[m] for m in methods if m in what_ran},
         "controls": controls,
         "runs": {m: results[m] for m in methods if m in results},
         "results_file": results_file,
@@ -161,6 +170,83 @@ def _scale_text(scale: dict) -> str:
     return ", ".join(f"{k} {text(v)}" for k, v in scale.items())
 
 
+def _flops_cells(w: dict | None) -> list[str]:
+    if not w:
+        return ["-", "-"]
+    return [f"{w['flops_per_pair'] / 1e9:.2f}", f"{w['flops'] / 1e15:.3f}"]
+
+
+def _share(x: float) -> str:
+    """0.890625 -> '89.06%', 0.9375 -> '93.75%', 0.75 -> '75%'."""
+    return f"{x * 100:.2f}".rstrip("0").rstrip(".") + "%"
+
+
+def _what_ran_text(study: dict) -> str:
+    """Each method's mask, frame gap and budget, and its compute against the recipe's, from the
+    runs' configs (study["what_ran"])."""
+    what = study.get("what_ran")
+    if not what:
+        return ""
+    lines = ["| method | target patches visible (share masked) | count rule | frame gap "
+             "(paper preset's) | view pairs a step x steps | model GFLOP a view pair | "
+             "x CroBo's |", "|" + " --- |" * 7]  # fmt: skip
+    ref = what.get(RECIPE, next(iter(what.values())))["flops_per_pair"]
+    for method, w in what.items():
+        share = 1 - w["visible"] / w["patches"]
+        gap = "-"
+        if w["frame_gap"]:
+            gap = f"[{', '.join(f'{g:g}' for g in w['frame_gap'])}] "
+            gap += f"({'-'.join(f'{g:g}' for g in w['paper_frame_gap'])})"
+        lines.append(
+            f"| {LABELS.get(method, method)} | {w['visible']} of {w['patches']} ({_share(share)}; "
+            f"nominal {_share(w['mask_ratio'])}) | {w['mask_count']} | {gap} | "
+            f"{w['pairs_per_step']} x {w['steps']:,} = {w['pairs']:,} | "
+            f"{w['flops_per_pair'] / 1e9:.2f} | {w['flops_per_pair'] / ref:.2f} |"
+        )
+    floor = sorted({(w["mask_ratio"], w["visible"], w["patches"]) for w in what.values()
+                    if w["mask_count"] == "masked_floor"
+                    and w["visible"] != round(w["patches"] * (1 - w["mask_ratio"]))})  # fmt: skip
+    gaps: dict[tuple, list[str]] = {}
+    for method, w in what.items():
+        if w["frame_gap"] and method not in ALIASES:
+            key = (*w["paper_frame_gap"], *w["frame_gap"])
+            gaps.setdefault(key, []).append(LABELS.get(method, method))
+    r = study["recipe"]
+    notes = []
+    if floor:
+        kept = " and ".join(f'{v} of {n} visible at "{_share(q)}" ({_share(1 - v / n)} masked)'
+                            for q, v, n in floor)  # fmt: skip
+        official = " and ".join(str(num_visible(n, q, "visible_int")) for q, _, n in floor)
+        notes.append(f"The CroBo runs' count rule, masked_floor (floor(rN) removed, the paper's "
+                     f"text), left {kept}; the official code's int(N(1-r)) kept would leave "
+                     f"{official}.")  # fmt: skip
+    if gaps:
+        mapped = "; ".join(f"{', '.join(names)}: {a:g}-{b:g} frames become [{c:g}, {d:g}]"
+                           for (a, b, c, d), names in gaps.items())  # fmt: skip
+        notes.append(f"In the {r['pre_frames']}-frame clips the gaps shrink ({mapped}).")
+    patches = next(iter(what.values()))["patches"]  # the recipe's grid, every method's
+    cost = {m: w["flops_per_pair"] / ref for m, w in what.items() if m not in ALIASES}
+    cheap, dear = min(cost, key=cost.get), max(cost, key=cost.get)
+    text = " ".join([
+        "From each run's resolved config (benchmarks/study_plan.py; `what_ran` in the JSON).",
+        f"Masks are counted on the recipe's grid of {patches} patches, so a rule's nominal",
+        "ratio is not always the share it masks; frame gaps are the paper preset's scaled by the",
+        "share of the longest paper gap (96 frames).", *notes,
+        "The study compares the methods at equal view pairs (the same passes over the same",
+        "clips), **not at equal compute**: a view pair's model FLOPs (crobo.models.flops,",
+        "analytic, forward and backward; in the first table with the run's total) run from",
+        f"{cost[cheap]:.2f}x CroBo's ({LABELS.get(cheap, cheap)}) to {cost[dear]:.2f}x",
+        f"({LABELS.get(dear, dear)}).",
+    ])  # fmt: skip
+    return f"""
+## What each run is
+
+{textwrap.fill(text, 96, break_long_words=False, break_on_hyphens=False)}
+
+{chr(10).join(lines)}
+"""
+
+
 def _pending(study: dict) -> str:
     pending = study.get("pending") or []
     if not pending:
@@ -184,15 +270,17 @@ def write_report(study: dict, docs: Path, seconds: float) -> Path:
     }
     spec = SPEC
     tasks = [t for _, t, _ in BC_TASKS]
-    head = ["method", "seeds", *SHOWN, *(f"BC {t}" for t in tasks)]
+    what_ran = study.get("what_ran", {})
+    head = ["method", "seeds", "model GFLOP a view pair", "model PFLOP in all", *SHOWN,
+            *(f"BC {t}" for t in tasks)]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for method, runs in study["runs"].items():
-        cells = [LABELS.get(method, method), str(len(runs))]
+        cells = [LABELS.get(method, method), str(len(runs)), *_flops_cells(what_ran.get(method))]
         cells += [_cell(stats[method][k], spec[k]) for k in SHOWN]
         cells += [_cell(bc_stats[method][t], ".1f") for t in tasks]
         lines.append("| " + " | ".join(cells) + " |")
     for role, m in study["controls"].items():
-        cells = [f"*{role}*", "-"]
+        cells = [f"*{role}*", "-", "-", "-"]
         for k in SHOWN:
             v = m.get(k)
             cells.append("-" if v is None else format(v, spec[k]))
@@ -234,7 +322,7 @@ Scale: {_scale_text(r["scale"])}. Wall time of the measurements{so_far}: {second
 {chr(10).join(lines)}
 
 ![positions R2 per method]({figure.name})
-
+{_what_ran_text(study)}
 ## The paper's orderings, here
 
 Every method of a seed is pre-trained from the same initialisation on the same clip order, so

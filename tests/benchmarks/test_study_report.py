@@ -7,6 +7,7 @@ from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 from study_orderings import difference, difference_text, over_seeds, verdict  # noqa: E402
+from study_plan import Scale, run_summary, study_runs  # noqa: E402
 from study_report import gain_vs_positions, write_report  # noqa: E402
 
 
@@ -122,3 +123,19 @@ def test_the_scale_line_reads_as_text_and_a_complete_study_drops_so_far(tmp_path
     study["pending"] = ["time_s0"]
     page = write_report(study, tmp_path, 3600.0).read_text()
     assert "Wall time of the measurements so far: 1.00 h" in page and "Part-way" in page
+
+
+def test_the_page_states_each_methods_mask_gap_and_compute(tmp_path):
+    scale = Scale()
+    runs = study_runs(["crobo_cpu", "mae", "siammae", "mask95"], 1, 1, scale.max_gap)
+    study = _study({r.method: [_run(0, 0.1, 0.3)] for r in runs})
+    study["what_ran"] = {r.method: run_summary(r, scale) for r in runs}
+    mae, crobo = study["what_ran"]["mae"], study["what_ran"]["crobo_cpu"]
+    assert mae["pairs"] == crobo["pairs"] == 64 * 1100  # equal view pairs...
+    assert 0.35 < mae["flops_per_pair"] / crobo["flops_per_pair"] < 0.45  # ...not equal FLOPs
+    page = write_report(study, tmp_path, 0.0).read_text()
+    assert "| MAE | 16 of 64 (75%; nominal 75%) | visible_int | - | 64 x 1,100 = 70,400 |" in page
+    text = " ".join(page.split())  # the paragraph as read, not as wrapped
+    assert 'left 7 of 64 visible at "90%" (89.06% masked) and 4 of 64 visible at "95%" ' in text
+    assert "SiamMAE: 4-48 frames become [1, 3]" in text and "not at equal compute" in text
+    assert "from 0.41x CroBo's (MAE) to 1.05x (SiamMAE)" in text
