@@ -13,8 +13,11 @@ LAYERS = [
     {"models", "datasets"},
     {"config"},
     {"runs"},
+    {"hub"},  # reading hub folders; crobo.encoders builds the ViT from them
     {"encoders", "training"},
     {"evaluation"},  # with its bc sub-package: report shows BC tables, BC may use common's helpers
+    {"hub_card"},  # a hub folder's model card, with the run's probe figures
+    {"hub_export"},  # writing hub folders
     {"command"},
     {"cli"},  # routes to the command modules by name, importing them when a command runs
     {"__main__"},

@@ -3,8 +3,8 @@
     crobo export runs/demo --out encoder.safetensors
     crobo export runs/demo --hub out/crobo-demo --hub-id ORG/crobo-demo   # timm's hub layout
 
-The work is `crobo.encoders.export_encoder` and `crobo.hub.export_hub`; this module parses and
-prints.
+The work is `crobo.encoders.export_encoder` and `crobo.hub_export.export_hub`; this module
+parses and prints.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def export_main(argv: list[str]) -> int:
     if args.out:
         result = export_encoder(args.source, args.out, args.force)
     if args.hub:
-        from crobo.hub import export_hub
+        from crobo.hub_export import export_hub
 
         hub = export_hub(args.source, args.hub, args.force, args.hub_id, args.license)
         result = {**result, **hub} if result else hub

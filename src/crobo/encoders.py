@@ -26,7 +26,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import re
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,7 @@ import torch.nn.functional as F
 
 from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import CheckpointError, CroboError
+from crobo.hub import CONFIG, WEIGHTS, read_hub_weights
 from crobo.models.pos_embed import sincos_2d
 from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
 from crobo.runs import FORMAT as PRETRAIN_FORMAT
@@ -279,6 +280,67 @@ def random_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
     return vit, name, {"used": "random init", "seed": seed, "crobo_made": bool(m["patch"])}
 
 
+def hub_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
+    """(ViT, name, info) for `local-dir:PATH` or `hf-hub:ORG/NAME[@REVISION]` (`crobo.hub`).
+    Weights beyond crobo's ViT (registers, pre-norm, fc-norm, q/k norms, attention pooling) are
+    an error naming the keys; a learned table is resized as timm does (bicubic, antialiased)."""
+    state, cfg, folder, ignored = read_hub_weights(spec)
+    vcfg = infer_vit_config(state, spec)
+    if vcfg.pos_embed == "learned":  # timm's resample_abs_pos_embed: exact size, antialiased
+        vcfg = replace(vcfg, pos_interp_offset=0.0, pos_interp_antialias=True)
+    heads = cfg.get("model_args", {}).get("num_heads")
+    if heads is not None and heads != vcfg.num_heads:
+        raise CheckpointError(
+            f"{spec}: {CONFIG} sets num_heads={heads}, but crobo's {vcfg.size} ViT (width "
+            f"{vcfg.embed_dim}) has {vcfg.num_heads}"
+        )
+    vit = VisionTransformer(vcfg)
+    own = vit.state_dict()
+    extra = [k for k in state if k not in own]
+    if extra:
+        raise CheckpointError(
+            f"{spec}: {WEIGHTS} holds weights crobo's ViT does not have, so its features would "
+            f"differ from timm's: {', '.join(extra[:8])}{' ...' if len(extra) > 8 else ''}"
+        )
+    try:
+        vit.load_state_dict(state, strict=True)
+    except RuntimeError as err:
+        raise CheckpointError(
+            f"{spec}: {WEIGHTS} does not fit a {vcfg.size} ViT/{vcfg.patch_size} "
+            f"({str(err).splitlines()[-1].strip()})"
+        ) from None
+    pretrained = cfg.get("pretrained_cfg", {})
+    mean, std = pretrained.get("mean"), pretrained.get("std")
+    for what, got, ref in (("mean", mean, IMAGENET_MEAN), ("std", std, IMAGENET_STD)):
+        if got is not None and any(abs(a - b) > 1e-4 for a, b in zip(got, ref)):
+            msg = "%s: its pretrained_cfg normalises with %s %s; crobo applies ImageNet's %s"
+            log.warning(msg, spec, what, got, list(ref))  # the protocols' preprocessing
+    info_crobo = cfg.get("crobo", {})
+    made = info_crobo.get("format") == ENCODER_FORMAT and info_crobo.get("source") == "crobo"
+    name = info_crobo.get("name") or (spec.split(":", 1)[1].rstrip("/").split("/")[-1])
+    log.info(
+        "%s: %s from %s as a %s ViT/%d (%s positions, layer scale %s)",
+        spec,
+        cfg.get("architecture"),
+        folder,
+        vcfg.size,
+        vcfg.patch_size,
+        vcfg.pos_embed,
+        vcfg.layer_scale,
+    )
+    info = {
+        "used": len(state),
+        "ignored": ignored,
+        "config": asdict(vcfg),
+        "folder": str(folder),
+        "architecture": cfg.get("architecture"),
+        "pretrained_cfg": {k: pretrained.get(k) for k in ("input_size", "mean", "std",
+                                                          "interpolation", "crop_pct")},
+        "crobo_made": made,
+    }  # fmt: skip
+    return vit, name, info
+
+
 def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors,
     random:<size>[/<patch>@<side>][:<seed>], local-dir:PATH or hf-hub:ORG/NAME[@REVISION] (a
@@ -287,9 +349,7 @@ def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     if text.startswith("random:"):
         return random_vit(text)
     if text.startswith(("hf-hub:", "local-dir:")):  # timm's hub layout (crobo.hub)
-        from crobo.hub import load_hub_vit
-
-        return load_hub_vit(text)
+        return hub_vit(text)
     if Path(spec).exists():
         path = resolve_run(spec, also=("last.pt", "encoder.safetensors"))
     else:

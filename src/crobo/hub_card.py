@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
+from crobo.evaluation.probe import fmt_interval
 
 # column -> (flat key of results.json, format)
 PROBE_COLUMNS = {
@@ -61,16 +61,6 @@ def find_probes(run_dir: Path) -> list[dict]:
     return found
 
 
-def fmt(row: dict, key: str, spec: str) -> str:
-    v, ci = row.get(key), row.get(f"{key}_ci95")
-    if v is None:
-        return "n/a"
-    text = format(v, spec)
-    if ci and all(c is not None and np.isfinite(c) for c in ci):
-        text += f" [{format(ci[0], spec)}, {format(ci[1], spec)}]"
-    return text
-
-
 def probe_section(probe: dict) -> str:
     res = probe["results"]
     lines = [
@@ -83,7 +73,7 @@ def probe_section(probe: dict) -> str:
     ]
     for label, row in res["results"].items():
         name = f"**{label} (this encoder)**" if label == probe["label"] else label
-        cells = [fmt(row, key, spec) for key, spec in PROBE_COLUMNS.values()]
+        cells = [fmt_interval(row, key, spec) for key, spec in PROBE_COLUMNS.values()]
         lines.append(f"| {name} | {row.get('role', '')} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -117,7 +107,7 @@ def recipe_lines(crobo: dict) -> list[str]:
 
 
 def model_card(config: dict, probes: list[dict], hub_id: str, folder: Path) -> str:
-    """README.md of a hub folder written by `crobo.hub.export_hub`."""
+    """README.md of a hub folder written by `crobo.hub_export.export_hub`."""
     crobo, pre = config["crobo"], config["pretrained_cfg"]
     side = crobo["resolution"]
     front = ["---", "library_name: timm", f"license: {pre['license']}", "tags:"]

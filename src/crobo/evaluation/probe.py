@@ -230,7 +230,8 @@ def _controls(results: dict) -> dict:
     return out
 
 
-def _fmt(m: dict, key: str, spec: str) -> str:
+def fmt_interval(m: dict, key: str, spec: str) -> str:
+    """m[key] in `spec`, with m[key + '_ci95'] behind it where finite; 'n/a' when absent."""
     v, ci = m.get(key), m.get(f"{key}_ci95")
     if v is None:
         return "n/a"
@@ -241,9 +242,10 @@ def _fmt(m: dict, key: str, spec: str) -> str:
 
 
 def summary_line(label: str, m: dict) -> str:
+    f = fmt_interval
     return (
-        f"{label}: positions R2 {_fmt(m, 'positions_r2', '.3f')}, colour grid "
-        f"{_fmt(m, 'grid_colour_acc', '.1%')} (majority {m['grid_colour_majority']:.1%}), shape "
-        f"grid {_fmt(m, 'grid_shape_acc', '.1%')}, count {_fmt(m, 'count_acc', '.1%')}, motion R2 "
-        f"{_fmt(m, 'motion_r2', '.3f')}, feature rank {_fmt(m, 'feature_rank', '.1f')}"
+        f"{label}: positions R2 {f(m, 'positions_r2', '.3f')}, colour grid "
+        f"{f(m, 'grid_colour_acc', '.1%')} (majority {m['grid_colour_majority']:.1%}), shape "
+        f"grid {f(m, 'grid_shape_acc', '.1%')}, count {f(m, 'count_acc', '.1%')}, motion R2 "
+        f"{f(m, 'motion_r2', '.3f')}, feature rank {f(m, 'feature_rank', '.1f')}"
     )
