@@ -33,7 +33,7 @@ from crobo.data.robust import RobustSource
 from crobo.data.video import VIDEO_EXTENSIONS, VideoInfo, sample_clip
 from crobo.errors import ConfigError, DataError
 
-SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images", "shards")
+SOURCE_KINDS = ("video_folder", "kinetics", "list", "frames", "images", "shards", "lerobot")
 WORKER_STARTS = ("spawn", "fork")
 CROPS = ("pil", "torch", "device")
 
@@ -276,10 +276,15 @@ class DataConfig:
 
     Args:
         source: video_folder | kinetics | list | frames | images | shards (JPEG frames in tar
-            shards written by `crobo data prepare --format shards`; crobo.data.shards).
-        path: the data root (for list: the list file). Required.
+            shards written by `crobo data prepare --format shards`; crobo.data.shards) |
+            lerobot (a LeRobot v2.x / v3.x dataset, a clip per episode and camera;
+            crobo.data.lerobot).
+        path: the data root (for list: the list file; for lerobot: the dataset's root). Required.
         annotations: Kinetics annotation CSV (kinetics source; default: looked up under path).
-        split: Kinetics split name (train / val).
+        split: Kinetics split name (train / val); for lerobot, a split of its info.json
+            (``train``: episodes ``0:N``).
+        cameras: lerobot: the video keys to read, comma-separated (e.g.
+            ``observation.images.top``); None reads every camera.
         manifest: the video index: None probes each file when first read; "auto" caches the
             index next to the data; a path caches it there (e.g. in the run folder when the
             data folder is read-only). Files the index marks broken are left out and counted.
@@ -305,12 +310,13 @@ class DataConfig:
             targets).
     """
 
-    source: Literal["video_folder", "kinetics", "list", "frames", "images", "shards"] = (
+    source: Literal["video_folder", "kinetics", "list", "frames", "images", "shards", "lerobot"] = (
         "video_folder"
     )
     path: str = ""
     annotations: str | None = None
     split: str | None = None
+    cameras: str | None = None
     manifest: str | None = None
     gap_unit: Literal["frames", "seconds"] = "frames"
     max_bad_fraction: float = 0.1
@@ -355,7 +361,7 @@ def build_source(cfg: DataConfig, index_workers: int | None = None) -> RobustSou
             "e.g. data.path=/data/k400"
         )
     kind, path, gap_unit, manifest = cfg.source, cfg.path, cfg.gap_unit, cfg.manifest
-    if kind in ("frames", "images", "shards"):
+    if kind in ("frames", "images", "shards", "lerobot"):
         if manifest is not None:
             raise ConfigError(
                 f"data.manifest indexes video files; the '{kind}' source does not use it"
@@ -364,6 +370,11 @@ def build_source(cfg: DataConfig, index_workers: int | None = None) -> RobustSou
             from crobo.data.shards import ShardSource
 
             inner: ClipSource = ShardSource(path, gap_unit=gap_unit)
+        elif kind == "lerobot":
+            from crobo.data.lerobot import LeRobotSource
+
+            cameras = [c.strip() for c in (cfg.cameras or "").split(",") if c.strip()]
+            inner = LeRobotSource(path, cameras=cameras or None, split=cfg.split, gap_unit=gap_unit)
         elif kind == "frames":
             inner = FrameFolderSource(path, gap_unit=gap_unit)
         else:
