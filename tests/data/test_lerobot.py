@@ -82,6 +82,43 @@ def test_v3_episodes_sharing_files_read_only_their_own_range(tmp_path: Path) -> 
     _check_every_clip(source)
 
 
+@pytest.mark.parametrize(
+    "fps",
+    [
+        8,
+        pytest.param(
+            10,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="VideoReader._pts truncates: frame 24 at 10 fps seeks to pts 24575 of "
+                "24576 and lands on the keyframe before it, one group early",
+            ),
+        ),
+    ],
+)
+def test_a_sample_decodes_only_inside_its_episode(tmp_path: Path, monkeypatch, fps) -> None:
+    """Each episode starts on a keyframe, so seeking to one of its frames never decodes the
+    episodes before it in the shared file."""
+    from crobo.data import video
+
+    episodes = _episodes(LENGTHS, (TOP,), (32, 32))
+    root = _write(tmp_path / "ds", "v3.0", episodes=episodes, fps=fps)
+    decoded: list[int] = []
+    next_frame = video.VideoReader._next
+
+    def record(self, wanted):
+        frame = next_frame(self, wanted)
+        decoded.append(self._pos)
+        return frame
+
+    monkeypatch.setattr(video.VideoReader, "_next", record)
+    source = LeRobotSource(root)
+    for i, clip in enumerate(source.clips):
+        decoded.clear()
+        source.read(i, np.random.default_rng(i), 3, (1, 6))
+        assert decoded and clip.start <= min(decoded) and max(decoded) < clip.start + clip.frames
+
+
 def test_v21_a_file_per_episode(tmp_path: Path) -> None:
     root = _write(tmp_path / "ds", "v2.1")
     info = json.loads((root / "meta" / "info.json").read_text())
