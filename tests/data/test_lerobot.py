@@ -82,20 +82,9 @@ def test_v3_episodes_sharing_files_read_only_their_own_range(tmp_path: Path) -> 
     _check_every_clip(source)
 
 
-@pytest.mark.parametrize(
-    "fps",
-    [
-        8,
-        pytest.param(
-            10,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="VideoReader._pts truncates: frame 24 at 10 fps seeks to pts 24575 of "
-                "24576 and lands on the keyframe before it, one group early",
-            ),
-        ),
-    ],
-)
+# 10 fps: frame 24's time is 24576 ticks of 1/10240 in float 24575.99..., which the seek once
+# truncated, landing one keyframe group early (in the episode before)
+@pytest.mark.parametrize("fps", [8, 10])
 def test_a_sample_decodes_only_inside_its_episode(tmp_path: Path, monkeypatch, fps) -> None:
     """Each episode starts on a keyframe, so seeking to one of its frames never decodes the
     episodes before it in the shared file."""

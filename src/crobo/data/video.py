@@ -202,7 +202,8 @@ class VideoReader:
         return int(round((frame.pts * self._tb - self._start) * self.fps))
 
     def _pts(self, index: int) -> int:
-        return int((self._start + index / self.fps) / self._tb)
+        # rounded, not truncated: frame 24 at 10 fps is 24576 ticks of 1/10240, not 24575.99
+        return round((self._start + index / self.fps) / self._tb)
 
     def _seek(self, index: int) -> None:
         try:
