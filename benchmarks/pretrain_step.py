@@ -76,7 +76,11 @@ def main() -> None:
     threads = args.threads if args.threads is not None else load_config(args.preset).run.threads
     if threads:
         torch.set_num_threads(threads)  # the real run sets the same
-    rates = {"bf16": [matmul_rate(torch.bfloat16)], "fp32": [matmul_rate(torch.float32)]}
+    auto = resolve_precision(load_config(args.preset).run.precision, torch.device("cpu"))
+    precisions = list(dict.fromkeys(args.precisions + ([auto[0]] if args.real else [])))
+    # only the precisions measured: a 2048^3 bf16 matmul on a CPU without native bf16 (no AMX,
+    # no AVX512-BF16) is emulated and takes minutes, for a rate no row would use
+    rates = {p: [matmul_rate(DTYPES[p])] for p in precisions}
     cfg = load_config(args.preset).model
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads; {args.preset}: ViT-"
@@ -84,9 +88,7 @@ def main() -> None:
         f"{cfg.vit.num_patches} visible, decoder {cfg.decoder_dim}x{cfg.decoder_depth}, batch "
         f"{args.batch} pairs"
     )
-    auto = resolve_precision(load_config(args.preset).run.precision, torch.device("cpu"))
     print(f"the preset's run.precision here: {auto[0]} ({auto[1]})")
-    precisions = list(dict.fromkeys(args.precisions + ([auto[0]] if args.real else [])))
     rows = []
     for precision in precisions:
         for comp in (False, True) if args.compile else (False,):
@@ -94,9 +96,6 @@ def main() -> None:
             rows.append((precision, comp, r))
             # the rate again after every measurement: on shared cores it moves by tens of %
             rates[precision].append(matmul_rate(DTYPES[precision]))
-    for k in rates:
-        if len(rates[k]) == 1:  # a precision not stepped: its rate after the steps too
-            rates[k].append(matmul_rate(DTYPES[k]))
     rate = {k: statistics.median(v) for k, v in rates.items()}
     for k, v in rates.items():
         print(

@@ -59,7 +59,8 @@ def test_pretrain_step_benchmark_prints_shares():
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     rates = {ln.split()[2].rstrip(":"): ln for ln in proc.stdout.splitlines() if "GFLOP/s" in ln}
-    assert set(rates) == {"bf16", "fp32"} and "median" in rates["fp32"]
+    # only the precision measured (bf16's matmul takes minutes on a CPU without native bf16)
+    assert set(rates) == {"fp32"} and "median" in rates["fp32"]
     (row,) = [ln.split() for ln in proc.stdout.splitlines() if ln.startswith("fp32 ")]
     pairs_s, counted, analytic = float(row[1]), float(row[2]), float(row[4])
     shares = [float(row[5].rstrip("%")), float(row[7].rstrip("%"))]
