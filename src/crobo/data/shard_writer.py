@@ -28,6 +28,7 @@ from crobo.data import shards
 from crobo.data.files import load_rgb
 from crobo.data.image_sources import FrameFolderSource, ImageFolderSource
 from crobo.data.prepare import output_size
+from crobo.data.sources import VideoFilesSource
 from crobo.data.video import BadClipError, VideoReader
 from crobo.errors import ConfigError, DataError
 
@@ -75,7 +76,12 @@ def clips_of(source, root: Path) -> list[Clip]:
         ]
     if isinstance(source, ImageFolderSource):
         return [(name(p), "image", [p]) for p in source.paths]
-    return [(name(p), "video", [p]) for p in source.paths]  # videos: folder, list, kinetics
+    if isinstance(source, VideoFilesSource):  # a folder, a list file, a Kinetics CSV
+        return [(name(p), "video", [p]) for p in source.paths]
+    raise ConfigError(
+        f"shards are written from video files, frame folders or images, not from "
+        f"{type(source).__name__}"
+    )
 
 
 def _frames_of(clip: Clip, settings: ShardSettings):
