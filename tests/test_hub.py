@@ -173,7 +173,10 @@ def test_hf_hub_honours_the_environment(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert torch.equal(torch.tensor(got["f"]), load_encoder(run)(images()))
+    # another process may run another thread count, so matmuls may sum in another order
+    torch.testing.assert_close(
+        torch.tensor(got["f"]), load_encoder(run)(images()), rtol=0, atol=1e-5
+    )
     assert str(tmp_path / "home" / "hub") in got["err"] and "crobo-test/absent" in got["err"]
 
 
