@@ -71,6 +71,7 @@ def write(root: Path, episodes: int, frames: int, seed: int = 0) -> dict:
 
 def check(root: Path, policy_dir: Path, n: int = 8) -> dict:
     """Load the saved policy and its processors, select actions for n dataset frames."""
+    from lerobot.configs import NormalizationMode
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
     from lerobot.policies.pretrained import PreTrainedPolicy
@@ -92,6 +93,11 @@ def check(root: Path, policy_dir: Path, n: int = 8) -> dict:
         hwc = (normed[cam] * 255).round().to(torch.uint8).permute(0, 2, 3, 1)  # (n, H, W, 3)
         uint8_diff = policy.select_action({**normed, cam: hwc}) - policy.select_action(normed)
     err = (action - target).abs().mean().item()
+    try:  # images normalised by LeRobot and again by crobo: refused
+        replace(policy.config, normalization_mapping={"VISUAL": NormalizationMode.MEAN_STD})
+        refused = ""
+    except ValueError as e:
+        refused = str(e)
     # the same policy with mean-pooled patch tokens: the head's input keeps its width
     pooled = CroboPolicy(replace(policy.config, pooling="mean")).eval()
     with torch.no_grad():
@@ -108,6 +114,7 @@ def check(root: Path, policy_dir: Path, n: int = 8) -> dict:
         "head_in_dim": policy.head[0].num_features,
         "mean_pool_inputs_shape": list(mean_inputs.shape),
         "uint8_max_abs_diff": uint8_diff.abs().max().item(),
+        "visual_mean_std_refused": refused,
     }  # fmt: skip
 
 

@@ -110,4 +110,5 @@ def test_lerobot_train_and_select_action(tmp_path):
     assert got["visual_norm"] == "IDENTITY"
     assert got["mean_pool_inputs_shape"] == [8, 192 + 2]
     assert got["uint8_max_abs_diff"] < 1e-4
+    assert "normalised twice" in got["visual_mean_std_refused"]
     assert got["mean_abs_error"] < got["mean_abs_action"]  # better than predicting zero

@@ -69,11 +69,12 @@ class CroboConfig(PreTrainedConfig):
             )
         if self.n_obs_steps != 1:
             raise ValueError(f"policy.n_obs_steps={self.n_obs_steps}; the BC head takes one frame")
-        visual = self.normalization_mapping.get("VISUAL", NormalizationMode.IDENTITY)
-        if NormalizationMode(visual) is not NormalizationMode.IDENTITY:
+        visual = NormalizationMode(self.normalization_mapping.get("VISUAL", "IDENTITY"))
+        if visual is not NormalizationMode.IDENTITY:
             raise ValueError(
-                f"policy.normalization_mapping VISUAL={visual}: crobo's encoder applies ImageNet "
-                "mean/std itself, so images would be normalised twice; keep VISUAL=IDENTITY"
+                f"policy.normalization_mapping VISUAL={visual.value}: crobo's encoder applies "
+                "ImageNet mean/std itself, so images would be normalised twice; keep "
+                "VISUAL=IDENTITY"
             )
 
     def get_optimizer_preset(self) -> AdamConfig:

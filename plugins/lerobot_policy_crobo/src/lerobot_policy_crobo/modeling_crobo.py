@@ -103,6 +103,7 @@ class CroboPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """(B, A) normalised actions for one observation; the postprocessor unnormalises."""
-        self.eval()
+        """(B, A) normalised actions for one observation; the postprocessor unnormalises. Call it
+        in eval mode (from_pretrained leaves the policy there), so the BatchNorm uses its
+        running statistics."""
         return self.head(self.inputs(batch))
