@@ -45,12 +45,17 @@ def render(state: np.ndarray) -> np.ndarray:
     return img
 
 
-def write(root: Path, episodes: int, frames: int, seed: int = 0) -> dict:
-    """LeRobotDataset.create + add_frame + save_episode + finalize; PNG frames (no video)."""
+def write(root: Path, episodes: int, frames: int, seed: int = 0, video: bool = False) -> dict:
+    """LeRobotDataset.create + add_frame + save_episode + finalize; PNG frames, or with `video`
+    the camera as LeRobot's video feature (its default codec, AV1, many episodes a file)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     rng = np.random.default_rng(seed)
-    ds = LeRobotDataset.create(REPO_ID, FPS, FEATURES, root=root, use_videos=False)
+    features = FEATURES
+    if video:
+        cam = "observation.images.cam"
+        features = {**FEATURES, cam: {**FEATURES[cam], "dtype": "video"}}
+    ds = LeRobotDataset.create(REPO_ID, FPS, features, root=root, use_videos=video)
     for _ in range(episodes):
         s = rng.uniform(-1, 1, 2).astype(np.float32)
         for _ in range(frames):
@@ -66,7 +71,16 @@ def write(root: Path, episodes: int, frames: int, seed: int = 0) -> dict:
             s = np.clip(s + a + rng.normal(0, 0.03, 2), -1, 1).astype(np.float32)
         ds.save_episode()
     ds.finalize()
-    return {"root": str(root), "episodes": ds.meta.total_episodes, "frames": ds.meta.total_frames}
+    info = json.loads((root / "meta" / "info.json").read_text())
+    return {
+        "root": str(root),
+        "episodes": ds.meta.total_episodes,
+        "frames": ds.meta.total_frames,
+        "version": info["codebase_version"],
+        "codecs": sorted(
+            f["info"]["video.codec"] for f in info["features"].values() if f["dtype"] == "video"
+        ),
+    }
 
 
 def check(root: Path, policy_dir: Path, n: int = 8) -> dict:
@@ -120,14 +134,14 @@ def check(root: Path, policy_dir: Path, n: int = 8) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("what", choices=("write", "check"))
+    p.add_argument("what", choices=("write", "write-video", "check"))
     p.add_argument("--root", type=Path, required=True)
     p.add_argument("--episodes", type=int, default=6)
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--policy", type=Path, help="check: a pretrained_model folder")
     args = p.parse_args(argv)
-    if args.what == "write":
-        out = write(args.root, args.episodes, args.frames)
+    if args.what.startswith("write"):
+        out = write(args.root, args.episodes, args.frames, video=args.what == "write-video")
     else:
         out = check(args.root, args.policy)
     print(json.dumps(out))
