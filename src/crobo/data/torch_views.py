@@ -57,14 +57,7 @@ class TorchViewSampler(ViewSampler):
         self, frame: np.ndarray, later: np.ndarray | None, rng: np.random.Generator
     ) -> ViewPair:
         c, S, mode = self.cfg, self.size, self.cfg.interpolation
-        if c.needs_later_frame:
-            if later is None:
-                raise ValueError(f"views.target '{c.target}' needs a later frame")
-            if later.shape != frame.shape:
-                raise ValueError(f"frame pair of different sizes: {frame.shape} vs {later.shape}")
-        H, W = frame.shape[:2]
-        src_box, tgt_box = self.boxes(H, W, rng)
-        flip_src, flip_tgt = self.flips(rng)
+        (src_box, tgt_box), (flip_src, flip_tgt) = self.draw(frame, later, rng)
         image = as_image(frame)
         tgt_image = as_image(later) if c.needs_later_frame else image
         if c.local_from == "global_view":

@@ -214,20 +214,27 @@ class ViewSampler:
             return first, first
         return first, bool(rng.random() < p)
 
-    def __call__(
+    def draw(
         self, frame: np.ndarray, later: np.ndarray | None, rng: np.random.Generator
-    ) -> ViewPair:
-        """frame (H, W, 3) uint8; later: the partner frame for later_* targets (same size), else
-        None."""
-        c, S = self.cfg, self.size
+    ) -> tuple[tuple[Box, Box], tuple[bool, bool]]:
+        """The pair's ((source box, target box), (source flip, target flip)), boxes first: every
+        way of cutting the views (Pillow, torch, on the device) draws through here."""
+        c = self.cfg
         if c.needs_later_frame:
             if later is None:
                 raise ValueError(f"views.target '{c.target}' needs a later frame")
             if later.shape != frame.shape:
                 raise ValueError(f"frame pair of different sizes: {frame.shape} vs {later.shape}")
         H, W = frame.shape[:2]
-        src_box, tgt_box = self.boxes(H, W, rng)
-        flip_src, flip_tgt = self.flips(rng)
+        return self.boxes(H, W, rng), self.flips(rng)
+
+    def __call__(
+        self, frame: np.ndarray, later: np.ndarray | None, rng: np.random.Generator
+    ) -> ViewPair:
+        """frame (H, W, 3) uint8; later: the partner frame for later_* targets (same size), else
+        None."""
+        c, S = self.cfg, self.size
+        (src_box, tgt_box), (flip_src, flip_tgt) = self.draw(frame, later, rng)
         tgt_frame = later if c.needs_later_frame else frame
         cut = partial(_cut, size=S, interpolation=c.interpolation, resize_mode=c.resize_mode)
         if c.local_from == "global_view":
