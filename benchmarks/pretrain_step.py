@@ -14,7 +14,9 @@ used), so a share is a ratio of figures taken minutes apart on the same cores.
 --compile adds a torch.compile'd model (its compile time is printed). --real DIR also runs
 `crobo pretrain --config PRESET` on DIR for --real-steps steps (data loading, logging,
 checkpoints and previews included, workers and threads as the preset sets them) and prints its
-pairs/s from metrics.jsonl (the first 10% of steps excluded) over the bare step's.
+pairs/s from metrics.jsonl (the first 10% of steps excluded) over the bare step's; --real-source
+shards reads DIR as `crobo data prepare --format shards` output (data.source=shards), and
+--real-set KEY=VALUE passes more overrides (e.g. data.crops=torch).
 """
 
 from __future__ import annotations
@@ -36,17 +38,25 @@ from crobo.precision import resolve_precision
 DTYPES = {"bf16": torch.bfloat16, "fp32": torch.float32}
 
 
-def real_run(preset: str, data: str, steps: int) -> float:
-    """pairs/s of a real `crobo pretrain` (its own loader, logging and checkpoints)."""
+def real_run(
+    preset: str, data: str, steps: int, source: str = "video_folder", extra: tuple[str, ...] = ()
+) -> float:
+    """pairs/s of a real `crobo pretrain` (its own loader, logging and checkpoints) on `data`, a
+    folder of videos or (source 'shards') of prepared shards."""
     cfg = load_config(preset)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        clips = len(list(Path(data).rglob("*.mp4")))
+        if source == "shards":
+            from crobo.data.shards import ShardSource
+
+            clips = len(ShardSource(data))
+        else:
+            clips = len(list(Path(data).rglob("*.mp4")))
         pairs = cfg.optim.global_batch * cfg.data.repeats
         epochs = steps * cfg.optim.global_batch * cfg.data.repeats / clips
         cmd = [sys.executable, "-m", "crobo", "pretrain", "--config", preset,
-               f"data.path={data}", f"run.out_dir={out}", f"optim.epochs={epochs}",
-               "optim.warmup_epochs=0"]  # fmt: skip
+               f"data.source={source}", f"data.path={data}", f"run.out_dir={out}",
+               f"optim.epochs={epochs}", "optim.warmup_epochs=0", *extra]  # fmt: skip
         subprocess.run(cmd, check=True, capture_output=True, text=True)
         rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     skip = max(1, len(rows) // 10)
@@ -66,6 +76,8 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="also a torch.compile'd model")
     parser.add_argument("--real", metavar="VIDEOS", help="also a real crobo pretrain on these")
     parser.add_argument("--real-steps", type=int, default=60)
+    parser.add_argument("--real-source", default="video_folder", choices=("video_folder", "shards"))
+    parser.add_argument("--real-set", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument(
         "--threads",
         type=int,
@@ -118,7 +130,9 @@ def main() -> None:
         if precision == auto[0] and not comp:
             bare = r["pairs_s"]
     if args.real:
-        real = real_run(args.preset, args.real, args.real_steps)
+        real = real_run(
+            args.preset, args.real, args.real_steps, args.real_source, tuple(args.real_set)
+        )
         print(f"real crobo pretrain: {real:.2f} pairs/s = {real / bare:.0%} of the bare step")
 
 
