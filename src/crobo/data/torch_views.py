@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from crobo.data.device_views import vertical_first
-from crobo.data.views import Box, ViewConfig, ViewPair, ViewSampler
+from crobo.data.views import Box, ViewConfig, ViewPair, ViewSampler, view_box_in_frame
 from crobo.errors import ConfigError
 
 
@@ -66,14 +66,7 @@ class TorchViewSampler(ViewSampler):
             view_t = cut(tgt_image, src_box, S, False, mode) if c.needs_later_frame else view
             target = as_array(cut(view_t, tgt_box, S, flip_tgt, mode))
             source = as_array(view.flip(-1) if flip_src else view)
-            top, left, gh, gw = src_box
-            lt, ll, lh, lw = tgt_box
-            tgt_box = (
-                top + round(lt * gh / S),
-                left + round(ll * gw / S),
-                round(lh * gh / S),
-                round(lw * gw / S),
-            )
+            tgt_box = view_box_in_frame(src_box, tgt_box, S)
             return ViewPair(source, target, src_box, tgt_box, (flip_src, flip_tgt))
         source = as_array(cut(image, src_box, S, flip_src, mode))
         if c.target == "frame" and flip_src == flip_tgt:

@@ -147,6 +147,19 @@ def random_resized_box(
     return (height - h) // 2, (width - w) // 2, h, w
 
 
+def view_box_in_frame(global_box: Box, local_box: Box, size: int) -> Box:
+    """A box in the pixels of the (size x size) view of `global_box`, back in frame pixels, to
+    the rounding of the resize."""
+    top, left, gh, gw = global_box
+    lt, ll, lh, lw = local_box
+    return (
+        top + round(lt * gh / size),
+        left + round(ll * gw / size),
+        round(lh * gh / size),
+        round(lw * gw / size),
+    )
+
+
 def crop_resize(
     frame: np.ndarray | Image.Image,
     box: Box,
@@ -247,14 +260,7 @@ class ViewSampler:
                 view_t = view
             target = np.asarray(cut(view_t, tgt_box, flip=flip_tgt))
             source = np.asarray(view.transpose(Image.FLIP_LEFT_RIGHT) if flip_src else view)
-            top, left, gh, gw = src_box
-            lt, ll, lh, lw = tgt_box
-            tgt_box = (
-                top + round(lt * gh / S),
-                left + round(ll * gw / S),
-                round(lh * gh / S),
-                round(lw * gw / S),
-            )  # back in frame pixels, to the rounding of the resize
+            tgt_box = view_box_in_frame(src_box, tgt_box, S)
             return ViewPair(source, target, src_box, tgt_box, (flip_src, flip_tgt))
         source = np.asarray(cut(frame, src_box, flip=flip_src))
         if c.target == "frame" and flip_src == flip_tgt:
