@@ -1,5 +1,5 @@
 """data.source=lerobot: LeRobot v3.0 (episodes sharing files) and v2.1 (a file per episode)
-datasets written by crobo.data.lerobot.write_dataset, read back frame by frame.
+datasets written by crobo.data.lerobot_writer.write_dataset, read back frame by frame.
 
 Frame k of episode e is a flat grey of level 16 * e + k (camera "top") or 63 - 16 * e - k
 (camera "wrist"), so each sample says which episode, frame and camera it came from."""
@@ -12,7 +12,8 @@ import pytest
 from synthetic_videos import frame_level
 
 from crobo.data.clip_source import BadDataWarning, ClipSource
-from crobo.data.lerobot import LeRobotSource, write_dataset
+from crobo.data.lerobot import LeRobotSource
+from crobo.data.lerobot_writer import write_dataset
 from crobo.data.sources import DataConfig, build_source
 from crobo.errors import ConfigError, DataError
 
