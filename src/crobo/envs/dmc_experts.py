@@ -13,6 +13,7 @@ measured mean return and the exact command that produced it. A task without ship
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shlex
 from importlib import resources
@@ -216,7 +217,10 @@ def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
     hidden = tuple(int(s[0]) for s in shapes[:-1])
     model = StateMLP(int(shapes[0][1]), int(shapes[-1][0]), hidden)
     model.load_state_dict(tensors)
-    return MLPExpert(f"{task}:mlp", model)
+    # the name carries the weights' digest: a demo folder recorded by one expert is not extended
+    # by another (a retrained expert keeps its file name)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    return MLPExpert(f"{task}:mlp:{digest}", model)
 
 
 def load_expert(task: str, root: Path | None = None) -> Expert:

@@ -102,3 +102,28 @@ def test_demos_of_a_task_without_an_expert_name_the_training_command(tmp_path, m
         main(["cheetah/run", "--episodes", "1", "--out", str(out)])
     assert "python scripts/train_dmc_expert.py --task cheetah/run --steps" in str(err.value)
     assert not out.exists()  # refused before anything was written
+
+
+def test_a_folder_recorded_by_one_expert_is_not_extended_by_another(tmp_path, monkeypatch):
+    from safetensors.torch import load_file, save_file
+
+    from crobo.envs.dmc_experts import EXPERT_DIR, expert_path
+
+    experts = tmp_path / "experts"
+    experts.mkdir()
+    weights = expert_path("walker/stand", experts)
+    weights.write_bytes(expert_path("walker/stand", EXPERT_DIR).read_bytes())
+    monkeypatch.setattr("crobo.envs.dmc_experts.EXPERT_DIR", experts)
+    out = tmp_path / "walker_stand"
+    first = record("walker/stand", 1, out, size=16, max_steps=3)
+    assert first["expert"].startswith("walker/stand:mlp:")
+    assert record("walker/stand", 1, out, size=16, max_steps=3) == first  # same expert: resumes
+
+    tensors = load_file(str(weights))  # the expert retrained: same file name, other weights
+    tensors["net.0.bias"] = tensors["net.0.bias"] + 0.5
+    save_file(tensors, str(weights))
+    before = (out / "index.json").read_bytes()
+    with pytest.raises(ConfigError, match="recorded by expert walker/stand:mlp:.*mix two") as err:
+        record("walker/stand", 2, out, size=16, max_steps=3)
+    assert first["expert"] in str(err.value) and "another --out" in str(err.value)
+    assert (out / "index.json").read_bytes() == before and (out / "episode_0000.npz").is_file()

@@ -5,8 +5,9 @@
 
 Episode i is rolled out from seed `--seed + i`, so a folder can be extended or finished after a
 kill: finished `episode_XXXX.npz` files are kept (each is written to a temp file and renamed),
-and only missing ones are recorded. Settings (size, action repeat, horizon) must match the
-folder's index, so one folder never mixes renders of different sizes. A task without an expert
+and only missing ones are recorded. Settings (size, action repeat, horizon) and the expert (a
+learned one is named with its weights' digest) must match the folder's index, so one folder
+never mixes renders of different sizes or the demos of two experts. A task without an expert
 (cheetah/run until one is trained) is refused before anything is written, with the command that
 trains its expert.
 """
@@ -111,6 +112,13 @@ def record(
                 f"{out} already holds demos of {old.get('task')} with settings "
                 f"{old.get('settings')}; "
                 f"asked for {task} with {settings}. Use another --out folder."
+            )
+        if old["episodes"] and old.get("expert") != expert:
+            raise ConfigError(
+                f"{out} holds {len(old['episodes'])} demos of {task} recorded by expert "
+                f"{old.get('expert')}, and the expert loaded now is {expert} (its weights "
+                f"changed): adding to them would mix two experts' demos. Use another --out "
+                f"folder; the demos there are kept."
             )
         done = {int(e["file"][8:12]): e for e in old["episodes"] if (out / e["file"]).is_file()}
     todo = [
