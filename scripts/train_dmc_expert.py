@@ -11,7 +11,8 @@ Works on any registered task; --steps defaults to the task's entry in
 extra (pip install 'crobo[rl]'). Run it again with the same arguments to resume: the SAC model,
 its optimiser and replay buffer are checkpointed into --work-dir every --ckpt-minutes (temp file
 + rename). Every --eval-every steps the deterministic actor is copied into a crobo StateMLP and
-scored on --eval-episodes fixed seeds; when the mean return beats the best so far it is written
+scored on --eval-episodes fixed seeds (the curve so far drawn to <work-dir>/curve.png); when the
+mean return beats the best so far it is written
 to src/crobo/assets/experts/<domain>_<task>.safetensors with a JSON holding that measured return,
 the seeds and this command. Torch runs on one thread.
 
@@ -91,6 +92,27 @@ def atomic_save(save, path: Path) -> None:
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     save(str(tmp))
     tmp.replace(path)
+
+
+def plot_curve(history: list[dict], task: str, action_repeat: int, path: Path) -> None:
+    """The learning curve (mean return on the selection seeds at each evaluation) as a PNG;
+    skipped with a note when matplotlib (crobo's `analysis` extra) is not installed."""
+    try:
+        from crobo.figures import pyplot, save_figure
+
+        plt = pyplot()
+    except ImportError:
+        print(f"matplotlib is not installed: no learning curve at {path}", flush=True)
+        return
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.plot([h["step"] for h in history], [h["mean_return"] for h in history], marker="o", ms=3)
+    ax.set(
+        xlabel="SAC steps (agent decisions)",
+        ylabel="mean return, selection seeds",
+        title=f"{task}, action repeat {action_repeat}",
+    )
+    ax.grid(alpha=0.3)
+    save_figure(fig, path)
 
 
 def score_scripted(args: argparse.Namespace, eval_seeds: list[int], command: str) -> int:
@@ -239,6 +261,7 @@ def main(argv: list[str]) -> int:
                 )
                 mean = float(np.mean(returns))
                 state["history"].append({"step": n, "mean_return": mean})
+                plot_curve(state["history"], args.task, args.action_repeat, work / "curve.png")
                 print(
                     f"eval step {n}: mean return {mean:.1f} over {len(returns)} episodes",
                     flush=True,
@@ -270,6 +293,8 @@ def main(argv: list[str]) -> int:
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Monitor(), reset_num_timesteps=False)
         checkpoint()
+    if state["history"]:  # also redraws a finished run's curve when the command is run again
+        plot_curve(state["history"], args.task, args.action_repeat, work / "curve.png")
     print(f"done: {model.num_timesteps} steps, best mean return {state['best']:.1f}", flush=True)
     env.close()
     return 0
