@@ -2,6 +2,8 @@
 
     MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --episodes 100
     MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --action-repeat 2
+    MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --tasks finger/spin \
+        --root runs/dmc_experts/candidates          # a candidate before it is shipped
 
 The training script keeps the best checkpoint by its mean return on 10 fixed evaluation seeds,
 so that figure is chosen on those seeds and flatters the expert. This scores each expert on
@@ -19,6 +21,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -38,6 +41,12 @@ def main(argv: list[str]) -> int:
     p.add_argument("--first-seed", type=int, default=20_000)
     p.add_argument("--action-repeat", type=int, default=DEFAULT_ACTION_REPEAT)
     p.add_argument("--no-write", action="store_true", help="print only")
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="experts' folder (default: the shipped ones); the scores go into its JSONs",
+    )
     args = p.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     print(f"action repeat {args.action_repeat}, seeds {seeds[0]}-{seeds[-1]}")
@@ -47,7 +56,7 @@ def main(argv: list[str]) -> int:
     )
     for task in args.tasks:
         try:
-            expert = load_expert(task)
+            expert = load_expert(task, args.root)
         except CheckpointError as err:
             print(f"{task:<14} no expert: {err}")
             continue
@@ -58,7 +67,7 @@ def main(argv: list[str]) -> int:
             f"{task:<14}{mean:14.1f}{np.std(returns):7.1f}{min(returns):7.1f}"
             f"{TARGET.get(task, '-'):>8}{REFERENCE.get(task, '-'):>10}  {time.time() - start:.0f}"
         )
-        path = expert_path(task).with_suffix(".json")
+        path = expert_path(task, args.root).with_suffix(".json")
         if args.no_write or not path.is_file():
             continue
         info = json.loads(path.read_text())
@@ -73,7 +82,7 @@ def main(argv: list[str]) -> int:
             "seeds": seeds,
             "action_repeat": args.action_repeat,
         }
-        write_expert_info(task, info)
+        write_expert_info(task, info, args.root)
     return 0
 
 
