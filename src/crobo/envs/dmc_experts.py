@@ -199,7 +199,7 @@ def train_command(task: str, root: Path | None = None) -> str:
 
 def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
     """Load a learned expert's StateMLP; a missing or corrupt file raises CheckpointError."""
-    from safetensors.torch import load_file
+    from safetensors.torch import load
 
     path = expert_path(task, root)
     if not path.is_file():
@@ -208,8 +208,9 @@ def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
             f"root (needs `pip install 'crobo[rl]'`, hours on one core; run the same command again "
             f"to resume from its last checkpoint) with:\n    {train_command(task, root)}"
         )
+    data = path.read_bytes()  # read once: the tensors and the digest in the expert's name
     try:
-        tensors = load_file(str(path))
+        tensors = load(data)
     except Exception as err:  # safetensors raises its own error types for corrupt headers
         raise CheckpointError(f"cannot read expert weights {path}: {err}") from err
     weights = sorted(k for k in tensors if k.endswith(".weight"))
@@ -219,7 +220,7 @@ def load_mlp_expert(task: str, root: Path | None = None) -> MLPExpert:
     model.load_state_dict(tensors)
     # the name carries the weights' digest: a demo folder recorded by one expert is not extended
     # by another (a retrained expert keeps its file name)
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+    digest = hashlib.sha256(data).hexdigest()[:12]
     return MLPExpert(f"{task}:mlp:{digest}", model)
 
 
