@@ -13,8 +13,10 @@ its optimiser and replay buffer are checkpointed into --work-dir every --ckpt-mi
 + rename). Every --eval-every steps the deterministic actor is copied into a crobo StateMLP and
 scored on --eval-episodes fixed seeds (the curve so far drawn to <work-dir>/curve.png); when the
 mean return beats the best so far it is written
-to src/crobo/assets/experts/<domain>_<task>.safetensors with a JSON holding that measured return,
-the seeds and this command. Torch runs on one thread.
+to --export-root (default src/crobo/assets/experts/)<domain>_<task>.safetensors with a JSON holding
+that measured return, the seeds and this command. A run at another action repeat than the expert
+already there is refused before it trains: retrain into --export-root runs/dmc_experts/candidates
+and copy the pair over once it reaches its target. Torch runs on one thread.
 
 reacher/easy has a scripted expert: `--task reacher/easy` only scores it on --eval-episodes
 seeds and writes reacher_easy.json (no weights).
@@ -41,6 +43,7 @@ from crobo.envs.dmc_experts import (
     ReacherExpert,
     StateMLP,
     evaluate_expert,
+    expert_path,
     load_expert,
     save_mlp_expert,
     write_expert_info,
@@ -163,8 +166,35 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def refuse_replacing_another_repeat(task: str, action_repeat: int, export_root: Path) -> None:
+    """Stop before training when `export_root` holds an expert for `task` trained at another
+    action repeat: every evaluation that beats it would overwrite it, so a half-trained actor
+    could take away an expert that reaches its target at its own repeat. Such a retraining
+    exports into a candidates folder and is copied over the shipped one once it is good."""
+    exported = expert_path(task, export_root).with_suffix(".json")
+    if not exported.is_file():
+        return
+    try:
+        shipped_repeat = int(json.loads(exported.read_text()).get("action_repeat", 1))
+    except (ValueError, TypeError, AttributeError) as err:
+        raise SystemExit(f"cannot read the exported expert's record {exported}: {err}") from err
+    if shipped_repeat != action_repeat:
+        spec = get_task(task)
+        raise SystemExit(
+            f"{exported} holds a {task} expert trained at action repeat {shipped_repeat}; this "
+            f"run trains at {action_repeat} and would overwrite it with its first evaluation "
+            f"that beats it, however far from its target. Export elsewhere, e.g. --export-root "
+            f"runs/dmc_experts/candidates, score it with scripts/score_dmc_experts.py --tasks "
+            f"{task} --root runs/dmc_experts/candidates, and copy "
+            f"{spec.domain}_{spec.task}.safetensors and .json over the shipped pair once it is "
+            f"good enough."
+        )
+
+
 def main(argv: list[str]) -> int:
     args = parse_args(argv)
+    if args.task != "reacher/easy":  # scripted: its record is only re-scored
+        refuse_replacing_another_repeat(args.task, args.action_repeat, args.export_root)
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -196,13 +226,9 @@ def main(argv: list[str]) -> int:
     exported = args.export_root / f"{spec.domain}_{spec.task}.json"
     if exported.is_file():  # never replace a shipped expert with a worse one after a resume
         shipped = json.loads(exported.read_text())
-        same = (
-            shipped.get("eval_seeds") == eval_seeds
-            and shipped.get("action_repeat", 1) == args.action_repeat
-        )
-        if same:
+        if shipped.get("eval_seeds") == eval_seeds:  # same repeat: refused above otherwise
             state["best"] = max(state["best"], float(shipped["mean_return"]))
-        else:  # scored on other seeds or another action repeat: score it under these settings
+        else:  # scored on other seeds: score it on these
             returns = evaluate_expert(
                 load_expert(args.task, args.export_root), args.task, eval_seeds, args.action_repeat
             )

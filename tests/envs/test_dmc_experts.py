@@ -118,3 +118,28 @@ def test_scripted_reacher_reaches_targets_near_the_base():
     # seeds whose target lies within ~6 cm of the base; Jacobian-transpose control stalled on them
     returns = evaluate_expert(ReacherExpert(), "reacher/easy", seeds=[20002, 20004])
     assert min(returns) > 900
+
+
+def test_the_trainer_refuses_to_overwrite_an_expert_of_another_action_repeat(tmp_path):
+    pytest.importorskip("gymnasium")  # the `rl` extra; the refusal comes before SAC is imported
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "train_dmc_expert.py"
+    spec = importlib.util.spec_from_file_location("train_dmc_expert", path)
+    trainer = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(trainer)
+    shipped = tmp_path / "experts"
+    shipped.mkdir()
+    record = json.loads(expert_path("finger/spin").with_suffix(".json").read_text())
+    (shipped / "finger_spin.json").write_text(json.dumps({**record, "action_repeat": 1}))
+    before = (shipped / "finger_spin.json").read_bytes()
+    work = tmp_path / "work"
+    argv = ["--task", "finger/spin", "--steps", "10", "--action-repeat", "2"]
+    with pytest.raises(SystemExit, match="trained at action repeat 1; this run trains at 2") as e:
+        trainer.main(argv + ["--export-root", str(shipped), "--work-dir", str(work)])
+    assert "--export-root runs/dmc_experts/candidates" in str(e.value)
+    assert (shipped / "finger_spin.json").read_bytes() == before and not work.exists()
+    (shipped / "finger_spin.json").write_text("{not json")
+    with pytest.raises(SystemExit, match="cannot read the exported expert's record"):
+        trainer.main(argv + ["--export-root", str(shipped), "--work-dir", str(work)])
