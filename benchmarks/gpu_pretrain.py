@@ -126,6 +126,12 @@ def main() -> None:
         help="loader worker counts to measure (the first gives the rate per worker)",
     )
     parser.add_argument("--loader-batches", type=int, default=4, help="timed batches per worker")
+    parser.add_argument(
+        "--matmul-size",
+        type=int,
+        help="side n of the bf16 n^3 matmul that anchors the shares (default 8192 on cuda, 1024 "
+        "on cpu, where bf16 without AMX or AVX512-BF16 takes seconds per product)",
+    )
     args = parser.parse_args()
     device = torch.device(args.device)
     if device.type == "cuda":
@@ -135,6 +141,7 @@ def main() -> None:
     else:
         print(f"device: cpu, {torch.get_num_threads()} threads, torch {torch.__version__}")
     n, reps = (8192, 50) if device.type == "cuda" else (1024, 10)
+    n = args.matmul_size or n
     before = matmul_rate(torch.bfloat16, device, n, reps)
     rows = step_rows(args, device)
     after = matmul_rate(torch.bfloat16, device, n, reps)

@@ -27,6 +27,8 @@ def test_gpu_pretrain_benchmark_runs_small_on_cpu(video_folder):
             "1",
             "--loader-batches",
             "2",
+            "--matmul-size",  # 24 bf16 products at 1024^3 took ~50 s of this test on an AVX2 CPU
+            "256",
         ],
         capture_output=True,
         text=True,
@@ -35,7 +37,7 @@ def test_gpu_pretrain_benchmark_runs_small_on_cpu(video_folder):
         env={"PYTHONPATH": str(REPO / "src"), "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"},
     )
     assert proc.returncode == 0, proc.stderr
-    assert "bf16 matmul" in proc.stdout
+    assert "bf16 matmul 256^3" in proc.stdout
     assert "data.crops device, tiny_test:" in proc.stdout  # the device-crop timing line
     rows = [line.split("|")[1:-1] for line in proc.stdout.splitlines() if "| tiny_test |" in line]
     step, loader = (
