@@ -15,7 +15,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from crobo.errors import CroboError  # a tiny module: importing it keeps --help fast
+from crobo.errors import CroboError, RunStopped  # a tiny module: importing it keeps --help fast
 
 # name -> (module:function taking argv, one-line help). Groups nest one level.
 COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
@@ -114,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             sys.stderr.write("interrupted\n")
             return 130
+        except RunStopped as stop:  # its message, with the resume command, is in the run's log
+            return stop.exit_code
         except CroboError as err:
             sys.stderr.write(f"{prefix}: error: {err}\n")
             return 1

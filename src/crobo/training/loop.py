@@ -3,6 +3,8 @@
 crobo pretrain --config crobo_demo                            # one process (CPU or GPU)
 torchrun --nproc_per_node=8 -m crobo pretrain --config crobo_vits16 data.path=/data/k400
 crobo pretrain --resume runs/crobo                             # continue exactly
+
+SIGTERM, SIGUSR1 or Ctrl-C finish the step in flight, checkpoint it and exit (crobo.training.stop).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from crobo.data.sources import build_source, worker_context
 from crobo.data.torch_views import TorchViewSampler
 from crobo.data.transforms import normalize_uint8
 from crobo.data.views import ViewSampler
-from crobo.errors import CroboError
+from crobo.errors import CroboError, RunStopped
 from crobo.models.pretrain import PretrainModel
 from crobo.models.recon_figure import save_reconstruction_figure
 from crobo.precision import autocast, loss_scaler, resolve_precision, restore_scaler, scaler_state
@@ -33,6 +35,7 @@ from crobo.training.folder_lock import hold_run_folder
 from crobo.training.logs import RunLog
 from crobo.training.optim import build_optimizer, lr_at
 from crobo.training.plan import make_plan
+from crobo.training.stop import StopRequest, ignore_stop_signals
 
 
 class TrainingDiverged(CroboError):
@@ -120,11 +123,17 @@ def train(cfg: PretrainConfig, resume: dict | None = None) -> Path:
     The main process holds the run folder's lock throughout (crobo.training.folder_lock)."""
     dist = distributed.setup(cfg.run.device)
     out = Path(cfg.run.out_dir)
-    with hold_run_folder(out) if dist.is_main else contextlib.nullcontext():
-        return _train(cfg, resume, dist, out)
+    with hold_run_folder(out) if dist.is_main else contextlib.nullcontext(), StopRequest() as stop:
+        return _train(cfg, resume, dist, out, stop)
 
 
-def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo, out: Path) -> Path:
+def _train(
+    cfg: PretrainConfig,
+    resume: dict | None,
+    dist: distributed.DistInfo,
+    out: Path,
+    stop: StopRequest,
+) -> Path:
     precision, why = resolve_precision(cfg.run.precision, dist.device)
     if cfg.run.threads:
         torch.set_num_threads(cfg.run.threads)
@@ -167,6 +176,7 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
         batch_sampler=sampler,
         num_workers=workers,
         multiprocessing_context=worker_context(cfg.data),  # spawn: no inherited locks
+        worker_init_fn=ignore_stop_signals if workers else None,  # the main process stops
         pin_memory=dist.device.type == "cuda",
         persistent_workers=False,
         prefetch_factor=4 if workers else None,
@@ -221,9 +231,13 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
                 loss, _, _ = forward(src, tgt, noise)
                 scaler.scale(loss / plan.accum_steps).backward()
             loss_sum += loss.detach().float() / plan.accum_steps
-        # one reduction for both: the mean loss and (x world size) the broken clips skipped
-        loss_mean, skipped_mean = distributed.all_reduce_mean(torch.stack([loss_sum, skipped]))
-        loss_value = loss_mean.item()
+        # one reduction for all three: the mean loss, (x world size) the broken clips skipped,
+        # and whether any rank was asked to stop (> 0), so every rank stops after this step
+        asked = torch.tensor(float(stop.requested), device=dist.device)
+        loss_mean, skipped_mean, asked_mean = distributed.all_reduce_mean(
+            torch.stack([loss_sum, skipped, asked])
+        )
+        loss_value, stopping = loss_mean.item(), asked_mean.item() > 0
         skipped_total += round(skipped_mean.item() * dist.world_size)
         if not math.isfinite(loss_value):
             where = (
@@ -250,8 +264,17 @@ def _train(cfg: PretrainConfig, resume: dict | None, dist: distributed.DistInfo,
             print_line=done % cfg.run.log_every == 0 or done == total_steps,
         )
         keep = cfg.run.keep_every and done % cfg.run.keep_every == 0
-        if (done % cfg.run.ckpt_every == 0 or keep) and done < total_steps:
+        if (done % cfg.run.ckpt_every == 0 or keep or stopping) and done < total_steps:
             save(done)
+        if stopping and done < total_steps:
+            message = (
+                f"stopped by {stop.name} after step {done} of {total_steps}: {ckpt_path} holds "
+                f"it; continue with `crobo pretrain --resume {out}`"
+            )
+            log.info(message)
+            log.close()
+            distributed.barrier()
+            raise RunStopped(message, stop.signum)
         if (
             dist.is_main
             and cfg.run.preview_every
