@@ -58,3 +58,48 @@ def test_two_processes_match_one_and_resume_across_world_sizes(tmp_path, video_f
     resumed = tmp_path / "resumed"  # 2 -> 1 process from the step-4 checkpoint
     run(["--resume", str(two / "checkpoints" / "step_0000004.pt"), f"run.out_dir={resumed}"], 1)
     assert_same_params(ref["model"], model_of(resumed)["model"])
+
+
+def test_a_signal_to_one_rank_stops_both_after_the_same_step(tmp_path, video_folder):
+    """SIGTERM to rank 1 only: rank 0 learns of it through the step's all-reduce, both stop
+    after the same step, and rank 0 writes that step (it would hang in the next all-reduce if
+    rank 1 left alone)."""
+    import json
+    import signal
+    import time
+    from pathlib import Path
+
+    run_dir = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src"), OMP_NUM_THREADS="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+         "-m", "crobo", "pretrain", "--config", "tiny_test", f"data.path={video_folder}",
+         f"run.out_dir={run_dir}", "run.threads=1", "run.log_every=1", "optim.epochs=100000"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+
+    def rank_of(pid):
+        try:
+            env = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+        except OSError:
+            return None
+        return next((int(v[5:]) for v in env if v.startswith(b"RANK=")), None)
+
+    try:
+        metrics, deadline = run_dir / "metrics.jsonl", time.monotonic() + 300
+        while not (metrics.exists() and metrics.read_text().count("\n") >= 2):
+            assert proc.poll() is None, proc.communicate()[1][-3000:]
+            assert time.monotonic() < deadline, "no training step in 300 s"
+            time.sleep(0.2)
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        (rank1,) = [int(c) for c in children if rank_of(c) == 1]
+        os.kill(rank1, signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    step = model_of(run_dir)["step"]
+    logged = [json.loads(line)["step"] for line in metrics.read_text().splitlines()]
+    assert logged[-1] == step >= 2, err[-3000:]
+    assert f"stopped by a signal to another rank after step {step} of" in err

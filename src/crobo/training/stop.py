@@ -36,7 +36,7 @@ class StopRequest:
 
     @property
     def name(self) -> str:
-        return signal.Signals(self.signum).name if self.signum else "a stop signal"
+        return signal.Signals(self.signum).name if self.signum else "a signal to another rank"
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if signum == signal.SIGINT and self.signum == signal.SIGINT:
