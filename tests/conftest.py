@@ -1,6 +1,7 @@
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -62,6 +63,16 @@ def run_cli_here(*args: str, cwd: Path | None = None, check: bool = True):
     if check and code != 0:
         raise AssertionError(f"crobo {' '.join(map(str, args))} exited {code}\n{err.getvalue()}")
     return proc
+
+
+def wait_for_steps(proc: subprocess.Popen, run_dir: Path, steps: int, timeout: float) -> None:
+    """Wait until a background `crobo pretrain` has logged `steps` steps to its metrics.jsonl;
+    fail with its stderr if it exits first, or when `timeout` seconds pass."""
+    metrics, deadline = run_dir / "metrics.jsonl", time.monotonic() + timeout
+    while not (metrics.exists() and metrics.read_text().count("\n") >= steps):
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        assert time.monotonic() < deadline, f"fewer than {steps} training steps in {timeout} s"
+        time.sleep(0.2)
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 import torch
-from conftest import REPO
+from conftest import REPO, wait_for_steps
 
 from crobo.runs import load_pretrain_checkpoint
 
@@ -66,7 +66,6 @@ def test_a_signal_to_one_rank_stops_both_after_the_same_step(tmp_path, video_fol
     rank 1 left alone)."""
     import json
     import signal
-    import time
     from pathlib import Path
 
     run_dir = tmp_path / "run"
@@ -87,11 +86,7 @@ def test_a_signal_to_one_rank_stops_both_after_the_same_step(tmp_path, video_fol
         return next((int(v[5:]) for v in env if v.startswith(b"RANK=")), None)
 
     try:
-        metrics, deadline = run_dir / "metrics.jsonl", time.monotonic() + 300
-        while not (metrics.exists() and metrics.read_text().count("\n") >= 2):
-            assert proc.poll() is None, proc.communicate()[1][-3000:]
-            assert time.monotonic() < deadline, "no training step in 300 s"
-            time.sleep(0.2)
+        wait_for_steps(proc, run_dir, 2, timeout=300)
         children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
         (rank1,) = [int(c) for c in children if rank_of(c) == 1]
         os.kill(rank1, signal.SIGTERM)
@@ -100,6 +95,7 @@ def test_a_signal_to_one_rank_stops_both_after_the_same_step(tmp_path, video_fol
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     step = model_of(run_dir)["step"]
-    logged = [json.loads(line)["step"] for line in metrics.read_text().splitlines()]
+    lines = (run_dir / "metrics.jsonl").read_text().splitlines()
+    logged = [json.loads(line)["step"] for line in lines]
     assert logged[-1] == step >= 2, err[-3000:]
     assert f"stopped by a signal to another rank after step {step} of" in err

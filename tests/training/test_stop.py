@@ -10,7 +10,7 @@ import time
 
 import pytest
 import torch
-from conftest import REPO, ArraySource
+from conftest import REPO, ArraySource, wait_for_steps
 
 from crobo.config import load_config
 from crobo.errors import RunStopped
@@ -107,11 +107,7 @@ def test_sigterm_to_the_process_group_with_a_loader_worker(tmp_path, video_folde
         env={**os.environ, "PYTHONPATH": str(REPO / "src")},
     )  # fmt: skip
     try:
-        metrics, deadline = run / "metrics.jsonl", time.monotonic() + 240
-        while not (metrics.exists() and metrics.read_text().count("\n") >= 2):
-            assert proc.poll() is None, proc.communicate()[1][-2000:]
-            assert time.monotonic() < deadline, "no training step in 240 s"
-            time.sleep(0.2)
+        wait_for_steps(proc, run, 2, timeout=240)
         os.killpg(proc.pid, signal.SIGTERM)
         _, err = proc.communicate(timeout=120)
     finally:

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import wait_for_steps
 
 from crobo.config import load_config
 from crobo.data.sources import DataConfig, worker_context
@@ -130,12 +131,7 @@ def children(pid: int) -> list[int]:
 def test_a_killed_run_leaves_no_loader_worker_behind(tmp_path):
     proc = start_run(tmp_path, "spawn", epochs=100_000)
     try:
-        metrics = tmp_path / "spawn" / "metrics.jsonl"
-        deadline = time.monotonic() + 300
-        while not (metrics.exists() and metrics.read_text().count("\n") >= 2):
-            assert proc.poll() is None, proc.communicate()[1][-2000:]
-            assert time.monotonic() < deadline, "no training step in 300 s"
-            time.sleep(0.5)
+        wait_for_steps(proc, tmp_path / "spawn", 2, timeout=300)
         workers = [c for c in children(proc.pid) if "spawn_main" in cmdline(c)]
         assert workers, "the run has no loader worker"
         proc.kill()  # SIGKILL: the run cannot clean up
