@@ -10,6 +10,9 @@
 #SBATCH --cpus-per-task=96
 #SBATCH --time=48:00:00
 #SBATCH --output=%x-%j.out
+# 3 min before the time limit: SIGTERM to torchrun, which passes it to every rank; each finishes
+# its step, rank 0 writes it to last.pt, and the job exits 143. Submit again to continue exactly.
+#SBATCH --signal=TERM@180
 set -euo pipefail
 head_node=$(scontrol show hostnames "$SLURM_JOB_NODELIST" | head -n 1)
 export OMP_NUM_THREADS=4
@@ -22,6 +25,7 @@ else
           data.manifest="$RUN/manifest.json" run.out_dir="$RUN" optim.micro_batch=96)
 fi
 srun torchrun \
+    --shutdown-timeout=120 \
     --nnodes="$SLURM_NNODES" --nproc_per_node=8 \
     --rdzv_backend=c10d --rdzv_endpoint="$head_node:29500" --rdzv_id="$SLURM_JOB_ID" \
     -m crobo pretrain "${ARGS[@]}"
