@@ -16,6 +16,9 @@
 set -euo pipefail
 head_node=$(scontrol show hostnames "$SLURM_JOB_NODELIST" | head -n 1)
 export OMP_NUM_THREADS=4
+# torchrun's grace between passing SIGTERM on and SIGKILL: a step plus last.pt's write (read by
+# torch releases that have torchrun --shutdown-timeout; older ones wait 30 s)
+export TORCH_ELASTIC_SHUTDOWN_TIMEOUT=120
 RUN=${RUN:-runs/crobo_vits16}
 if [ -f "$RUN/checkpoints/last.pt" ]; then
     ARGS=(--resume "$RUN")                 # requeued jobs continue exactly
@@ -25,7 +28,6 @@ else
           data.manifest="$RUN/manifest.json" run.out_dir="$RUN" optim.micro_batch=96)
 fi
 srun torchrun \
-    --shutdown-timeout=120 \
     --nnodes="$SLURM_NNODES" --nproc_per_node=8 \
     --rdzv_backend=c10d --rdzv_endpoint="$head_node:29500" --rdzv_id="$SLURM_JOB_ID" \
     -m crobo pretrain "${ARGS[@]}"
