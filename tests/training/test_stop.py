@@ -80,14 +80,23 @@ def test_a_signal_on_the_last_step_just_finishes(tmp_path, memory_source, monkey
 
 def test_slurms_sigusr1_asks_too_and_names_the_exit_code():
     with StopRequest() as stop:
+        stop.arm()
         os.kill(os.getpid(), signal.SIGUSR1)
         assert stop.requested and stop.name == "SIGUSR1"
     assert RunStopped("x", stop.signum).exit_code == 138
     assert RunStopped("x", None).exit_code == 143  # another rank was signalled
 
 
+def test_before_it_is_armed_a_signal_acts_as_usual():
+    with StopRequest() as stop, pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)  # the data are still being listed: nothing to save
+        time.sleep(1)
+    assert not stop.requested
+
+
 def test_a_second_ctrl_c_stops_at_once():
     with StopRequest() as stop:
+        stop.arm()
         os.kill(os.getpid(), signal.SIGINT)
         assert stop.requested and stop.name == "SIGINT"
         with pytest.raises(KeyboardInterrupt):

@@ -213,6 +213,7 @@ def _train(
 
     # ---- the loop
     model.train()
+    stop.arm()  # from here on a stop signal is answered by a checkpoint after the step
     for step in range(start_step, total_steps):
         lr = lr_at(step, cfg.optim.peak_lr, warmup_steps, total_steps, cfg.optim.min_lr)
         for group in optimizer.param_groups:

@@ -3,7 +3,7 @@
 Schedulers ask before they kill: SLURM sends SIGTERM (or the signal `--signal` names, often
 SIGUSR1) and SIGKILL after a grace period, torchrun passes SIGTERM on to its workers, Ctrl-C is
 SIGINT. Without this a stopped run loses every step since its last `run.ckpt_every` checkpoint.
-With it, the step in flight is finished, written to `last.pt` and the process exits with
+With it, from the first step on, the step in flight is finished, written to `last.pt` and the process exits with
 128 + the signal's number (143 for SIGTERM), so `crobo pretrain --resume` continues exactly
 there. A second Ctrl-C stops at once, as before. Loader workers ignore these signals: a
 scheduler signals the whole process group, and a worker that died of it would take the step in
@@ -21,10 +21,13 @@ STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGINT)
 
 
 class StopRequest:
-    """While entered (in the main thread), the stop signals set `signum` instead of killing.
+    """Once armed (in the main thread) and until the context exits, the stop signals set `signum`
+    instead of killing.
 
-    The loop reads `requested` once a step; in DDP the flag rides the loss's all-reduce, so every
-    rank stops after the same step whichever rank was signalled."""
+    The loop arms it just before its first step: while the data are listed and the model built
+    there is nothing to save, and the signals keep their usual effect. It reads `requested` once
+    a step; in DDP the flag rides the loss's all-reduce, so every rank stops after the same step
+    whichever rank was signalled."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -49,10 +52,12 @@ class StopRequest:
             )
 
     def __enter__(self) -> StopRequest:
-        if threading.current_thread() is threading.main_thread():  # only it may set handlers
-            for sig in STOP_SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._handle)
         return self
+
+    def arm(self) -> None:
+        if threading.current_thread() is threading.main_thread() and not self._previous:
+            for sig in STOP_SIGNALS:  # only the main thread may set handlers
+                self._previous[sig] = signal.signal(sig, self._handle)
 
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
