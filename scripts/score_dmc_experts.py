@@ -4,6 +4,7 @@
     MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --action-repeat 2
     MUJOCO_GL=egl PYTHONPATH=src python scripts/score_dmc_experts.py --tasks finger/spin \
         --root runs/dmc_experts/candidates          # a candidate before it is shipped
+    ... --root runs/dmc_experts/candidates --promote   # and ship it if it reaches its target
 
 The training script keeps the best checkpoint by its mean return on 10 fixed evaluation seeds,
 so that figure is chosen on those seeds and flatters the expert. This scores each expert on
@@ -13,18 +14,24 @@ control steps (the demos' setting: 2 by default, as CortexBench's), and writes t
 `src/crobo/assets/experts/<domain>_<task>.json` (temp file + rename), beside the reference
 experts' mean demo returns (CortexBench's DMC pickles). A task without a shipped expert is
 reported and skipped.
+
+`--promote` (with `--root`, a candidates folder) copies each candidate that reaches its task's
+target on these held-out seeds over the shipped pair (weights and JSON, which then holds this
+score; each through a temp file renamed into place), and leaves the shipped one where it does not.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from crobo.envs import dmc_experts
 from crobo.envs.dmc import DEFAULT_ACTION_REPEAT, TASKS
 from crobo.envs.dmc_experts import evaluate_expert, expert_path, load_expert, write_expert_info
 from crobo.errors import CheckpointError
@@ -47,7 +54,15 @@ def main(argv: list[str]) -> int:
         default=None,
         help="experts' folder (default: the shipped ones); the scores go into its JSONs",
     )
+    p.add_argument(
+        "--promote",
+        action="store_true",
+        help="ship each candidate under --root that reaches its target (see above)",
+    )
     args = p.parse_args(argv)
+    shipped = dmc_experts.EXPERT_DIR.resolve()
+    if args.promote and (args.root is None or args.root.resolve() == shipped):
+        p.error("--promote ships candidates from --root: name a folder other than the shipped one")
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
     print(f"action repeat {args.action_repeat}, seeds {seeds[0]}-{seeds[-1]}")
     print(
@@ -83,7 +98,26 @@ def main(argv: list[str]) -> int:
             "action_repeat": args.action_repeat,
         }
         write_expert_info(task, info, args.root)
+        if args.promote:
+            promote(task, mean, args.root)
     return 0
+
+
+def promote(task: str, mean: float, root: Path) -> None:
+    """Copy `root`'s expert for `task` over the shipped one when `mean` reaches the target."""
+    if task not in TARGET:
+        print(f"{task:<14} not promoted: it has no target")
+        return
+    if mean < TARGET[task]:
+        print(f"{task:<14} not promoted: {mean:.1f} < target {TARGET[task]}; the shipped one stays")
+        return
+    src, dst = expert_path(task, root), expert_path(task)
+    pairs = [(src.with_suffix(x), dst.with_suffix(x)) for x in (".safetensors", ".json")]
+    for a, b in pairs:  # both copied before either replaces the shipped file
+        shutil.copyfile(a, b.with_name(b.name + ".tmp"))
+    for _, b in pairs:
+        b.with_name(b.name + ".tmp").replace(b)
+    print(f"{task:<14} promoted: {mean:.1f} >= target {TARGET[task]}; {src} -> {dst.parent}")
 
 
 if __name__ == "__main__":

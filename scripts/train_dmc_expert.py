@@ -16,7 +16,8 @@ mean return beats the best so far it is written
 to --export-root (default src/crobo/assets/experts/)<domain>_<task>.safetensors with a JSON holding
 that measured return, the seeds and this command. A run at another action repeat than the expert
 already there is refused before it trains: retrain into --export-root runs/dmc_experts/candidates
-and copy the pair over once it reaches its target. Torch runs on one thread.
+and ship it with scripts/score_dmc_experts.py --promote once it reaches its target. Torch runs
+on one thread.
 
 reacher/easy has a scripted expert: `--task reacher/easy` only scores it on --eval-episodes
 seeds and writes reacher_easy.json (no weights).
@@ -170,7 +171,7 @@ def refuse_replacing_another_repeat(task: str, action_repeat: int, export_root: 
     """Stop before training when `export_root` holds an expert for `task` trained at another
     action repeat: every evaluation that beats it would overwrite it, so a half-trained actor
     could take away an expert that reaches its target at its own repeat. Such a retraining
-    exports into a candidates folder and is copied over the shipped one once it is good."""
+    exports into a candidates folder, and score_dmc_experts.py --promote ships it at its target."""
     exported = expert_path(task, export_root).with_suffix(".json")
     if not exported.is_file():
         return
@@ -179,15 +180,13 @@ def refuse_replacing_another_repeat(task: str, action_repeat: int, export_root: 
     except (ValueError, TypeError, AttributeError) as err:
         raise SystemExit(f"cannot read the exported expert's record {exported}: {err}") from err
     if shipped_repeat != action_repeat:
-        spec = get_task(task)
         raise SystemExit(
             f"{exported} holds a {task} expert trained at action repeat {shipped_repeat}; this "
             f"run trains at {action_repeat} and would overwrite it with its first evaluation "
             f"that beats it, however far from its target. Export elsewhere, e.g. --export-root "
-            f"runs/dmc_experts/candidates, score it with scripts/score_dmc_experts.py --tasks "
-            f"{task} --root runs/dmc_experts/candidates, and copy "
-            f"{spec.domain}_{spec.task}.safetensors and .json over the shipped pair once it is "
-            f"good enough."
+            f"runs/dmc_experts/candidates, and ship it once it reaches its target with "
+            f"scripts/score_dmc_experts.py --tasks {task} --root runs/dmc_experts/candidates "
+            f"--promote."
         )
 
 
