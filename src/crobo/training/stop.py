@@ -3,11 +3,11 @@
 Schedulers ask before they kill: SLURM sends SIGTERM (or the signal `--signal` names, often
 SIGUSR1) and SIGKILL after a grace period, torchrun passes SIGTERM on to its workers, Ctrl-C is
 SIGINT. Without this a stopped run loses every step since its last `run.ckpt_every` checkpoint.
-With it, from the first step on, the step in flight is finished, written to `last.pt` and the process exits with
-128 + the signal's number (143 for SIGTERM), so `crobo pretrain --resume` continues exactly
-there. A second Ctrl-C stops at once, as before. Loader workers ignore these signals: a
-scheduler signals the whole process group, and a worker that died of it would take the step in
-flight with it; the workers still go when the run ends, however it ends.
+With it, from the first step on, the step in flight is finished, written to `last.pt` and the
+process exits with 128 + the signal's number (143 for SIGTERM), so `crobo pretrain --resume`
+continues exactly there. A second Ctrl-C stops at once, as before. Loader workers ignore these
+signals: a scheduler signals the whole process group, and a worker that died of it would take
+the step in flight with it; the workers still go when the run ends, however it ends.
 """
 
 from __future__ import annotations
