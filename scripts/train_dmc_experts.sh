@@ -6,8 +6,8 @@
 # Each run exports its best actor to runs/dmc_experts/candidates/, not over the shipped expert
 # (a half-trained actor at repeat 2 can beat a shipped repeat-1 expert at repeat 2 and still be
 # worse at what the shipped one is used for): score a candidate on held-out seeds
-# (scripts/score_dmc_experts.py) and copy it into src/crobo/assets/experts/ once it reaches its
-# target there (docs/bc_dmc.md, "Experts").
+# (scripts/score_dmc_experts.py --root runs/dmc_experts/candidates); adding --promote ships it
+# into src/crobo/assets/experts/ once it reaches its target there (docs/bc_dmc.md, "Experts").
 #   nohup bash scripts/train_dmc_experts.sh > runs/dmc_experts/chain.out 2>&1 &
 #   bash scripts/train_dmc_experts.sh walker/stand finger/spin walker/walk   # only these
 set -euo pipefail

@@ -65,6 +65,16 @@ def run_cli_here(*args: str, cwd: Path | None = None, check: bool = True):
     return proc
 
 
+def load_script(name: str):
+    """Import scripts/<name>.py as a module (the scripts folder is not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def wait_for_steps(proc: subprocess.Popen, run_dir: Path, steps: int, timeout: float) -> None:
     """Wait until a background `crobo pretrain` has logged `steps` steps to its metrics.jsonl;
     fail with its stderr if it exits first, or when `timeout` seconds pass."""

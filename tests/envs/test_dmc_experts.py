@@ -4,6 +4,7 @@ import re
 import numpy as np
 import pytest
 import torch
+from conftest import load_script
 
 from crobo.envs.dmc import TASKS, DMCEnv
 from crobo.envs.dmc_experts import (
@@ -66,13 +67,7 @@ def test_every_learned_task_has_a_training_length():
 
 def test_the_expert_trainer_runs_cheetah_run_on_state():
     pytest.importorskip("gymnasium")  # the `rl` extra; stable-baselines3 is imported in main()
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "scripts" / "train_dmc_expert.py"
-    spec = importlib.util.spec_from_file_location("train_dmc_expert", path)
-    trainer = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(trainer)
+    trainer = load_script("train_dmc_expert")
     args = trainer.parse_args(["--task", "cheetah/run"])
     assert args.steps is None and args.action_repeat == 2  # --steps: TRAIN_STEPS["cheetah/run"]
     env = trainer.StateEnv("cheetah/run", args.action_repeat, seed=0)
@@ -122,13 +117,7 @@ def test_scripted_reacher_reaches_targets_near_the_base():
 
 def test_the_trainer_refuses_to_overwrite_an_expert_of_another_action_repeat(tmp_path):
     pytest.importorskip("gymnasium")  # the `rl` extra; the refusal comes before SAC is imported
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "scripts" / "train_dmc_expert.py"
-    spec = importlib.util.spec_from_file_location("train_dmc_expert", path)
-    trainer = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(trainer)
+    trainer = load_script("train_dmc_expert")
     shipped = tmp_path / "experts"
     shipped.mkdir()
     record = json.loads(expert_path("finger/spin").with_suffix(".json").read_text())

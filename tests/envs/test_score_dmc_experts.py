@@ -1,22 +1,17 @@
 """scripts/score_dmc_experts.py --promote ships a candidate only when it reaches its target."""
 
-import importlib.util
 import json
 import shutil
 
 import pytest
-from conftest import REPO
+from conftest import load_script
 
 from crobo.envs.dmc_experts import expert_path
 
 
 @pytest.fixture
 def scorer():
-    path = REPO / "scripts" / "score_dmc_experts.py"
-    spec = importlib.util.spec_from_file_location("score_dmc_experts", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("score_dmc_experts")
 
 
 @pytest.fixture
