@@ -3,8 +3,11 @@
 # (crobo_cpu has 64 and 6; the paper's 224 px / patch 16 has 196 and 19). The figures below were
 # measured before the presets followed the official code (15 visible, local crop from the frame). A step is 2.35x crobo_cpu's FLOPs
 # (7.52 against 3.20 GFLOP a view pair): 1,490 s of bf16 at 2 threads on a 2-core AMD EPYC with
-# AVX512-BF16, against 962-987 s for crobo_cpu there (1.5x). Not measured in fp32: an estimated
-# 1.4-2.2 h on 2 cores without native bf16, over the 60-minute budget crobo_cpu keeps.
+# AVX512-BF16, against 962-987 s for crobo_cpu there (1.5x). In fp32 on 2 cores without native
+# bf16 it is over the 60-minute budget crobo_cpu keeps: seed 0 took about 13,250 s at 1 thread
+# beside a SAC run on the other core (10-16 s a step).
+# Under the official code's rules (these settings), seed 0 reads positions R2 0.407 [0.389,
+# 0.424], below all three old-rules seeds; context gain 0.065 (docs/LEARNING.md).
 # Measured (docs/LEARNING.md, seeds 0, 1 and 2, bf16): positions R2 0.459, 0.442 and 0.436 on the
 # 4000-scene probe set at 96 px, mean 0.446 [0.416, 0.476] over the seeds, against a random
 # ViT-Ti/8 at 96 px of 0.321 and crobo_cpu's 0.363 [0.329, 0.396] at 64 px; context gain 0.062,
