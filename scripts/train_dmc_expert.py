@@ -109,7 +109,8 @@ def plot_curve(history: list[dict], task: str, action_repeat: int, path: Path) -
         print(f"matplotlib is not installed: no learning curve at {path}", flush=True)
         return
     fig, ax = plt.subplots(figsize=(5, 3))
-    ax.plot([h["step"] / 1000 for h in history], [h["mean_return"] for h in history], marker="o", ms=3)
+    steps_k = [h["step"] / 1000 for h in history]
+    ax.plot(steps_k, [h["mean_return"] for h in history], marker="o", ms=3)
     ax.set(
         xlabel="SAC steps, thousands (agent decisions)",
         ylabel="mean return, selection seeds",
