@@ -54,10 +54,13 @@ def make_step(
     precision: str,
     compile_model: bool,
     device: torch.device = CPU,
+    overrides: tuple[str, ...] = (),
 ) -> tuple[Callable[[], None], ModelConfig]:
     """A closure running one training step (forward, backward, the loop's fused AdamW) on
-    fixed synthetic views of `batch` pairs, and the model config."""
-    cfg = load_config(preset)
+    fixed synthetic views of `batch` pairs, and the model config. `precision`: bf16 or fp16
+    autocast (fp16 with a dynamic GradScaler, as the loop) or fp32; `overrides`: config keys
+    (e.g. "model.size=base")."""
+    cfg = load_config(preset, list(overrides))
     torch.manual_seed(0)
     model = PretrainModel(cfg.model).to(device)
     opt = build_optimizer(model, cfg.optim)
@@ -66,13 +69,15 @@ def make_step(
     src = torch.randn(batch, 3, S, S, device=device)  # (B, 3, S, S)
     tgt = torch.randn(batch, 3, S, S, device=device)
     noise = torch.rand(batch, cfg.model.vit.num_patches, device=device)  # (B, N)
-    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    dtype = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(precision, torch.float32)
+    scaler = torch.amp.GradScaler(device.type, enabled=precision == "fp16")
 
     def one() -> None:
-        with torch.autocast(device.type, dtype=dtype, enabled=precision == "bf16"):
+        with torch.autocast(device.type, dtype=dtype, enabled=precision != "fp32"):
             loss, _, _ = forward(src, tgt, noise)
-        loss.backward()
-        opt.step()
+        scaler.scale(loss).backward()
+        scaler.step(opt)
+        scaler.update()
         opt.zero_grad(set_to_none=True)
 
     return one, cfg.model
@@ -95,6 +100,7 @@ def measure(
     precision: str,
     compile_model: bool,
     device: torch.device = CPU,
+    overrides: tuple[str, ...] = (),
 ) -> dict:
     """pairs/s from the median of `steps` timed steps (after the first, which compiles when
     compiling, and one more); the first step's seconds; FLOPs per pair, counted on one step
@@ -107,7 +113,7 @@ def measure(
         torch.cuda.empty_cache()
         torch.cuda.reset_peak_memory_stats(device)
     rss0 = _rss_gb()
-    one, model_cfg = make_step(preset, batch, precision, compile_model, device)
+    one, model_cfg = make_step(preset, batch, precision, compile_model, device, overrides)
     t = time.perf_counter()
     one()
     sync(device)

@@ -30,9 +30,11 @@ from crobo.config import load_config
 from crobo.models.pretrain import PretrainModel
 
 
-def saved_bytes(model: PretrainModel, batch: int, img: int) -> int:
+def saved_bytes(
+    model: PretrainModel, batch: int, img: int, device: torch.device | None = None
+) -> int:
     """Bytes of the distinct non-parameter storages autograd saves in one bf16 forward at
-    `batch`."""
+    `batch`, the model and inputs on `device` (on a GPU: what its kernels save)."""
     params = {p.untyped_storage().data_ptr() for p in model.parameters()}
     seen: dict[int, int] = {}
 
@@ -43,11 +45,13 @@ def saved_bytes(model: PretrainModel, batch: int, img: int) -> int:
         return t
 
     n = model.cfg.vit.num_patches
-    src, tgt = torch.randn(batch, 3, img, img), torch.randn(batch, 3, img, img)
-    noise = torch.rand(batch, n)
+    device = device or torch.device("cpu")
+    src = torch.randn(batch, 3, img, img, device=device)
+    tgt = torch.randn(batch, 3, img, img, device=device)
+    noise = torch.rand(batch, n, device=device)
     with (
         torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t),
-        torch.autocast("cpu", dtype=torch.bfloat16),
+        torch.autocast(device.type, dtype=torch.bfloat16),
     ):
         loss, _, _ = model(src, tgt, noise)
     del loss
