@@ -14,7 +14,9 @@ clipped to uint8, in Pillow's order (horizontal first, or with Pillow >= 13 vert
 where the height shrinks by more than twice as many pixels as the width). Each pass is one batched
 matmul over the micro-batch, in float64 so TF32 settings do not change it; it is within 1 grey
 level of Pillow's crop-then-resize (tests/data/test_device_views.py measures it on the CPU).
-Frames of a micro-batch are padded to the shard index's largest frame.
+Frames of a micro-batch are padded to the shard index's largest frame. `resize_then_crop` is the
+same restatement for a whole-image resize then a crop (the frozen encoders' protocol transform,
+`crobo.encoders.protocol_view`).
 
     loader: FrameDataset(dataset)[key] -> frames (R, Hc, Wc, 3) uint8, boxes, flips, noise
     device: source, target = cut_batch(frames, boxes, flips, cfg.views, 224)  # (B, S, S, 3) uint8
@@ -74,13 +76,15 @@ def _round_clip(x: torch.Tensor) -> torch.Tensor:
     return torch.floor(x + 0.5).clamp_(0, 255)
 
 
-def vertical_first(height, width, size):
+def vertical_first(height, width, size, size_x=None):
     """Pillow's pass order (ImagingResampleInner, Pillow >= 13): the vertical pass first when the
     height shrinks by more than twice as many pixels as the width; before 13, never. The order
-    matters: each pass rounds and clips to uint8. Takes ints or tensors."""
+    matters: each pass rounds and clips to uint8. Takes ints or tensors; the output is `size`
+    high and `size_x` (default `size`) wide."""
+    size_x = size if size_x is None else size_x
     if not PILLOW_ORDERS_PASSES:
         return height < 0  # False, as a tensor where given tensors
-    return (height - size > 0) & (height - size > 2 * (width - size))
+    return (height - size > 0) & (height - size > 2 * (width - size_x))
 
 
 def resize_boxes(
@@ -101,23 +105,48 @@ def resize_boxes(
 
 
 def _horizontal_first(x: torch.Tensor, wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
+    """(B, H, W, 3) with wx (B or 1, Sx, W), wy (B or 1, Sy, H) -> (B, Sy, Sx, 3)."""
     B, H, W, _ = x.shape
-    S = wx.shape[1]
-    # (B, S, W) @ (B, W, H*3) -> (B, S, H, 3) -> (B, H, S, 3)
-    rows = torch.bmm(wx, x.permute(0, 2, 1, 3).reshape(B, W, H * 3))
-    rows = _round_clip(rows).reshape(B, S, H, 3).permute(0, 2, 1, 3)
-    # (B, S, H) @ (B, H, S*3) -> (B, S, S, 3)
-    return _round_clip(torch.bmm(wy, rows.reshape(B, H, S * 3))).reshape(B, S, S, 3)
+    Sx, Sy = wx.shape[1], wy.shape[1]
+    # (B, Sx, W) @ (B, W, H*3) -> (B, Sx, H, 3) -> (B, H, Sx, 3)
+    rows = torch.matmul(wx, x.permute(0, 2, 1, 3).reshape(B, W, H * 3))
+    rows = _round_clip(rows).reshape(B, Sx, H, 3).permute(0, 2, 1, 3)
+    # (B, Sy, H) @ (B, H, Sx*3) -> (B, Sy, Sx, 3)
+    return _round_clip(torch.matmul(wy, rows.reshape(B, H, Sx * 3))).reshape(B, Sy, Sx, 3)
 
 
 def _vertical_first(x: torch.Tensor, wx: torch.Tensor, wy: torch.Tensor) -> torch.Tensor:
+    """(B, H, W, 3) with wx (B or 1, Sx, W), wy (B or 1, Sy, H) -> (B, Sy, Sx, 3)."""
     B, H, W, _ = x.shape
-    S = wx.shape[1]
-    # (B, S, H) @ (B, H, W*3) -> (B, S, W, 3)
-    cols = _round_clip(torch.bmm(wy, x.reshape(B, H, W * 3))).reshape(B, S, W, 3)
-    # (B, S, W) @ (B, W, S*3) -> (B, S_x, S_y, 3) -> (B, S_y, S_x, 3)
-    out = torch.bmm(wx, cols.permute(0, 2, 1, 3).reshape(B, W, S * 3))
-    return _round_clip(out).reshape(B, S, S, 3).permute(0, 2, 1, 3)
+    Sx, Sy = wx.shape[1], wy.shape[1]
+    # (B, Sy, H) @ (B, H, W*3) -> (B, Sy, W, 3)
+    cols = _round_clip(torch.matmul(wy, x.reshape(B, H, W * 3))).reshape(B, Sy, W, 3)
+    # (B, Sx, W) @ (B, W, Sy*3) -> (B, Sx, Sy, 3) -> (B, Sy, Sx, 3)
+    out = torch.matmul(wx, cols.permute(0, 2, 1, 3).reshape(B, W, Sy * 3))
+    return _round_clip(out).reshape(B, Sx, Sy, 3).permute(0, 2, 1, 3)
+
+
+def resize_then_crop(
+    images: torch.Tensor,
+    size: tuple[int, int],
+    box: tuple[int, int, int, int],
+    interpolation: str = "bicubic",
+) -> torch.Tensor:
+    """(B, H, W, 3) uint8 or float64 of whole grey levels -> (B, h, w, 3) float64 of whole grey
+    levels: Pillow's resize of each whole image to `size` (height, width), then the box (top,
+    left, h, w) of the result, as torchvision's Resize then CenterCrop do on PIL images. Only
+    the box is computed: a pass gives each output pixel from its own row of weights, so the rows
+    of the box's pixels are all it needs; the pass order is that of the whole resize."""
+    B, H, W, _ = images.shape
+    (out_h, out_w), (top, left, h, w) = size, box
+    x = images.to(torch.float64)
+    if (out_h, out_w) == (H, W):  # torchvision hands the image on unresized (functional.resize)
+        return x[:, top : top + h, left : left + w]
+    zero = torch.zeros(1, dtype=torch.int64, device=images.device)
+    wy = resample_weights(zero, zero + H, out_h, H, interpolation)[:, top : top + h]  # (1, h, H)
+    wx = resample_weights(zero, zero + W, out_w, W, interpolation)[:, left : left + w]  # (1, w, W)
+    passes = _vertical_first if vertical_first(H, W, out_h, out_w) else _horizontal_first
+    return passes(x, wx, wy)
 
 
 def check_device_views(cfg: ViewConfig) -> None:
