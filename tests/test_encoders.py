@@ -267,7 +267,7 @@ def test_a_run_below_224_px_is_evaluated_at_its_own_resolution(tmp_path):
 
     run = write_tiny_run(tmp_path / "run")  # tiny_test: 32 px, patch 16
     enc = load_encoder(run)
-    assert (enc.resolution, enc.resize) == (32, 37)  # 32 x 256 / 224 = 36.6
+    assert (enc.resolution, enc.resize) == (32, 36)  # int(32 x 256 / 224 = 36.6), as timm
     assert enc.preprocess(np.zeros((1, 90, 120, 3), np.uint8)).shape == (1, 3, 32, 32)
     assert export_main([str(run), "--out", str(tmp_path / "e.safetensors")]) == 0
     assert load_encoder(tmp_path / "e.safetensors").resolution == 32

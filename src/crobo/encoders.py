@@ -7,8 +7,10 @@
 
 Preprocessing is the protocol's: Resize(256, bicubic) -> CenterCrop(224) -> ImageNet mean/std,
 at the encoder's `resolution`: 224 for external encoders and crobo runs trained at 224 px; a
-crobo run trained below 224 px is evaluated at its own img_size S (Resize(round(S*256/224)) ->
-CenterCrop(S)), so objects keep the size it saw in training, unless the caller sets one.
+crobo run trained below 224 px is evaluated at its own img_size S (Resize(int(S*256/224)) ->
+CenterCrop(S), timm's eval transform at crop_pct 224/256), so objects keep the size it saw in
+training, unless the caller sets one. `protocol_view` restates torchvision's transform on PIL
+images in torch (within 1 grey level of it, on any device, batched, without torchvision).
 
 Checkpoint layouts read (the architecture is inferred from the tensors' shapes):
 - crobo pre-training checkpoints and run folders (any preset), exported `.safetensors`;
@@ -32,8 +34,8 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
+from crobo.data.device_views import resize_then_crop
 from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import CheckpointError, CroboError
 from crobo.hub import CONFIG, WEIGHTS, read_hub_weights
@@ -44,7 +46,43 @@ from crobo.runs import read_checkpoint, resolve_run
 
 ENCODER_FORMAT = "crobo.encoder"
 PROTOCOL_CROP, PROTOCOL_RESIZE = 224, 256  # Resize(256) -> CenterCrop(224) of the protocols
+# in cache_key: features computed before preprocess followed torchvision on PIL images differ
+PREPROCESS_VERSION = "torchvision-pil"
 log = logging.getLogger("crobo.encoders")
+
+
+def protocol_resize(side: int) -> int:
+    """Short side before the centre crop to `side`: int(side * 256 / 224). timm's eval transform
+    resizes to math.floor(img_size / crop_pct) (timm/data/transforms_factory.py,
+    transforms_imagenet_eval), the same at crop_pct 224/256 (73 at 64 px, 109 at 96, 256 at 224)."""
+    return side * PROTOCOL_RESIZE // PROTOCOL_CROP
+
+
+def resized_size(height: int, width: int, short: int) -> tuple[int, int]:
+    """(height, width) after torchvision's Resize(short): the shorter side becomes `short`, the
+    longer int(short * long / shorter), truncated (torchvision/transforms/functional.py,
+    _compute_resized_output_size; 80 x 96 at 73 -> 73 x 87)."""
+    if width <= height:
+        return int(short * height / width), short
+    return short, int(short * width / height)
+
+
+def center_crop_box(height: int, width: int, crop: int) -> tuple[int, int, int, int]:
+    """(top, left, crop, crop) of torchvision's CenterCrop(crop): offsets int(round((H - crop) /
+    2.0)), Python's round, half to even (torchvision/transforms/functional.py, center_crop)."""
+    if crop > min(height, width):
+        raise ValueError(f"a centre crop of {crop} px does not fit a {width}x{height} image")
+    return int(round((height - crop) / 2.0)), int(round((width - crop) / 2.0)), crop, crop
+
+
+def protocol_view(images: torch.Tensor, short: int, crop: int) -> torch.Tensor:
+    """(B, H, W, 3) uint8 or float64 grey levels -> (B, crop, crop, 3) float64 grey levels:
+    torchvision's Resize(short, BICUBIC) -> CenterCrop(crop) on PIL images, the protocols' and
+    timm's eval transform (PIL's antialiased bicubic, `crobo.data.device_views`), on the
+    images' device."""
+    H, W = images.shape[1:3]
+    size = resized_size(H, W, short)
+    return resize_then_crop(images, size, center_crop_box(*size, crop), "bicubic")
 
 
 class FrozenEncoder(nn.Module):
@@ -65,6 +103,8 @@ class FrozenEncoder(nn.Module):
         resize: int = PROTOCOL_RESIZE,
     ):
         super().__init__()
+        if resize < crop:
+            raise CroboError(f"encoder '{name}': resize side {resize} is below the crop {crop}")
         self.vit = vit.eval().requires_grad_(False)
         self.name = name
         self.embed_dim = vit.embed_dim
@@ -83,7 +123,8 @@ class FrozenEncoder(nn.Module):
     def cache_key(self) -> str:
         """Changes whenever the weights or the preprocessing change (for feature caches)."""
         if self._key is None:
-            h = hashlib.sha1(f"{self.crop}/{self.resize}/{self.vit.patch_size}".encode())
+            prep = f"{PREPROCESS_VERSION}/{self.crop}/{self.resize}/{self.vit.patch_size}"
+            h = hashlib.sha1(prep.encode())
             for k, v in sorted(self.vit.state_dict().items()):
                 h.update(k.encode())
                 h.update(v.detach().cpu().contiguous().numpy().tobytes())
@@ -94,8 +135,9 @@ class FrozenEncoder(nn.Module):
         return super().train(False)  # stays frozen
 
     def preprocess(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """(B, H, W, 3) or (B, 3, H, W) uint8 (or float in [0, 1]) -> (B, 3, crop, crop)
-        normalised."""
+        """(B, H, W, 3) or (B, 3, H, W) uint8, or float RGB in [0, 1] (taken as the uint8 image it
+        rounds to), with or without B, on any device -> (B, 3, crop, crop) float32 on the
+        encoder's device: `protocol_view`, then ToTensor's /255 and ImageNet's Normalize."""
         x = torch.as_tensor(np.asarray(images) if not isinstance(images, torch.Tensor) else images)
         if x.ndim == 3:
             x = x.unsqueeze(0)
@@ -103,21 +145,14 @@ class FrozenEncoder(nn.Module):
             raise ValueError(
                 f"expected images (B, H, W, 3) or (B, 3, H, W), got shape {tuple(x.shape)}"
             )
-        if x.shape[-1] == 3 and x.shape[1] != 3:
-            x = x.permute(0, 3, 1, 2)  # (B, 3, H, W)
-        is_uint8 = x.dtype == torch.uint8
-        x = x.to(self.mean.device).float()
-        if is_uint8:
-            x = x / 255.0  # float input is taken as RGB in [0, 1]
-        H, W = x.shape[-2:]
-        scale = self.resize / min(H, W)
-        size = (max(self.crop, round(H * scale)), max(self.crop, round(W * scale)))
-        x = F.interpolate(
-            x, size=size, mode="bicubic", align_corners=False, antialias=True
-        )  # short side = resize
-        top, left = (size[0] - self.crop) // 2, (size[1] - self.crop) // 2
-        x = x[:, :, top : top + self.crop, left : left + self.crop]  # (B, 3, crop, crop)
-        return (x.clamp(0, 1) - self.mean) / self.std
+        if not (x.shape[-1] == 3 and x.shape[1] != 3):  # channels first, as before
+            x = x.permute(0, 2, 3, 1)  # (B, H, W, 3)
+        x = x.to(self.mean.device)
+        if x.dtype != torch.uint8:  # the grey levels of the PIL image the protocols would see
+            x = torch.round(x.to(torch.float64).clamp(0, 1) * 255)
+        view = protocol_view(x, self.resize, self.crop)  # (B, crop, crop, 3) grey levels
+        x = view.permute(0, 3, 1, 2).float() / 255.0  # (B, 3, crop, crop), as ToTensor
+        return (x - self.mean) / self.std
 
     @torch.no_grad()
     def forward(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -277,7 +312,7 @@ def load_encoder(
         spec: run folder, .pt checkpoint, .safetensors, random:<size>[/<patch>@<side>][:<seed>],
             local-dir:PATH or hf-hub:ORG/NAME[@REVISION] (timm's hub layout, `crobo.hub`).
         resolution: side of the centre crop the ViT sees; default: `default_resolution`.
-        resize: short side before the crop; default: round(resolution * 256 / 224).
+        resize: short side before the crop; default: `protocol_resize(resolution)`.
     """
     vit, name, info = load_vit(spec)
     res = resolution or default_resolution(vit, bool(info.get("crobo_made")))
@@ -286,7 +321,7 @@ def load_encoder(
             f"encoder '{spec}': resolution {res} must be a multiple of its patch size "
             f"{vit.patch_size}, and the resize side ({resize}) at least the resolution"
         )
-    short = resize or round(res * PROTOCOL_RESIZE / PROTOCOL_CROP)
+    short = resize or protocol_resize(res)
     enc = FrozenEncoder(vit, name, crop=res, resize=short).to(device)
     enc.load_info = {"spec": str(spec), **info, "resolution": res, "resize": short}
     log.info("%s: evaluated at %d px (resize %d, centre crop %d)", spec, res, short, res)

@@ -148,9 +148,10 @@ def model_card(config: dict, probes: list[dict], hub_id: str, folder: Path) -> s
         "feats = model.forward_head(model.forward_features(x), pre_logits=True)   # (1, D)",
         "```",
         "",
-        f"Both give the same [CLS] on the same {side} px input. timm resizes to floor({side} / "
-        f"{pre['crop_pct']}) before the crop, crobo to round({side} x 256/224), which can differ "
-        "by one pixel; at other sides timm resamples the stored position table bicubically, "
+        f"Both give the same [CLS] from the same image: crobo restates this transform in torch "
+        f"(resize to floor({side} / {pre['crop_pct']}), PIL's bicubic, centre crop) within 1 "
+        "grey level. At other sides timm "
+        "resamples the stored position table bicubically, "
         + (
             "crobo recomputes its sine-cosine table."
             if crobo["vit"]["pos_embed"] == "sincos"

@@ -27,6 +27,7 @@ from crobo.encoders import (
     PROTOCOL_RESIZE,
     default_resolution,
     load_vit,
+    protocol_resize,
 )
 from crobo.errors import CroboError
 from crobo.hub import CARD, CONFIG, CROBO_ARGS, WEIGHTS
@@ -55,9 +56,8 @@ def timm_architecture(size: str, patch: int, side: int) -> str:
 def hub_config(vit: VisionTransformer, side: int, crobo: dict, license: str, tag: str) -> dict:
     """config.json for `vit` evaluated at `side` px (its position table must be at that side).
 
-    crop_pct is the protocols' 224/256; timm resizes to floor(side / crop_pct), crobo to
-    round(side * 256/224), one pixel more at some sides (37 against 36 at 32 px, 110 against 109
-    at 96), none at 64 and 224."""
+    crop_pct is the protocols' 224/256; timm resizes to floor(side / crop_pct), as crobo does
+    (`crobo.encoders.protocol_resize`: 36 at 32 px, 73 at 64, 109 at 96)."""
     cfg = vit.cfg
     args = {
         "img_size": side,
@@ -171,7 +171,7 @@ def export_hub(
         )
     crobo_made = bool(info.get("crobo_made"))
     side = default_resolution(vit, crobo_made)
-    resize = round(side * PROTOCOL_RESIZE / PROTOCOL_CROP)
+    resize = protocol_resize(side)
     grid = side // cfg.patch_size
     state = {k: v.detach().contiguous() for k, v in vit.state_dict().items()}
     with torch.no_grad():  # the table crobo uses at `side`: (1, 1+grid*grid, D)
