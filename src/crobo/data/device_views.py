@@ -146,7 +146,14 @@ def resize_then_crop(
     wy = resample_weights(zero, zero + H, out_h, H, interpolation)[:, top : top + h]  # (1, h, H)
     wx = resample_weights(zero, zero + W, out_w, W, interpolation)[:, left : left + w]  # (1, w, W)
     passes = _vertical_first if vertical_first(H, W, out_h, out_w) else _horizontal_first
-    return passes(x, wx, wy)
+    (y0, y1), (x0, x1) = _support(wy), _support(wx)  # the input pixels the box reads
+    return passes(x[:, y0:y1, x0:x1], wx[..., x0:x1], wy[..., y0:y1])
+
+
+def _support(weights: torch.Tensor) -> tuple[int, int]:
+    """[first, last + 1) of the input pixels with a nonzero weight in (1, S, N) weights."""
+    used = torch.nonzero(weights.ne(0).any(dim=1)[0])[:, 0]
+    return int(used[0]), int(used[-1]) + 1
 
 
 def check_device_views(cfg: ViewConfig) -> None:
