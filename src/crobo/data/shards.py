@@ -18,8 +18,12 @@ Sampling is the videos': `draw_targets` over the clip's stored frames with the s
 with every frame kept (``every`` 1, the default) a draw takes the same frame indices as the
 video source would. With ``every`` k only frames 0, k, 2k, ... are kept: a random frame is
 uniform over those, and frame gaps (counted in the video's frames) are divided by k, rounded
-inwards. A shard that is missing or truncated, or a frame that fails to decode, raises
-BadClipError, so RobustSource skips and counts it as for a broken video.
+inwards. An index or frame table that is malformed, edited or cut short is a DataError naming
+the file and the entry when the folder is opened (crobo.data.shard_index). What touches one
+clip raises BadClipError when read, so RobustSource skips and counts it as a broken video: its
+shard missing (`missing`) or ending before a frame (`truncated`), a frame's row not a tar
+member's place (`bad_index`), a read that fails (`unreadable`), a JPEG that does not decode
+(`decode_error`). `crobo data verify DIR` reads every frame (crobo.data.shard_verify).
 
     source = ShardSource("/data/k400-shards")
     [(frame, _)] = source.read(3, np.random.default_rng([0, 0, 3]), 1, None)
@@ -27,20 +31,18 @@ BadClipError, so RobustSource skips and counts it as for a broken video.
 
 from __future__ import annotations
 
-import json
 import math
 import os
+import tarfile
 from pathlib import Path
 
 import numpy as np
 
+from crobo.data.shard_index import FORMAT, FRAMES_NAME, INDEX_NAME, VERSION, open_table, read_index
 from crobo.data.video import BadClipError, draw_targets
 from crobo.errors import ConfigError, DataError
 
-INDEX_NAME = "crobo-shards.json"
-FRAMES_NAME = "crobo-shards-frames.npy"
-FORMAT = "crobo-shards"
-VERSION = 1
+__all__ = ["FORMAT", "FRAMES_NAME", "INDEX_NAME", "VERSION", "ShardSource", "stored_gap"]
 
 
 def import_simplejpeg():
@@ -76,23 +78,9 @@ class ShardSource:
 
     def __init__(self, root: str | Path, gap_unit: str = "frames") -> None:
         self.root = Path(root).expanduser()
-        index_path = self.root / INDEX_NAME
-        if not index_path.is_file():
-            raise DataError(
-                f"{self.root} holds no shard index ({INDEX_NAME}); write one with "
-                f"`crobo data prepare SRC {self.root} --format shards`, or check data.path"
-            )
-        try:
-            index = json.loads(index_path.read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise DataError(f"the shard index {index_path} cannot be read: {err}") from err
-        if index.get("format") != FORMAT or index.get("version") != VERSION:
-            raise DataError(
-                f"{index_path} is not a version-{VERSION} crobo shard index (format "
-                f"{index.get('format')!r}, version {index.get('version')!r}); prepare it again"
-            )
         if gap_unit not in ("frames", "seconds"):
             raise ConfigError(f"gap_unit '{gap_unit}' is not valid; valid: frames, seconds")
+        index = read_index(self.root)
         self.where = str(self.root)
         self.every = int(index["every"])
         self.shards = list(index["shards"])
@@ -101,18 +89,16 @@ class ShardSource:
         self.known_bad: dict[str, int] = {}
         for bad in index.get("broken", []):
             self.known_bad[bad["reason"]] = self.known_bad.get(bad["reason"], 0) + 1
-        if not self.clips:
-            raise DataError(f"the shard index {index_path} lists no readable clip")
         self._paths = [str(self.root / name) for name in self.shards]
-        self._frames: np.ndarray | None = None  # (F, 2) offset, length; mapped when first read
-        self._fds: dict[int, int] = {}
+        self._frames: np.ndarray | None = open_table(self.root, self.clips)  # (F, 2) offset, length
+        self._fds: dict[int, tuple[int, int]] = {}  # shard -> (fd, size in bytes when opened)
 
     # a data-loader worker maps the table and opens the shards itself
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_frames": None, "_fds": {}}
 
     def __del__(self) -> None:
-        for fd in getattr(self, "_fds", {}).values():
+        for fd, _ in getattr(self, "_fds", {}).values():
             os.close(fd)
 
     def __len__(self) -> int:
@@ -132,35 +118,59 @@ class ShardSource:
 
     def _table(self) -> np.ndarray:
         if self._frames is None:
-            path = self.root / FRAMES_NAME
-            try:
-                # a plain array over the mapped pages: indexing a np.memmap is slower
-                self._frames = np.asarray(np.load(path, mmap_mode="r"))
-            except (OSError, ValueError) as err:
-                raise DataError(f"the frame table {path} cannot be read: {err}") from err
+            self._frames = open_table(self.root, self.clips)
         return self._frames
 
-    def _fd(self, shard: int, index: int) -> int:
+    def _shard(self, shard: int, index: int) -> tuple[int, int]:
+        """(fd, size) of a shard, opened once per process."""
         if shard not in self._fds:
             try:
-                self._fds[shard] = os.open(self._paths[shard], os.O_RDONLY)
+                fd = os.open(self._paths[shard], os.O_RDONLY)
             except OSError as err:
                 raise BadClipError(
                     self.describe(index), "missing", f"cannot open the shard: {err}"
                 ) from err
+            self._fds[shard] = fd, os.fstat(fd).st_size
         return self._fds[shard]
 
-    def frame(self, index: int, frame: int) -> np.ndarray:
-        """Stored frame `frame` of clip `index`: one pread and one JPEG decode."""
+    def frame_bytes(self, index: int, frame: int, before: int = 0) -> bytes:
+        """Stored frame `frame` of clip `index` as JPEG bytes, after the `before` bytes that
+        precede it (its tar header is the 512 before: `crobo data verify` reads them too).
+        A row of the frame table that does not lie inside the shard is this clip's error."""
         clip = self.clips[index]
-        offset, length = self._table()[clip["first"] + frame].tolist()
-        data = os.pread(self._fd(clip["shard"], index), length, offset)
-        if len(data) < length:
+        row = clip["first"] + frame
+        offset, length = self._table()[row].tolist()
+        if offset < tarfile.BLOCKSIZE or length <= 0:  # a member's data follows its header
+            raise BadClipError(
+                self.describe(index),
+                "bad_index",
+                f"row {row} of {FRAMES_NAME} (frame {frame}) holds offset {offset}, length "
+                f"{length}: not a tar member's data",
+            )
+        fd, size = self._shard(clip["shard"], index)
+        if offset + length > size:
             raise BadClipError(
                 self.describe(index),
                 "truncated",
-                f"the shard ends before frame {frame} ({len(data)} of {length} bytes)",
+                f"the shard ends before frame {frame} ({size} bytes; the frame lies at bytes "
+                f"{offset}-{offset + length})",
             )
+        try:
+            data = os.pread(fd, length + before, offset - before)
+        except OSError as err:  # a disk error: this clip's, the run goes on
+            raise BadClipError(
+                self.describe(index), "unreadable", f"reading frame {frame} failed: {err}"
+            ) from err
+        if len(data) < length + before:  # the file shrank since it was opened
+            raise BadClipError(
+                self.describe(index),
+                "truncated",
+                f"the shard ends before frame {frame} ({len(data)} of {length + before} bytes)",
+            )
+        return data
+
+    def decode(self, index: int, frame: int, data: bytes) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of a stored frame's JPEG bytes."""
         try:
             return import_simplejpeg().decode_jpeg(data, colorspace="RGB")
         except ValueError as err:
@@ -169,6 +179,10 @@ class ShardSource:
                 "decode_error",
                 f"the stored JPEG does not decode: {err}",
             ) from err
+
+    def frame(self, index: int, frame: int) -> np.ndarray:
+        """Stored frame `frame` of clip `index`: one pread and one JPEG decode."""
+        return self.decode(index, frame, self.frame_bytes(index, frame))
 
     def read(
         self, index: int, rng: np.random.Generator, count: int, gap: tuple[int, int] | None

@@ -38,7 +38,8 @@ class BadClipError(DataError):
     """One clip (video, frame folder or image) that cannot be read.
 
     ``reason`` is a short key for summaries (``missing``, ``empty``, ``unreadable``,
-    ``no_video_stream``, ``decode_error``, ``truncated``, ``too_short``, ``unreadable_image``).
+    ``no_video_stream``, ``decode_error``, ``truncated``, ``too_short``, ``unreadable_image``;
+    shards also ``bad_index``, and from ``crobo data verify`` ``corrupt`` and ``wrong_size``).
     """
 
     def __init__(self, path: str | Path, reason: str, detail: str) -> None:
