@@ -31,6 +31,10 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
         ),
         "prepare": ("crobo.data.command:prepare_main", "re-encode videos for fast sampling"),
         "index": ("crobo.data.command:index_main", "build or refresh a video manifest"),
+        "verify": (
+            "crobo.data.command:verify_main",
+            "read every frame of a shard folder, list the broken clips",
+        ),
     },
     "demos": {
         "dmc": ("crobo.evaluation.bc.dmc_demos:main", "record expert demonstrations on a DMC task"),

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shard_folders import prepare_frames
 from synthetic_videos import write_frames
 
 from crobo.data import shards as shards_module
@@ -21,16 +22,6 @@ from crobo.data.video import BadClipError
 from crobo.errors import DataError
 
 pytest.importorskip("simplejpeg")
-
-
-def prepare_frames(src: Path, out: Path, clips: int, frames: int) -> Path:
-    """`clips` frame folders c0, c1, ... of `frames` 64x48 frames as shards of 2 clips."""
-    for c in range(clips):
-        write_frames(src / f"c{c}", frames, size=(64, 48))
-    source = build_source(DataConfig(source="frames", path=str(src))).source
-    settings = ShardSettings(short_side=48, clips_per_shard=2)
-    prepare_shards(source, src, out, settings, workers=1, progress=False)
-    return out
 
 
 @pytest.fixture(scope="module")

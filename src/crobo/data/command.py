@@ -1,10 +1,11 @@
-"""`crobo data index` and `crobo data prepare`: the video data commands.
+"""`crobo data index`, `crobo data prepare` and `crobo data verify`: the video data commands.
 
     crobo data index data/k400/train --workers 16
     crobo data index data/k400 --kind kinetics --annotations data/k400/train.csv --split train \
         --out runs/k400-index.json
     crobo data prepare /data/k400/train /data/k400-224/train --workers 16   # short side 224
     crobo data prepare /data/k400/train /data/k400-shards --format shards  # JPEG frames in tars
+    crobo data verify /data/k400-shards --bad-list runs/k400-bad.tsv        # read every frame
 """
 
 from __future__ import annotations
@@ -182,3 +183,64 @@ def _prepare_shards(args: argparse.Namespace) -> int:
     if not result["clips"]:
         raise DataError(f"no clip of {args.src} could be prepared; see the errors above")
     return 0
+
+
+def verify_main(argv: list[str]) -> int:
+    """``crobo data verify``: read every frame of a shard folder; exit 1 if any clip is broken."""
+    from crobo.data import shard_verify
+
+    parser = argparse.ArgumentParser(
+        prog="crobo data verify",
+        description="Read every index entry and every frame of a folder written by `crobo data "
+        "prepare --format shards`, check them against the index, the frame table and the tar "
+        "headers, and list the broken clips. Exits 0 when every clip is intact, 1 when one is "
+        "broken or the folder cannot be opened. Nothing in DIR is modified.",
+    )
+    parser.add_argument("dir", metavar="DIR", help="the shard folder (holding crobo-shards.json)")
+    parser.add_argument(
+        "--decode",
+        action="store_true",
+        help="also decode every JPEG and check its size against the index (CPU-bound: use "
+        "--workers); without it the bytes, JPEG markers and tar headers are checked",
+    )
+    parser.add_argument(
+        "--bad-list",
+        metavar="FILE",
+        help="write the broken clips to FILE, one a line: name, shard, reason, detail "
+        "(tab-separated, a '#' header line; written even when none is broken); outside DIR",
+    )
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    args = parser.parse_args(argv)
+    root = Path(args.dir).expanduser().resolve()
+    bad_list = Path(args.bad_list).expanduser() if args.bad_list else None
+    if bad_list is not None and (bad_list.resolve() == root or root in bad_list.resolve().parents):
+        raise ConfigError(
+            f"--bad-list {bad_list} lies inside {root}; verify writes nothing into the folder it "
+            "checks: give a path outside it"
+        )
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    result = shard_verify.verify_folder(root, decode=args.decode, workers=args.workers)
+    bad = result["bad"]
+    reasons: dict[str, int] = {}
+    for check in bad:
+        reasons[check.reason] = reasons.get(check.reason, 0) + 1
+    left_out = result["left_out"]
+    print(
+        f"verified {result['clips']} clips in {result['seconds']:.1f} s: "
+        f"{result['clips'] - len(bad)} intact, {len(bad)} broken"
+        + "".join(f", {n} {reason}" for reason, n in sorted(reasons.items()))
+        + f"; {result['frames']} frames, {result['bytes'] / 1e6:.1f} MB of JPEG read"
+        + (" and decoded" if args.decode else "")
+        + (
+            f"; {sum(left_out.values())} clips were left out at preparation ("
+            + ", ".join(f"{n} {reason}" for reason, n in sorted(left_out.items()))
+            + ", listed in the index)"
+            if left_out
+            else ""
+        )
+    )
+    if bad_list is not None:
+        shard_verify.write_bad_list(bad_list, result["source"], bad)
+        print(f"{len(bad)} broken clips listed in {bad_list}")
+    return 1 if bad else 0
