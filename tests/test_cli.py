@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 from conftest import run_cli
 
@@ -63,3 +64,23 @@ def test_pretrain_resume_export_and_load(tmp_path, video_folder):
     assert feats[0].shape == (2, 192)
     for f in feats[1:]:
         torch.testing.assert_close(f, feats[0])
+
+
+def test_a_data_error_from_a_loader_worker_is_one_line_without_its_traceback():
+    """A DataLoader worker's error is re-raised in the run with the worker's traceback as its
+    message (torch's ExceptionWrapper); the CLI prints the original message, on one line."""
+    from torch._utils import ExceptionWrapper
+
+    from crobo.cli import error_line
+    from crobo.errors import DataError
+
+    try:
+        raise DataError("too much broken data: clips=8, bad=3;\nthe last: /data/x.mp4: truncated")
+    except DataError:
+        wrapped = ExceptionWrapper(where="in DataLoader worker process 0")
+    with pytest.raises(DataError) as info:
+        wrapped.reraise()
+    assert "Original Traceback" in str(info.value) and 'File "' in str(info.value)
+    line = error_line(info.value)
+    assert line == "too much broken data: clips=8, bad=3; the last: /data/x.mp4: truncated"
+    assert error_line(DataError("a\n  b")) == "a b"

@@ -13,6 +13,7 @@ missing optional dependency only affects the command that needs it.
 from __future__ import annotations
 
 import importlib
+import re
 import sys
 
 from crobo.errors import CroboError, RunStopped  # a tiny module: importing it keeps --help fast
@@ -80,6 +81,21 @@ def _usage(table: dict, prefix: str) -> str:
     return "\n".join(lines)
 
 
+def error_line(err: BaseException) -> str:
+    """A crobo error's message as one line. An error raised in a data-loader worker reaches the
+    main process re-raised with the worker's traceback as its message (torch's ExceptionWrapper:
+    "Caught DataError in DataLoader worker process 0.\nOriginal Traceback ...\n
+    crobo.errors.DataError: MESSAGE"); the message is what follows the last exception line."""
+    text = str(err)
+    if "\nOriginal Traceback" in text:
+        # where the traceback names the error at column 0: "crobo.errors.DataError: "
+        name = re.compile(rf"^(?:[\w.]+\.)?{re.escape(type(err).__name__)}: ", re.MULTILINE)
+        starts = list(name.finditer(text))
+        if starts:
+            text = text[starts[-1].end() :]
+    return " ".join(text.split())
+
+
 def _call(target: str, argv: list[str]) -> int:
     module_name, func_name = target.split(":")
     try:
@@ -121,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         except RunStopped as stop:  # its message, with the resume command, is in the run's log
             return stop.exit_code
         except CroboError as err:
-            sys.stderr.write(f"{prefix}: error: {err}\n")
+            sys.stderr.write(f"{prefix}: error: {error_line(err)}\n")
             return 1
 
 
