@@ -328,3 +328,44 @@ print(json.dumps(out))
     mine = load_encoder(f"local-dir:{tmp_path / 'from_timm'}").vit(theirs["x"])
     print("crobo on timm's folder: max abs diff", (mine - theirs["f"]).abs().max().item())
     assert (mine - theirs["f"]).abs().max().item() < 1e-5
+
+
+def test_a_config_that_disagrees_with_the_weights_is_refused_naming_both(tmp_path):
+    """model_args (or the architecture's name) against what model.safetensors holds: timm would
+    fail on the folder or resample the weights into another ViT, so crobo refuses it."""
+    _, out = export_hub_folder(tmp_path, SMALL)  # ViT-Ti/8 at 64 px: 192 wide, 12 deep
+    good = json.loads((out / "config.json").read_text())
+    spec = f"local-dir:{out}"
+
+    def refused(cfg: dict) -> str:
+        (out / "config.json").write_text(json.dumps(cfg))
+        with pytest.raises(CheckpointError) as info:
+            load_encoder(spec)
+        message = str(info.value)
+        assert message.startswith(f"{spec}: config.json and model.safetensors describe different")
+        return message
+
+    for key, value, says in [
+        ("embed_dim", 384, "embed_dim=384 (model_args) but 192 in model.safetensors"),
+        ("depth", 6, "depth=6 (model_args) but 12 in model.safetensors (the blocks.N count)"),
+        ("patch_size", 16, "patch_size=16 (model_args) but 8 in model.safetensors"),
+        ("img_size", 224, "img_size=224 (model_args) but 64 in model.safetensors (pos_embed's"),
+        ("mlp_ratio", 2.0, "mlp_ratio=2.0 (model_args) but 4.0 in model.safetensors"),
+        ("num_heads", 6, "num_heads=6 (model_args) but 3 in model.safetensors"),
+        ("init_values", 1e-5, "init_values=1e-05 (model_args) but False in model.safetensors"),
+    ]:
+        assert says in refused({**good, "model_args": {**good["model_args"], key: value}}), key
+    both = refused({**good, "model_args": {**good["model_args"], "embed_dim": 768, "depth": 24}})
+    assert "embed_dim=768" in both and "depth=24" in both
+    # without model_args, the architecture's name says the size and patch
+    bare = {k: v for k, v in good.items() if k != "model_args"}
+    named = refused({**bare, "architecture": "vit_small_patch8_224"})
+    assert "embed_dim=384 (vit_small_patch8_224) but 192" in named
+    assert "patch_size=16 (vit_tiny_patch16_224) but 8" in refused(bare)
+    # timm's (H, W) form of a side agrees; so does a name whose side differs (timm resamples)
+    (out / "config.json").write_text(
+        json.dumps({**good, "model_args": {**good["model_args"], "img_size": [64, 64]}})
+    )
+    assert load_encoder(spec).resolution == 64
+    (out / "config.json").write_text(json.dumps({**bare, "architecture": "vit_tiny_patch8_224"}))
+    assert load_encoder(spec).load_info["config"]["patch_size"] == 8

@@ -36,7 +36,7 @@ import torch.nn.functional as F
 
 from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import CheckpointError, CroboError
-from crobo.hub import CONFIG, WEIGHTS, read_hub_weights
+from crobo.hub import WEIGHTS, check_model_args, read_hub_weights
 from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
 from crobo.models.vit_state import infer_vit_config, vit_from_state_dict
 from crobo.runs import FORMAT as PRETRAIN_FORMAT
@@ -158,12 +158,11 @@ def hub_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
     vcfg = infer_vit_config(state, spec)
     if vcfg.pos_embed == "learned":  # timm's resample_abs_pos_embed: exact size, antialiased
         vcfg = replace(vcfg, pos_interp_offset=0.0, pos_interp_antialias=True)
-    heads = cfg.get("model_args", {}).get("num_heads")
-    if heads is not None and heads != vcfg.num_heads:
-        raise CheckpointError(
-            f"{spec}: {CONFIG} sets num_heads={heads}, but crobo's {vcfg.size} ViT (width "
-            f"{vcfg.embed_dim}) has {vcfg.num_heads}"
-        )
+    found = {"embed_dim": vcfg.embed_dim, "depth": vcfg.depth, "num_heads": vcfg.num_heads,
+             "mlp_ratio": vcfg.mlp_ratio, "patch_size": vcfg.patch_size,
+             "img_size": vcfg.img_size if "pos_embed" in state else None,
+             "init_values": vcfg.layer_scale}  # fmt: skip
+    check_model_args(cfg, found, spec)
     vit = VisionTransformer(vcfg)
     own = vit.state_dict()
     extra = [k for k in state if k not in own]

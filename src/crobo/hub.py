@@ -18,11 +18,13 @@ cache (HF_HOME / HF_HUB_CACHE), token and HF_HUB_OFFLINE apply.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import torch
 
 from crobo.errors import CheckpointError, CroboError
+from crobo.models.vit import VIT_SIZES
 
 HUB_PREFIXES = ("hf-hub:", "local-dir:")
 CONFIG, WEIGHTS, CARD = "config.json", "model.safetensors", "README.md"
@@ -42,6 +44,21 @@ CROBO_ARGS = {
     "pos_embed": "learn",
 }
 POOLS = ("token", "")  # the [CLS] after the final norm is the feature
+# a registered plain timm ViT name, whose size and patch are timm's defaults for model_args
+TIMM_VIT_NAME = re.compile(r"^vit_(tiny|small|base|large)_patch(\d+)_(\d+)$")
+# model_args checked against the weights -> what in model.safetensors gives the value. A width,
+# depth, MLP width or layer scale that differs is a load error in timm; a patch or side that
+# differs is resampled by timm's checkpoint_filter_fn into another ViT than the file's, and the
+# heads split the same weights into other attention maps: crobo refuses all of them.
+WEIGHT_ARGS = {
+    "embed_dim": "patch_embed.proj.weight's rows",
+    "depth": "the blocks.N count",
+    "num_heads": "the heads of crobo's ViT of that width",
+    "mlp_ratio": "blocks.0.mlp.fc1.weight's rows / width",
+    "patch_size": "patch_embed.proj.weight's kernel",
+    "img_size": "pos_embed's grid x patch",
+    "init_values": "ls1/ls2 gammas (layer scale) present",
+}
 
 
 def hub_folder(spec: str) -> Path:
@@ -146,3 +163,42 @@ def read_hub_weights(spec: str) -> tuple[dict[str, torch.Tensor], dict, Path, li
         raise CheckpointError(f"{weights} is not a readable safetensors file ({err})") from None
     ignored = [k for k in HEAD_KEYS if k in state]
     return {k: v for k, v in state.items() if k not in HEAD_KEYS}, cfg, folder, ignored
+
+
+def check_model_args(cfg: dict, found: dict[str, object], where: str) -> None:
+    """Refuse a config.json that describes another ViT than its model.safetensors holds.
+
+    `found`: the values read from the weights' shapes, keyed as WEIGHT_ARGS (img_size None when
+    the file has no position table; init_values a bool: layer scale on). A value is compared
+    where model_args sets it, else where the architecture's name fixes it (vit_small_patch16_224:
+    width, depth, heads and patch; not the side: timm resamples a table to its side, as crobo
+    does, so a timm folder with a 384 px table under a _224 name loads in both)."""
+    args = cfg.get("model_args", {})
+    if not isinstance(args, dict):
+        raise CheckpointError(f"{where}: {CONFIG} model_args is not an object")
+    named: dict[str, object] = {}
+    arch = str(cfg.get("architecture", ""))
+    if match := TIMM_VIT_NAME.match(arch):
+        width, depth, heads = VIT_SIZES[match.group(1)]
+        named = {"embed_dim": width, "depth": depth, "num_heads": heads}
+        named |= {"patch_size": int(match.group(2)), "mlp_ratio": 4.0, "init_values": None}
+    wrong = []
+    for key, how in WEIGHT_ARGS.items():
+        said, by = (args[key], "model_args") if key in args else (named.get(key), arch)
+        shown, got = said, found.get(key)
+        if key == "init_values":  # timm: a gain to start from switches layer scale on
+            said = bool(said) if key in args or match else None
+        if isinstance(said, (list, tuple)) and len(set(said)) == 1:
+            said = said[0]  # timm takes a side or a patch as (H, W) too
+        if said is None or got is None:
+            continue
+        if key == "mlp_ratio" and isinstance(said, (int, float)) and abs(said - got) < 1e-6:
+            continue
+        if said != got:
+            wrong.append(f"{key}={shown!r} ({by}) but {got!r} in {WEIGHTS} ({how})")
+    if wrong:
+        raise CheckpointError(
+            f"{where}: {CONFIG} and {WEIGHTS} describe different ViTs: {'; '.join(wrong)}; timm "
+            f"would fail on the folder or resample its weights into another model. Fix {CONFIG} "
+            "or write the folder again (crobo export RUN --hub DIR)"
+        )
