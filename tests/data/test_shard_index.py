@@ -78,6 +78,7 @@ INDEX_DAMAGE = {
     "no_name": (_clip(5, "name", None), "clip 5 (None) has 'name' None, not a string"),
     "shard_out_of_range": (_clip(4, "shard", 3), "has 'shard' 3, but the index lists 3 shards"),
     "negative_fps": (_clip(0, "fps", -25), "has 'fps' -25, not a number > 0 or null"),
+    "nan_fps": (_clip(0, "fps", float("nan")), "has 'fps' nan"),
     "broken_not_entries": (_set("broken", ["x"]), "'broken' is not a list"),
     "past_the_table": (
         _clip(5, "first", 44),

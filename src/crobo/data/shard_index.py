@@ -12,6 +12,7 @@ Kinetics) are checked per frame as it is read (`ShardSource.frame_bytes`) and al
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +52,8 @@ def clip_problem(clip: object, shards: int) -> str | None:
     if clip["shard"] >= shards:
         return f"has 'shard' {clip['shard']}, but the index lists {shards} shards"
     fps = clip.get("fps")
-    if fps is not None and (not isinstance(fps, (int, float)) or isinstance(fps, bool) or fps <= 0):
+    number = isinstance(fps, (int, float)) and not isinstance(fps, bool)
+    if fps is not None and not (number and math.isfinite(fps) and fps > 0):  # json reads NaN
         return f"has 'fps' {fps!r}, not a number > 0 or null"
     return None
 
