@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli_here
 from shard_folders import prepare_frames
 from synthetic_videos import write_frames
 
@@ -203,3 +204,12 @@ def test_a_run_over_a_folder_with_one_corrupt_frame_skips_and_counts_it(tmp_path
     assert len(rows) == 2 and rows[-1]["skipped_clips"] == 1  # the run's 2 steps
     assert load_pretrain_checkpoint(run / "checkpoints" / "last.pt")["skipped_clips"] == 1
     assert "1 draws hit a broken clip and were replaced" in capsys.readouterr().err
+
+
+def test_pretrain_on_a_malformed_folder_stops_with_one_line(folder, tmp_path):
+    edit_table(folder, lambda t: t[:40])  # a partial copy of the frame table
+    args = ["--config", "tiny_test", "data.source=shards", f"data.path={folder}"]
+    proc = run_cli_here("pretrain", *args, f"run.out_dir={tmp_path / 'run'}", check=False)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("crobo pretrain: error: ") and f"{folder / FRAMES_NAME} holds 40" in last
