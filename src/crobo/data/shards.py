@@ -42,7 +42,16 @@ from crobo.data.shard_index import FORMAT, FRAMES_NAME, INDEX_NAME, VERSION, ope
 from crobo.data.video import BadClipError, draw_targets
 from crobo.errors import ConfigError, DataError
 
-__all__ = ["FORMAT", "FRAMES_NAME", "INDEX_NAME", "VERSION", "ShardSource", "stored_gap"]
+# the index names stay importable from here, where the writer and older code took them
+__all__ = [
+    "FORMAT",
+    "FRAMES_NAME",
+    "INDEX_NAME",
+    "VERSION",
+    "ShardSource",
+    "import_simplejpeg",
+    "stored_gap",
+]
 
 
 def import_simplejpeg():
