@@ -7,8 +7,9 @@
 Learned experts are SAC actors trained on the flattened state (scripts/train_dmc_expert.py);
 only the deterministic actor is shipped, as a small MLP state dict in safetensors, so loading
 needs neither stable-baselines3 nor pickle. Each weight file has a JSON beside it with the
-measured mean return and the exact command that produced it. A task without shipped weights
-(cheetah/run for now) fails to load with the command that trains its expert (`train_command`).
+measured mean return and the exact command that produced it. Every task of the registry ships
+an expert; a task whose weights are missing (a trimmed install, say) fails to load with the
+command that trains its expert (`train_command`).
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ EXPERT_DIR = Path(str(resources.files("crobo") / "assets" / "experts"))
 # SAC training length of each learned expert, in agent decisions at action repeat 2 (CortexBench's
 # demos act every 2nd control step): scripts/train_dmc_expert.py's default --steps, which
 # scripts/train_dmc_experts.sh uses. The best actor so far is exported at every evaluation, so a
-# run stopped early keeps it. cheetah/run (the official eval_run.sh's fifth task) gets walker/walk's
-# budget, untried: no cheetah expert has been trained yet.
+# run stopped early keeps it. cheetah/run (the official eval_run.sh's fifth task) has walker/walk's
+# budget; its shipped expert was stopped at 400k of these steps (docs/bc_dmc.md).
 TRAIN_STEPS = {
     "walker/stand": 300_000,
     "finger/spin": 500_000,

@@ -7,9 +7,8 @@ Episode i is rolled out from seed `--seed + i`, so a folder can be extended or f
 kill: finished `episode_XXXX.npz` files are kept (each is written to a temp file and renamed),
 and only missing ones are recorded. Settings (size, action repeat, horizon) and the expert (a
 learned one is named with its weights' digest) must match the folder's index, so one folder
-never mixes renders of different sizes or the demos of two experts. A task without an expert
-(cheetah/run until one is trained) is refused before anything is written, with the command that
-trains its expert.
+never mixes renders of different sizes or the demos of two experts. A task whose expert weights
+are missing is refused before anything is written, with the command that trains its expert.
 """
 
 from __future__ import annotations
@@ -95,7 +94,7 @@ def record(
     from crobo.envs.dmc_experts import load_expert
 
     get_task(task)
-    expert = load_expert(task).name  # no expert (cheetah/run): fail before any work
+    expert = load_expert(task).name  # weights missing: fail before any work
     settings = {
         "size": size,
         "action_repeat": action_repeat,
