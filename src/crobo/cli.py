@@ -5,7 +5,7 @@ Modules are imported when their command runs, so `crobo --help` stays fast and a
 missing optional dependency only affects the command that needs it.
 
     crobo data clevr --out data/clevr --videos 16 --frames 32 --size 128
-    crobo pretrain --config crobo_demo out_dir=runs/demo
+    crobo pretrain --config crobo_demo run.out_dir=runs/demo
     torchrun --nproc_per_node=2 -m crobo pretrain --config crobo_vits16 data.path=/data/k400
     crobo export runs/demo --out encoder.safetensors
 """

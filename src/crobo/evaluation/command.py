@@ -25,7 +25,10 @@ from crobo.evaluation.clips import find_clips, image_clips
 from crobo.evaluation.common import load_encoders, prepare_out
 from crobo.evaluation.probe_metrics import PROBES
 
-SPEC_HELP = "run folder, checkpoint, .safetensors, DINOv2/MAE file or random:<size>[:<seed>]"
+SPEC_HELP = (
+    "run folder, checkpoint, .safetensors, local-dir:PATH, hf-hub:ORG/NAME[@REVISION], "
+    "DINOv2/MAE file or random:<size>[/<patch>@<side>][:<seed>]"
+)
 
 
 def _parser(prog: str, module) -> argparse.ArgumentParser:
@@ -330,7 +333,10 @@ def compare_main(argv: list[str]) -> int:
     parser.add_argument("--grid", type=int, default=3, help="probe: grid cells per side")
     parser.add_argument("--samples", type=int, default=6, help="recon: view pairs per encoder")
     parser.add_argument(
-        "--mask-ratio", type=float, default=0.9, help="recon: share of target patches removed"
+        "--mask-ratio",
+        type=float,
+        default=None,
+        help="recon: share of target patches removed (default: each run's own model.mask_ratio)",
     )
     parser.add_argument("--seed", type=int, default=0, help="recon: sample seed")
     add_device_args(parser)

@@ -260,7 +260,7 @@ def compare(
     gap: int = 4,
     grid: int = 3,
     samples: int = 6,
-    mask_ratio: float = 0.9,
+    mask_ratio: float | None = None,
     seed: int = 0,
     device: str = "cpu",
     threads: int = 0,

@@ -189,8 +189,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--encoders",
         nargs="+",
         required=True,
-        help="encoder specs (run dir, .pt, .safetensors, random:<size>[:<seed>], "
-        "py:module:function, state)",
+        help="encoder specs (run dir, .pt, .safetensors, local-dir:PATH, hf-hub:ORG/NAME, "
+        "random:<size>[/<patch>@<side>][:<seed>], py:module:function, state)",
     )
     p.add_argument("--out", type=Path, required=True)
     p.add_argument(
