@@ -263,12 +263,11 @@ class Scale:
     seeds: int = 3
     mask_seeds: int = 2
     max_gap: int = 6
-    # The per-run budget: the crobo_cpu preset's own (1,100 steps, 23.65 passes, warm-up 10%),
-    # the same number of view pairs for every method, so the study's crobo_cpu runs are the
-    # preset whose figures docs/LEARNING.md reports. On 2 cores with AMX bf16 (run.precision
-    # auto) a run is ~14 min of pre-training and ~6 min of evaluations: 25 runs in 8-9 h. On 2
-    # fp32 cores (no AMX) they are 25-30 h, spread over machines by the ledger. The budget
-    # before (300 steps) left every method near the random ViT (400-step runs read 0.24-0.31).
+    # The per-run budget: the crobo_cpu preset's own (1,100 steps, 23.65 epochs = 11.8 passes,
+    # warm-up 10%), the same number of view pairs for every method, so the study's crobo_cpu
+    # runs are the preset whose figures docs/LEARNING.md reports (its wall time there too). The
+    # budget before (300 steps) left every method near the random ViT (400-step runs read
+    # 0.24-0.31).
     overrides: tuple[str, ...] = ()
     probe_max_videos: int = 0
     ceiling_epochs: int | None = None

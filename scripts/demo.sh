@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The embedded default, end to end on a CPU with no download (about 10 minutes on 2 cores):
+# The embedded default, end to end on a CPU with no download (its wall time on each kind of CPU
+# and its figures: docs/LEARNING.md, "The demo"):
 #   1. CLEVR-style videos rendered with MuJoCo (runs/demo/data) and a probe set of other scenes
 #      (runs/demo/probe_data: labelled positions, colours and counts),
 #   2. CroBo pre-training of a ViT-Ti/8 at 64 px on the videos (runs/demo/pretrain; its figure

@@ -1,13 +1,10 @@
 # CPU demo on the embedded CLEVR-style videos (crobo data clevr): a ViT-Ti/8 at 64 px with a
-# small decoder, about 6 minutes of training on 2 cores with AMX bf16, 8 with AVX512-BF16 (~5x
-# more on a CPU without native bf16, which trains in fp32: docs/SPEED.md). The recipe is CroBo's
-# and the crobo_cpu preset's (lr 5e-4); only the sizes are small.
+# small decoder, a few minutes of training on 2 cores (run by scripts/demo.sh). Its figures and
+# wall time on each kind of CPU: docs/LEARNING.md, "The demo" (the one place that states them).
+# The recipe is CroBo's and the crobo_cpu preset's (lr 5e-4); only the sizes are small.
 # Patch 8 at 64 px gives an 8 x 8 grid, so a 90%-masked target keeps int(64 x 0.1) = 6 visible
 # patches (the official code's count; the paper's 14 x 14 keeps 19; a 96 px / patch 16 grid would
 # keep 3, too few to place the crop).
-# Measured (docs/LEARNING.md, seed 0, AMX, 340 s of training): context gain 0.070 [0.059, 0.082],
-# positions R2 0.128 [0.081, 0.175] on the demo's 600-scene probe set against a random ViT's
-# 0.026 [-0.021, 0.073]; objects with a visible patch are rebuilt at their extent in their colour.
 extends: crobo_vits16
 # Plain-pixel loss (norm_pix_loss off) so the figure shows the decoder's own colours; with the
 # paper's per-patch normalised targets a reconstruction borrows each patch's true mean and std.
@@ -20,6 +17,6 @@ data: {source: video_folder, path: runs/demo/data/videos, repeats: 4, num_worker
 # 128 clips / 16 per step (x 4 repeats = 64 view pairs) = 8 steps a pass; epochs count samples
 # (clips x repeats), so 320 epochs = 80 passes = 640 steps.
 optim: {global_batch: 16, micro_batch: 16, lr: 5.0e-4, epochs: 320, warmup_epochs: 40}
-# torch's threads (2 on 2 cores) beside the loader's worker: on 2 idle cores 320 steps took 207 s
-# at 2 threads against 285 s at 1 (on a loaded machine, run.threads=1 is faster).
+# torch's threads (2 on 2 cores) beside the loader's worker: faster than 1 thread on idle cores
+# (docs/LEARNING.md); on a loaded machine run.threads=1 is faster.
 run: {out_dir: runs/demo/pretrain, log_every: 10, ckpt_every: 100, preview_every: 100}
