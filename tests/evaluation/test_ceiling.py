@@ -133,6 +133,20 @@ def test_frames_are_resized_whole():
     assert small[0, :, :, 0].float().mean() > 200 and small[0, :, :, 8:].max() == 0
 
 
+def test_ceiling_frames_are_the_pixels_the_probes_encoders_see():
+    from PIL import Image
+
+    from crobo.encoders import protocol_view
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (3, 48, 48, 3), dtype=np.uint8)
+    got = resize_frames(frames, 32).permute(0, 2, 3, 1).numpy().astype(int)  # (T, 32, 32, 3)
+    encoder = protocol_view(torch.from_numpy(frames), 32, 32).numpy().astype(int)
+    pil = np.stack([np.asarray(Image.fromarray(f).resize((32, 32), Image.BICUBIC)) for f in frames])
+    # measured here: 0 and 0 (Pillow's tolerance elsewhere: 1 grey level)
+    assert np.abs(got - encoder).max() == 0 and np.abs(got - pil.astype(int)).max() <= 1
+
+
 def test_each_patch_names_the_colour_centred_in_it():
     pixels = np.array([[[5.0, 5.0], [30.0, 2.0], [6.0, 6.0]]])  # 3 slots in a 32 x 32 frame
     valid = np.array([[True, True, True]])

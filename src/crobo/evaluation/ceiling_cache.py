@@ -34,7 +34,9 @@ from crobo.models.vit import VisionTransformer, ViTConfig
 from crobo.runs import read_checkpoint, save_atomic
 
 FORMAT = "crobo.ceiling"
-VERSION = 1
+# 2: frames resized by PIL's filter as the probe's encoders resize them (1: torch's interpolate,
+# up to ~2 grey levels apart); a new version is a new cache folder, so old ceilings retrain
+VERSION = 2
 
 
 def arch_label(cfg: ViTConfig) -> str:

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+from crobo.data.device_views import resize_then_crop
 from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import DataError
 from crobo.evaluation.clevr_targets import ClevrSet, VideoTargets
@@ -42,11 +42,12 @@ class Frames:
 
 
 def resize_frames(stack: np.ndarray, side: int) -> torch.Tensor:
-    """(T, H, W, 3) uint8 -> (T, 3, side, side) uint8: the whole frame, bicubic with antialiasing
-    (FrozenEncoder's resize with crop = resize = side, rounded back to uint8)."""
-    x = torch.from_numpy(np.ascontiguousarray(stack)).permute(0, 3, 1, 2).float() / 255.0
-    x = F.interpolate(x, size=(side, side), mode="bicubic", align_corners=False, antialias=True)
-    return (x.clamp(0, 1) * 255).round().to(torch.uint8)
+    """(T, H, W, 3) uint8 -> (T, 3, side, side) uint8: the whole frame resized as the probe's
+    encoders see it (FrozenEncoder with crop = resize = side: PIL's antialiased bicubic, restated
+    in crobo.data.device_views), so a ceiling trains on the pixels its probe is asked about."""
+    x = torch.from_numpy(np.ascontiguousarray(stack))  # (T, H, W, 3)
+    out = resize_then_crop(x, (side, side), (0, 0, side, side), "bicubic")  # (T, side, side, 3)
+    return out.to(torch.uint8).permute(0, 3, 1, 2).contiguous()  # (T, 3, side, side)
 
 
 def centre_cells(pixels: np.ndarray, valid: np.ndarray, grid: int, width: int, height: int):
