@@ -69,6 +69,10 @@ INDEX_DAMAGE = {
     "zero_every": (_set("every", 0), "'every' is 0"),
     "shards_not_a_list": (_set("shards", "shard-00000.tar"), "'shards' is not a list"),
     "clips_not_a_list": (_set("clips", {"a": 1}), "'clips' is dict, not a list"),
+    "shard_outside": (
+        lambda index: index["shards"].__setitem__(1, "../elsewhere.tar"),
+        "shard '../elsewhere.tar' is not a file name inside",
+    ),
     "no_clips": (_set("clips", []), "lists no readable clip"),
     "clip_not_an_object": (lambda index: index["clips"].__setitem__(2, 7), "clip 2 (None)"),
     "missing_first": (_drop(1, "first"), "clip 1 ('c1') has 'first' None"),

@@ -110,6 +110,17 @@ def test_a_rerun_keeps_finished_shards(tmp_path: Path) -> None:
         _prepare("video_folder", videos, tmp_path / "s")
 
 
+@pytest.mark.parametrize("damage", [b"{not json", b'{"clips": []}', b"[1, 2]"])
+def test_a_rerun_writes_a_damaged_sidecars_shard_again(tmp_path: Path, damage: bytes) -> None:
+    videos = _videos(tmp_path / "v")
+    first = _prepare("video_folder", videos, tmp_path / "s")
+    (tmp_path / "s" / "shard-00001.json").write_bytes(damage)
+    with pytest.warns(UserWarning, match=r"shard-00001\.json .*writing shard 1 again"):
+        again = _prepare("video_folder", videos, tmp_path / "s")
+    assert again["written"] == 1 and again["kept"] == 2 and again["clips"] == first["clips"]
+    assert len(ShardSource(tmp_path / "s")) == first["clips"]
+
+
 def test_broken_videos_are_left_out_at_preparation_and_counted(tmp_path: Path) -> None:
     videos = _videos(tmp_path / "v", n=9)
     (videos / "empty.mp4").write_bytes(b"")

@@ -82,6 +82,12 @@ def read_index(root: Path) -> dict:
         raise DataError(f"{path}: 'every' is {every!r}, not an integer >= 1; {_redo(root)}")
     if not isinstance(shards, list) or not all(isinstance(s, str) and s for s in shards):
         raise DataError(f"{path}: 'shards' is not a list of file names; {_redo(root)}")
+    outside = [s for s in shards if Path(s).name != s or s in (".", "..")]
+    if outside:  # the writer names shards inside the folder; anything else is an edit
+        raise DataError(
+            f"{path}: shard {outside[0]!r} is not a file name inside {root} ({len(outside)} such "
+            f"entries); {_redo(root)}"
+        )
     if not isinstance(clips, list):
         raise DataError(f"{path}: 'clips' is {type(clips).__name__}, not a list; {_redo(root)}")
     broken = index.get("broken", [])

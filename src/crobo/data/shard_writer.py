@@ -19,6 +19,7 @@ import json
 import multiprocessing
 import os
 import tarfile
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -187,11 +188,31 @@ def write_shard(job: tuple[Path, int, list[Clip], ShardSettings]) -> tuple[int, 
     return shard, [b["error"] for b in broken]
 
 
+SIDECAR_KEYS = ("clips", "records", "broken")
+
+
+def read_sidecar(path: Path) -> dict:
+    """A shard's sidecar, checked: a DataError naming the file when it does not parse or lacks
+    a key (sidecars are written atomically, so either means the file was damaged)."""
+    try:
+        side = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DataError(f"{path} cannot be read as a shard's sidecar: {err}") from err
+    missing = [k for k in SIDECAR_KEYS if not isinstance(side, dict) or k not in side]
+    if missing:
+        raise DataError(f"{path} is not a shard's sidecar: it lacks {', '.join(missing)}")
+    return side
+
+
 def _done(out: Path, shard: int, clips: list[Clip]) -> bool:
     path = _sidecar(out, shard)
     if not path.is_file() or not (out / _shard_name(shard)).is_file():
         return False
-    listed = json.loads(path.read_text())["clips"]
+    try:
+        listed = read_sidecar(path)["clips"]
+    except DataError as err:  # the shard is written again from the source: nothing is lost
+        warnings.warn(f"{err}; writing shard {shard} again", stacklevel=2)
+        return False
     if listed != [c[0] for c in clips]:
         raise DataError(
             f"{path} lists other clips than this run would put in shard {shard}: the source "
@@ -204,7 +225,7 @@ def write_index(out: Path, plan: list[list[Clip]], settings: ShardSettings, wher
     """Merge the sidecars into crobo-shards.json and the frame table; returns the index."""
     clips, broken, table, first = [], [], [], 0
     for shard in range(len(plan)):
-        side = json.loads(_sidecar(out, shard).read_text())
+        side = read_sidecar(_sidecar(out, shard))
         broken += side["broken"]
         for record in side["records"]:
             spans = np.asarray(record.pop("spans"), np.int64).reshape(-1, 2)  # (frames, 2)
