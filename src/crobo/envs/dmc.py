@@ -134,6 +134,12 @@ class DMCEnv:
         """The dm_control Physics (privileged access for scripted experts and state capture)."""
         return self._env.physics
 
+    @property
+    def decision_seconds(self) -> float:
+        """Simulated seconds per agent decision: dm_control's control timestep x action repeat
+        (0.04 s for reacher/easy at repeat 2); its inverse is the frame rate of a rollout."""
+        return float(self._env.control_timestep()) * self.action_repeat
+
     def observation_spec(self) -> dict:
         """dm_control's observation spec (name -> ArraySpec)."""
         return self._env.observation_spec()
