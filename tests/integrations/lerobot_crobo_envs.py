@@ -112,6 +112,11 @@ def check_envs() -> dict:
         "kitchen_camera": refusal(lambda: make_env_config("crobo_kitchen", camera="default")),
         "dmc_task": refusal(lambda: make_env_config("crobo_dmc", task="hopper/hop")),
     }
+    # Last, as it breaks this process's mujoco: a None in sys.modules makes find_spec answer
+    # None, as for a package that is not installed.
+    sys.modules["mujoco"] = None
+    out["bad"]["kitchen_without_mujoco"] = refusal(lambda: make_env_config("crobo_kitchen"))
+    out["bad"]["dmc_without_mujoco"] = refusal(lambda: make_env_config("crobo_dmc"))
     return out
 
 

@@ -156,6 +156,8 @@ def test_env_types_through_lerobots_parser_and_make_env(tmp_path):
     assert all(t in bad["kitchen_task"] for t in KITCHEN_TASKS)
     assert "'default'" in bad["kitchen_camera"] and "left_cap2, right_cap2" in bad["kitchen_camera"]
     assert all(t in bad["dmc_task"] for t in DMC_TASKS)
+    for missing in (bad["kitchen_without_mujoco"], bad["dmc_without_mujoco"]):
+        assert "needs mujoco: pip install 'crobo[sim]'" in missing and "\n" not in missing
 
 
 def train_and_eval(
