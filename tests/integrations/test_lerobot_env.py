@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from subprocess_json import last_json, run
 
 REPO = Path(__file__).resolve().parents[2]
 PLUGIN = REPO / "plugins" / "lerobot_env_crobo"
@@ -79,17 +80,6 @@ def test_plugin_without_lerobot_says_what_to_install():
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith("ModuleNotFoundError: lerobot_env_crobo is a LeRobot plugin")
     assert "pip install 'lerobot==0.6.1'" in last
-
-
-def run(cmd: list[str], env: dict, timeout: int = 900) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, f"{' '.join(cmd[:3])} failed:\n{proc.stderr[-4000:]}"
-    return proc
-
-
-def last_json(proc: subprocess.CompletedProcess) -> dict:
-    """The helper's answer: the last line it printed to stdout."""
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def lerobot_env(tmp_path: Path) -> dict:

@@ -10,11 +10,11 @@ import ast
 import json
 import os
 import re
-import subprocess
 import time
 from pathlib import Path
 
 import pytest
+from subprocess_json import last_json, run
 
 REPO = Path(__file__).resolve().parents[2]
 PLUGIN = REPO / "plugins" / "lerobot_policy_crobo"
@@ -43,17 +43,6 @@ def test_plugin_follows_lerobots_naming_conventions():
     assert registered == ["crobo"]
     assert "CroboPolicy" in defined["modeling_crobo"]
     assert "make_crobo_pre_post_processors" in defined["processor_crobo"]
-
-
-def run(cmd: list[str], env: dict, timeout: int = 900) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, f"{' '.join(cmd[:3])} failed:\n{proc.stderr[-4000:]}"
-    return proc
-
-
-def last_json(proc: subprocess.CompletedProcess) -> dict:
-    """The helper's answer: the last line it printed to stdout."""
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 @pytest.mark.slow
