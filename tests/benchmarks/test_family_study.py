@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from conftest import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
@@ -23,6 +24,10 @@ def _study(tmp_path, *extra, work="work"):
     )  # fmt: skip
 
 
+# 188 s of an 18-minute quick run on the slowest 2-core VM seen: slow, so `scripts/test.sh`
+# stays near 15 minutes there; the study's refusals of stale stages are quick tests in
+# test_study_ledger.py
+@pytest.mark.slow
 def test_family_study_toy_end_to_end_and_resumes(tmp_path):
     proc = _study(tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
