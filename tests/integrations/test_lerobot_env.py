@@ -18,12 +18,10 @@ import time
 from pathlib import Path
 
 import pytest
-from subprocess_json import last_json, run
+from lerobot_harness import LEROBOT_BIN, REPO, last_json, lerobot_env, run, train_command
 
-REPO = Path(__file__).resolve().parents[2]
 PLUGIN = REPO / "plugins" / "lerobot_env_crobo"
 PACKAGE = PLUGIN / "src" / "lerobot_env_crobo"
-LEROBOT_BIN = REPO / ".venv-lerobot" / "bin"
 HELPER = Path(__file__).with_name("lerobot_crobo_envs.py")
 KITCHEN_TASKS = ["knob1_on", "light_on", "sdoor_open", "ldoor_open", "micro_open"]
 DMC_TASKS = ["walker/stand", "walker/walk", "reacher/easy", "cheetah/run", "finger/spin"]
@@ -80,13 +78,6 @@ def test_plugin_without_lerobot_says_what_to_install():
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith("ModuleNotFoundError: lerobot_env_crobo is a LeRobot plugin")
     assert "pip install 'lerobot==0.6.1'" in last
-
-
-def lerobot_env(tmp_path: Path) -> dict:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")}
-    env.setdefault("MUJOCO_GL", "egl")
-    env.pop("PYTHONPATH", None)
-    return env
 
 
 needs_lerobot = pytest.mark.skipif(
@@ -164,22 +155,7 @@ def train_and_eval(
     t0 = time.perf_counter()
     written = last_json(run([py, str(HELPER), "write", "--root", str(root), *helper_args], env))
     assert written["frames"] == 40
-    train = [
-        str(LEROBOT_BIN / "lerobot-train"),
-        "--policy.type=crobo",
-        "--policy.encoder=random:tiny/16@64",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        f"--dataset.repo_id={'crobo-test/env'}",
-        f"--dataset.root={root}",
-        f"--output_dir={out}",
-        "--steps=20",
-        "--batch_size=8",
-        "--save_freq=20",
-        "--num_workers=0",
-        "--wandb.enable=false",
-    ]
-    run(train, env)
+    run(train_command(root, out, "crobo-test/env", 20, 8), env)
     pretrained = out / "checkpoints" / "last" / "pretrained_model"
     t1 = time.perf_counter()
     run(

@@ -8,18 +8,15 @@ select_action from the saved policy.
 
 import ast
 import json
-import os
 import re
 import time
 from pathlib import Path
 
 import pytest
-from subprocess_json import last_json, run
+from lerobot_harness import LEROBOT_BIN, REPO, last_json, lerobot_env, run, train_command
 
-REPO = Path(__file__).resolve().parents[2]
 PLUGIN = REPO / "plugins" / "lerobot_policy_crobo"
 PACKAGE = PLUGIN / "src" / "lerobot_policy_crobo"
-LEROBOT_BIN = REPO / ".venv-lerobot" / "bin"
 HELPER = Path(__file__).with_name("lerobot_synthetic.py")
 LOSS = re.compile(r"step:(\S+) .*?\bloss:([0-9.]+)")
 
@@ -53,8 +50,7 @@ def test_plugin_follows_lerobots_naming_conventions():
 def test_lerobot_train_and_select_action(tmp_path):
     """lerobot-train --policy.type=crobo on a synthetic dataset: the logged loss falls, and the
     saved policy gives actions of the dataset's shape through its saved processors."""
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")}
-    env.pop("PYTHONPATH", None)
+    env = lerobot_env(tmp_path)
     py = str(LEROBOT_BIN / "python")
     root, out = tmp_path / "ds", tmp_path / "train"
     t0 = time.perf_counter()
@@ -63,23 +59,7 @@ def test_lerobot_train_and_select_action(tmp_path):
             env)
     )  # fmt: skip
     assert written["frames"] == 80
-    train = [
-        str(LEROBOT_BIN / "lerobot-train"),
-        "--policy.type=crobo",
-        "--policy.encoder=random:tiny/16@64",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        "--dataset.repo_id=crobo-test/point",
-        f"--dataset.root={root}",
-        f"--output_dir={out}",
-        "--steps=80",
-        "--batch_size=16",
-        "--log_freq=20",
-        "--save_freq=80",
-        "--num_workers=0",
-        "--wandb.enable=false",
-    ]
-    proc = run(train, env)
+    proc = run(train_command(root, out, "crobo-test/point", 80, 16, "--log_freq=20"), env)
     log = proc.stdout + proc.stderr
     losses = [float(v) for _, v in LOSS.findall(log)]
     print("losses", losses, f"({time.perf_counter() - t0:.0f} s with the dataset)")
