@@ -60,15 +60,8 @@ KILL_GRACE_S = 3.0  # past its share a part's processes are killed
 
 def run_part(name: str, args: argparse.Namespace) -> int:
     """In the part's own process: measure, writing <out>/<name>.json as it goes."""
-    from gpu_check_parts import (
-        GPU_SIZES,
-        SMOKE_SIZES,
-        Context,
-        Record,
-        correctness,
-        environment,
-        steps,
-    )
+    from gpu_check_correctness import correctness
+    from gpu_check_parts import GPU_SIZES, SMOKE_SIZES, Context, Record, environment, steps
     from gpu_check_pipeline import pipeline, torchrun
 
     parts = {

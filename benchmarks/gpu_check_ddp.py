@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-from gpu_check_parts import fixed_batch
+from gpu_check_correctness import fixed_batch
 from torch.nn.parallel import DistributedDataParallel
 
 from crobo.models.pretrain import PretrainModel

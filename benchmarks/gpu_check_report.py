@@ -195,11 +195,11 @@ def write_report(report: dict, path: Path) -> Path:
         None,
     )
     sections = {
-        "env": lambda r: env_section(r),
-        "correctness": lambda r: correctness_section(r),
-        "steps": lambda r: steps_section(r),
+        "env": env_section,
+        "correctness": correctness_section,
+        "steps": steps_section,
         "pipeline": lambda r: pipeline_section(r, bare),
-        "torchrun": lambda r: torchrun_section(r),
+        "torchrun": torchrun_section,
     }
     for name, section in sections.items():
         if result.get(name):
