@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -369,3 +370,19 @@ def test_a_config_that_disagrees_with_the_weights_is_refused_naming_both(tmp_pat
     assert load_encoder(spec).resolution == 64
     (out / "config.json").write_text(json.dumps({**bare, "architecture": "vit_tiny_patch8_224"}))
     assert load_encoder(spec).load_info["config"]["patch_size"] == 8
+
+
+def test_a_shallower_encoder_round_trips(tmp_path):
+    """model.depth (fewer blocks than the size's 12) travels through the run folder, the hub
+    folder's model_args and back; the matching random floor is random:tiny-2/8@64."""
+    run, out = export_hub_folder(tmp_path, (*SMALL, "model.depth=2"), "shallow")
+    config = json.loads((out / "config.json").read_text())
+    assert config["model_args"]["depth"] == 2
+    from_run, from_hub = load_encoder(str(run)), load_encoder(f"local-dir:{out}")
+    assert len(from_run.vit.blocks) == len(from_hub.vit.blocks) == 2
+    torch.testing.assert_close(from_hub(images()), from_run(images()))
+    floor = load_encoder("random:tiny-2/8@64")
+    assert (len(floor.vit.blocks), floor.name) == (2, "random-tiny-2-8@64")
+    assert floor.vit.cfg == replace(from_run.vit.cfg, pos_embed=floor.vit.cfg.pos_embed)
+    with pytest.raises(CheckpointError, match="at least 1 block"):
+        load_encoder("random:tiny-0/8@64")

@@ -39,7 +39,7 @@ from crobo.data.device_views import resize_then_crop
 from crobo.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from crobo.errors import CheckpointError, CroboError
 from crobo.hub import WEIGHTS, check_model_args, read_hub_weights
-from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
+from crobo.models.vit import SIZE_SPEC, VIT_SIZES, VisionTransformer, ViTConfig, size_label
 from crobo.models.vit_state import infer_vit_config, vit_from_state_dict
 from crobo.runs import FORMAT as PRETRAIN_FORMAT
 from crobo.runs import read_checkpoint, resolve_run
@@ -160,27 +160,31 @@ class FrozenEncoder(nn.Module):
 
 
 RANDOM_SPEC = re.compile(
-    r"^random:(?P<size>[a-z]+)(?:/(?P<patch>\d+)@(?P<side>\d+))?(?::(?P<seed>\d+))?$"
+    rf"^random:{SIZE_SPEC}(?:/(?P<patch>\d+)@(?P<side>\d+))?(?::(?P<seed>\d+))?$"
 )
 
 
 def random_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
-    """`random:<size>[/<patch>@<side>][:<seed>]`: a randomly initialised ViT (the floor), e.g.
-    random:tiny/8@64:0 for the architecture of a ViT-Ti/8 trained at 64 px (default /16@224)."""
+    """`random:<size>[-<blocks>][/<patch>@<side>][:<seed>]`: a randomly initialised ViT (the
+    floor), e.g. random:tiny/8@64:0 for the architecture of a ViT-Ti/8 trained at 64 px (default
+    /16@224), random:tiny-6/8@64 for the same with 6 blocks."""
     m = RANDOM_SPEC.match(spec)
     if m is None or m["size"] not in VIT_SIZES:
         raise CheckpointError(
-            f"encoder spec '{spec}' is not random:<size>[/<patch>@<side>][:<seed>] with a size of "
-            f"{', '.join(VIT_SIZES)}, e.g. random:tiny/8@64:0"
+            f"encoder spec '{spec}' is not random:<size>[-<blocks>][/<patch>@<side>][:<seed>] with "
+            f"a size of {', '.join(VIT_SIZES)}, e.g. random:tiny/8@64:0 or random:tiny-6/8@64"
         )
     patch, side = int(m["patch"] or 16), int(m["side"] or 224)
     if side % patch or patch < 1:
         raise CheckpointError(f"encoder spec '{spec}': side {side} is not a multiple of {patch}")
-    seed = int(m["seed"] or 0)
+    seed, blocks = int(m["seed"] or 0), int(m["blocks"] or 0)
+    if m["blocks"] and blocks < 1:
+        raise CheckpointError(f"encoder spec '{spec}': a ViT needs at least 1 block")
     with torch.random.fork_rng():  # seed the init without moving the caller's global RNG
         torch.manual_seed(seed)
-        vit = VisionTransformer(ViTConfig(size=m["size"], img_size=side, patch_size=patch))
-    name = f"random-{m['size']}" + (f"-{patch}@{side}" if m["patch"] else "")
+        cfg = ViTConfig(size=m["size"], img_size=side, patch_size=patch, blocks=blocks)
+        vit = VisionTransformer(cfg)
+    name = f"random-{size_label(m['size'], blocks)}" + (f"-{patch}@{side}" if m["patch"] else "")
     # a random encoder of a crobo architecture is evaluated like one trained at that side
     return vit, name, {"used": "random init", "seed": seed, "crobo_made": bool(m["patch"])}
 

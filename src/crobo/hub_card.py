@@ -81,7 +81,9 @@ def probe_section(probe: dict) -> str:
 def recipe_lines(crobo: dict) -> list[str]:
     run, vit = crobo.get("run") or {}, crobo["vit"]
     lines = [
-        f"- encoder: ViT-{vit['size']}/{vit['patch_size']}, trained at {vit['img_size']} px; "
+        f"- encoder: ViT-{vit['size']}/{vit['patch_size']}"
+        + (f" with {vit['blocks']} blocks" if vit.get("blocks") else "")
+        + f", trained at {vit['img_size']} px; "
         f"features at {crobo['resolution']} px (Resize({crobo['resize']}, bicubic) -> "
         f"CenterCrop({crobo['resolution']}) -> ImageNet mean/std)",
     ]

@@ -30,7 +30,7 @@ from crobo.errors import CheckpointError
 from crobo.evaluation import ceiling
 from crobo.evaluation.ceiling_frames import load_frames
 from crobo.evaluation.clevr_targets import ClevrSet, fit_val_split
-from crobo.models.vit import VisionTransformer, ViTConfig
+from crobo.models.vit import VisionTransformer, ViTConfig, size_label
 from crobo.runs import read_checkpoint, save_atomic
 
 FORMAT = "crobo.ceiling"
@@ -39,10 +39,19 @@ FORMAT = "crobo.ceiling"
 VERSION = 2
 
 
+def arch_record(cfg: ViTConfig) -> dict:
+    """The architecture as the cache stores it; `blocks` only when set, so files written before
+    the field existed still match."""
+    record = asdict(cfg)
+    if not record["blocks"]:
+        del record["blocks"]
+    return record
+
+
 def arch_label(cfg: ViTConfig) -> str:
-    """'tiny/8@64': size, patch and input side."""
+    """'tiny/8@64': size (and blocks when not the size's, 'tiny-6'), patch and input side."""
     extra = f"+reg{cfg.num_registers}" if cfg.num_registers else ""
-    return f"{cfg.size}/{cfg.patch_size}@{cfg.img_size}{extra}"
+    return f"{size_label(cfg.size, cfg.blocks)}/{cfg.patch_size}@{cfg.img_size}{extra}"
 
 
 def fingerprint(data: ClevrSet, cfg: ViTConfig, recipe: ceiling.CeilingRecipe) -> str:
@@ -52,7 +61,7 @@ def fingerprint(data: ClevrSet, cfg: ViTConfig, recipe: ceiling.CeilingRecipe) -
     h = hashlib.sha1()
     head = {
         "format": VERSION,
-        "arch": asdict(cfg),
+        "arch": arch_record(cfg),
         "recipe": asdict(recipe),
         "grid": data.grid,
         "size": [data.width, data.height],
@@ -82,7 +91,7 @@ def _check(ckpt: dict, path: Path, cfg: ViTConfig, key: str, fmt: str) -> None:
             f"{ckpt.get('version')!r}; expected {fmt!r} version {VERSION}); delete {path.parent} "
             "to train the ceiling again"
         )
-    if ckpt.get("arch") != asdict(cfg):
+    if ckpt.get("arch") != arch_record(cfg):
         got = ckpt.get("arch") or {}
         raise CheckpointError(
             f"{path} holds a ceiling for a {got.get('size')} ViT/{got.get('patch_size')} at "
@@ -151,7 +160,7 @@ def ceiling_vit(
         )
     fit_frames = load_frames(data, fit, cfg.img_size, cfg.patch_size)
     val_frames = load_frames(data, val, cfg.img_size, cfg.patch_size)
-    base = {"version": VERSION, "arch": asdict(cfg), "fingerprint": key}
+    base = {"version": VERSION, "arch": arch_record(cfg), "fingerprint": key}
     base["recipe"] = asdict(recipe)
 
     def save(s: dict) -> None:

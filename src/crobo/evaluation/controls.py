@@ -27,22 +27,28 @@ from crobo.errors import ConfigError
 from crobo.evaluation.ceiling import CeilingRecipe
 from crobo.evaluation.ceiling_cache import arch_label, ceiling_vit
 from crobo.evaluation.clevr_targets import ClevrSet
-from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
+from crobo.models.vit import SIZE_SPEC, VIT_SIZES, VisionTransformer, ViTConfig
 
-ARCH = re.compile(r"^(?P<size>[a-z]+)/(?P<patch>\d+)@(?P<side>\d+)$")
+ARCH = re.compile(rf"^{SIZE_SPEC}/(?P<patch>\d+)@(?P<side>\d+)$")
 DEFAULT_ARCH = "tiny/8@64"  # the planned CPU recipe's encoder
 
 
 def parse_arch(text: str) -> ViTConfig:
-    """'tiny/8@64' -> ViTConfig(size='tiny', patch_size=8, img_size=64)."""
+    """'tiny/8@64' -> ViTConfig(size='tiny', patch_size=8, img_size=64); 'tiny-6/8@64' has 6
+    blocks."""
     m = ARCH.match(text.strip())
     if not m or m["size"] not in VIT_SIZES:
         raise ConfigError(
-            f"--arch '{text}' is not SIZE/PATCH@SIDE with a size of {', '.join(VIT_SIZES)} "
-            "(e.g. tiny/8@64)"
+            f"--arch '{text}' is not SIZE[-BLOCKS]/PATCH@SIDE with a size of "
+            f"{', '.join(VIT_SIZES)} (e.g. tiny/8@64, tiny-6/8@64)"
         )
     try:
-        return ViTConfig(size=m["size"], patch_size=int(m["patch"]), img_size=int(m["side"]))
+        return ViTConfig(
+            size=m["size"],
+            patch_size=int(m["patch"]),
+            img_size=int(m["side"]),
+            blocks=int(m["blocks"] or 0),
+        )
     except ValueError as err:
         raise ConfigError(f"--arch '{text}': {err}") from None
 

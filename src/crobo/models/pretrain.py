@@ -21,6 +21,7 @@ from crobo.models.vit import VIT_SIZES, VisionTransformer, ViTConfig
 class ModelConfig:
     """Args:
     size: encoder size (tiny / small / base / large).
+    depth: encoder blocks when not the size's own (0 = the size's: 12, large 24).
     img_size, patch_size: view resolution and patch side.
     mask_ratio: share r of target patches removed.
     mask_count: how r becomes a count (crobo.models.masking): visible_int keeps int(N*(1-r))
@@ -43,6 +44,7 @@ class ModelConfig:
     """
 
     size: str = "small"
+    depth: int = 0
     img_size: int = 224
     patch_size: int = 16
     mask_ratio: float = 0.9
@@ -69,6 +71,8 @@ class ModelConfig:
                 raise ValueError(f"model.{key} '{value}' is not one of {', '.join(valid)}")
         if self.size not in VIT_SIZES:
             raise ValueError(f"model.size '{self.size}' is not one of {', '.join(VIT_SIZES)}")
+        if self.depth < 0:
+            raise ValueError(f"model.depth must be >= 0 (0 = the size's), got {self.depth}")
         if self.patch_size < 1 or self.img_size < 1 or self.img_size % self.patch_size:
             raise ValueError(
                 f"model.img_size {self.img_size} must be a positive multiple of model.patch_size "
@@ -105,6 +109,7 @@ class ModelConfig:
             img_size=self.img_size,
             patch_size=self.patch_size,
             mlp_ratio=self.mlp_ratio,
+            blocks=self.depth,
         )
 
 

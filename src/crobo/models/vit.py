@@ -31,12 +31,21 @@ VIT_SIZES: dict[str, tuple[int, int, int]] = {
     "base": (768, 12, 12),
     "large": (1024, 24, 16),
 }
+# A size with another block count: "tiny-6" = ViT-Ti's width and heads, 6 blocks (timm builds the
+# same with depth=6 in model_args). The spec syntax of `random:` encoders and probe --arch.
+SIZE_SPEC = r"(?P<size>[a-z]+)(?:-(?P<blocks>\d+))?"
+
+
+def size_label(size: str, blocks: int = 0) -> str:
+    """'tiny' or 'tiny-6' (blocks other than the size's own; 0 = the size's)."""
+    return f"{size}-{blocks}" if blocks and blocks != VIT_SIZES[size][1] else size
 
 
 @dataclass(frozen=True)
 class ViTConfig:
     """Args:
     size: one of VIT_SIZES (sets width, depth and heads).
+    blocks: transformer blocks when not the size's own depth (0 = the size's: 12, large 24).
     img_size: training resolution (the default position table); any multiple of patch_size works.
     patch_size: side of a square patch in pixels.
     mlp_ratio: hidden width of the MLP over the token width.
@@ -52,6 +61,7 @@ class ViTConfig:
     img_size: int = 224
     patch_size: int = 16
     mlp_ratio: float = 4.0
+    blocks: int = 0
     layer_scale: bool = False
     num_registers: int = 0
     pos_embed: str = "sincos"
@@ -69,6 +79,8 @@ class ViTConfig:
             raise ValueError(f"unknown pos_embed '{self.pos_embed}'; valid: sincos, learned")
         if self.num_registers < 0:
             raise ValueError(f"num_registers must be >= 0, got {self.num_registers}")
+        if self.blocks < 0:
+            raise ValueError(f"blocks must be >= 0 (0 = the size's depth), got {self.blocks}")
 
     @property
     def embed_dim(self) -> int:
@@ -76,7 +88,7 @@ class ViTConfig:
 
     @property
     def depth(self) -> int:
-        return VIT_SIZES[self.size][1]
+        return self.blocks or VIT_SIZES[self.size][1]
 
     @property
     def num_heads(self) -> int:

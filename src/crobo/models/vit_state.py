@@ -64,9 +64,9 @@ def infer_vit_config(state: dict[str, torch.Tensor], where: str) -> ViTConfig:
         )
     dim, patch = w.shape[0], w.shape[-1]
     depth = len({k.split(".")[1] for k in state if k.startswith("blocks.")})
-    size = next((n for n, (d, L, _) in VIT_SIZES.items() if d == dim and L == depth), None)
-    if size is None:
-        known = ", ".join(f"{n} ({d} wide, {L} deep)" for n, (d, L, _) in VIT_SIZES.items())
+    size = next((n for n, (d, _, _) in VIT_SIZES.items() if d == dim), None)
+    if size is None or depth < 1:
+        known = ", ".join(f"{n} ({d} wide)" for n, (d, _, _) in VIT_SIZES.items())
         raise CheckpointError(
             f"{where}: a ViT of width {dim} and depth {depth} is none of the known sizes: {known}"
         )
@@ -94,6 +94,7 @@ def infer_vit_config(state: dict[str, torch.Tensor], where: str) -> ViTConfig:
         img_size=img,
         patch_size=patch,
         mlp_ratio=mlp_ratio,
+        blocks=0 if depth == VIT_SIZES[size][1] else depth,
         layer_scale=any(k.endswith((".ls1.gamma", ".ls2.gamma")) for k in state),
         num_registers=registers,
         pos_embed=pos_kind,
