@@ -43,6 +43,10 @@ COMMANDS: dict[str, tuple[str, str] | dict[str, tuple[str, str]]] = {
             "crobo.evaluation.bc.kitchen_demos:main",
             "record expert demonstrations in Franka Kitchen",
         ),
+        "export": (
+            "crobo.evaluation.bc.demo_export:main",
+            "write demo folders as a LeRobot v3.0 dataset (docs/lerobot.md)",
+        ),
     },
     "eval": {
         "bc": (
