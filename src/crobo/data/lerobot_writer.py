@@ -102,22 +102,30 @@ def _encode(path: Path, episodes: list[np.ndarray], fps: int, codec: str, keyint
     video.close()
 
 
-def _video_feature(size: tuple[int, int], fps: int, codec: str) -> dict:
+def _video_feature(
+    size: tuple[int, int], fps: int, codec: str, keyint: int | None = None, crf: int | None = None
+) -> dict:
+    """A video's entry in info.json's features; with `keyint` and `crf`, the encoder settings
+    LeRobot 0.6.1 records beside what it probes from the file (get_video_info)."""
     height, width = size
+    info = {
+        "video.height": height,
+        "video.width": width,
+        "video.codec": CODEC_NAMES.get(codec, codec),
+        "video.pix_fmt": "yuv420p",
+        "video.fps": fps,
+        "video.channels": 3,
+        "has_audio": False,
+    }
+    if keyint is not None:
+        info |= {"video.g": keyint, "video.crf": crf}
+        info |= {"video.preset": 12} if codec == "libsvtav1" else {}
+    info["is_depth_map"] = False
     return {
         "dtype": "video",
         "shape": [height, width, 3],
         "names": ["height", "width", "channels"],
-        "info": {
-            "video.height": height,
-            "video.width": width,
-            "video.codec": CODEC_NAMES.get(codec, codec),
-            "video.pix_fmt": "yuv420p",
-            "video.is_depth_map": False,
-            "video.fps": fps,
-            "video.channels": 3,
-            "has_audio": False,
-        },
+        "info": info,
     }
 
 
@@ -307,7 +315,8 @@ class V3Writer:
         stats = as_lists(aggregate(self._stats))
         (self.root / "meta" / "stats.json").write_text(json.dumps(stats, indent=4))
         features = {
-            k: _video_feature(size, self.fps, self.codec) for k, size in self.cameras.items()
+            key: _video_feature(size, self.fps, self.codec, self.keyint, self.crf)
+            for key, size in self.cameras.items()
         }
         for key, ft in self.vectors.items():
             names = list(ft.names) if ft.names else None
