@@ -24,7 +24,6 @@ import numpy as np
 
 from crobo.data.lerobot import (
     CHUNKS_SIZE,
-    CODEC_NAMES,
     V2_DATA_PATH,
     V2_VIDEO_PATH,
     V3_DATA_PATH,
@@ -33,18 +32,16 @@ from crobo.data.lerobot import (
     VERSIONS,
     _parquet,
 )
+from crobo.data.lerobot_files import (
+    INDEX_COLUMNS,
+    VideoFile,
+    encode,
+    index_features,
+    tasks_table,
+    video_feature,
+)
 from crobo.data.lerobot_stats import aggregate, as_lists, episode_stats
-from crobo.data.video import _import_av
 from crobo.errors import ConfigError, DataError
-
-# The columns LeRobot adds to every dataset (DEFAULT_FEATURES), in its order.
-INDEX_COLUMNS = {
-    "timestamp": "float32",
-    "frame_index": "int64",
-    "episode_index": "int64",
-    "index": "int64",
-    "task_index": "int64",
-}
 
 
 @dataclass(frozen=True)
@@ -55,98 +52,6 @@ class VectorFeature:
 
     size: int
     names: tuple[str, ...] | None = None
-
-
-class _VideoFile:
-    """One mp4 being written: episodes appended one after another, each from a keyframe."""
-
-    def __init__(
-        self, path: Path, fps: int, size: tuple[int, int], codec: str, keyint: int, crf: int
-    ):
-        av = _import_av()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.out = av.open(str(path), "w")
-        self.stream = self.out.add_stream(codec, rate=fps)
-        self.stream.height, self.stream.width = size
-        self.stream.pix_fmt = "yuv420p"
-        self.stream.codec_context.gop_size = keyint
-        self.stream.options = {"crf": str(crf)} | ({"preset": "12"} if codec == "libsvtav1" else {})
-        self.frames = 0  # written so far: the next episode starts at frame self.frames
-        self.episodes = 0
-
-    def add(self, frames: np.ndarray) -> None:
-        import av
-        from av.video.frame import PictureType
-
-        for k, image in enumerate(frames):  # (H, W, 3) uint8
-            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
-            if k == 0:
-                frame.pict_type = PictureType.I  # LeRobot encodes episodes one by one
-            for packet in self.stream.encode(frame):
-                self.out.mux(packet)
-        self.frames += len(frames)
-        self.episodes += 1
-
-    def close(self, flush: bool = True) -> None:
-        if flush:
-            for packet in self.stream.encode():
-                self.out.mux(packet)
-        self.out.close()
-
-
-def _encode(path: Path, episodes: list[np.ndarray], fps: int, codec: str, keyint: int, crf: int):
-    """One mp4 holding the episodes one after another, each starting on a keyframe."""
-    video = _VideoFile(path, fps, episodes[0].shape[1:3], codec, keyint, crf)
-    for frames in episodes:
-        video.add(frames)
-    video.close()
-
-
-def _video_feature(
-    size: tuple[int, int], fps: int, codec: str, keyint: int | None = None, crf: int | None = None
-) -> dict:
-    """A video's entry in info.json's features; with `keyint` and `crf`, the encoder settings
-    LeRobot 0.6.1 records beside what it probes from the file (get_video_info)."""
-    height, width = size
-    info = {
-        "video.height": height,
-        "video.width": width,
-        "video.codec": CODEC_NAMES.get(codec, codec),
-        "video.pix_fmt": "yuv420p",
-        "video.fps": fps,
-        "video.channels": 3,
-        "has_audio": False,
-    }
-    if keyint is not None:
-        info |= {"video.g": keyint, "video.crf": crf}
-        info |= {"video.preset": 12} if codec == "libsvtav1" else {}
-    info["is_depth_map"] = False
-    return {
-        "dtype": "video",
-        "shape": [height, width, 3],
-        "names": ["height", "width", "channels"],
-        "info": info,
-    }
-
-
-def _index_features() -> dict:
-    return {k: {"dtype": t, "shape": [1], "names": None} for k, t in INDEX_COLUMNS.items()}
-
-
-def _tasks_table(pa, tasks: list[str]):
-    """meta/tasks.parquet: LeRobot writes a pandas frame indexed by the task string."""
-    pandas_meta = {
-        "index_columns": ["task"],
-        "column_indexes": [],
-        "columns": [
-            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
-             "numpy_type": "int64", "metadata": None},
-            {"name": "task", "field_name": "task", "pandas_type": "unicode",
-             "numpy_type": "object", "metadata": None},
-        ],
-    }  # fmt: skip
-    table = pa.table({"task_index": list(range(len(tasks))), "task": tasks})
-    return table.replace_schema_metadata({"pandas": json.dumps(pandas_meta)})
 
 
 class V3Writer:
@@ -191,7 +96,7 @@ class V3Writer:
         self.robot_type, self.codec, self.keyint, self.crf = robot_type, codec, keyint, crf
         self.per_file = episodes_per_file
         self.root.mkdir(parents=True, exist_ok=True)
-        self._videos: dict[str, _VideoFile] = {}
+        self._videos: dict[str, VideoFile] = {}
         self._files = {key: -1 for key in self.cameras}  # the file number being written
         self._columns: dict[str, list[np.ndarray]] = {
             k: [] for k in [*self.vectors, *INDEX_COLUMNS]
@@ -210,7 +115,7 @@ class V3Writer:
             for video in self._videos.values():
                 video.close(flush=False)
 
-    def _video(self, key: str) -> _VideoFile:
+    def _video(self, key: str) -> VideoFile:
         video = self._videos.get(key)
         if video is not None and (self.per_file is None or video.episodes < self.per_file):
             return video
@@ -221,7 +126,7 @@ class V3Writer:
         name = V3_VIDEO_PATH.format(
             video_key=key, chunk_index=n // CHUNKS_SIZE, file_index=n % CHUNKS_SIZE
         )
-        self._videos[key] = _VideoFile(
+        self._videos[key] = VideoFile(
             self.root / name, self.fps, self.cameras[key], self.codec, self.keyint, self.crf
         )
         return self._videos[key]
@@ -311,11 +216,11 @@ class V3Writer:
         data = self.root / V3_DATA_PATH.format(chunk_index=0, file_index=0)
         data.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(self._frame_table(pa), data)
-        pq.write_table(_tasks_table(pa, [self.task]), self.root / "meta" / "tasks.parquet")
+        pq.write_table(tasks_table(pa, [self.task]), self.root / "meta" / "tasks.parquet")
         stats = as_lists(aggregate(self._stats))
         (self.root / "meta" / "stats.json").write_text(json.dumps(stats, indent=4))
         features = {
-            key: _video_feature(size, self.fps, self.codec, self.keyint, self.crf)
+            key: video_feature(size, self.fps, self.codec, self.keyint, self.crf)
             for key, size in self.cameras.items()
         }
         for key, ft in self.vectors.items():
@@ -334,7 +239,7 @@ class V3Writer:
             "splits": {"train": f"0:{len(self._episodes)}"},
             "data_path": V3_DATA_PATH,
             "video_path": V3_VIDEO_PATH,
-            "features": features | _index_features(),
+            "features": features | index_features(),
         }
         # last: until this file exists the folder is not a dataset to either reader
         (self.root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
@@ -405,7 +310,7 @@ def write_dataset(
             name = V2_VIDEO_PATH.format(
                 episode_chunk=e // CHUNKS_SIZE, video_key=key, episode_index=e
             )
-            _encode(root / name, [episode[key]], fps, codec, keyint, crf)
+            encode(root / name, [episode[key]], fps, codec, keyint, crf)
         data = root / V2_DATA_PATH.format(episode_chunk=e // CHUNKS_SIZE, episode_index=e)
         data.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(pa.table(_frame_rows([lengths[e]], [e], fps)), data)
@@ -414,7 +319,7 @@ def write_dataset(
     lines = [{"episode_index": e, "tasks": [task], "length": n} for e, n in zip(ids, lengths)]
     (meta / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in lines))
     (meta / "tasks.jsonl").write_text(json.dumps({"task_index": 0, "task": task}) + "\n")
-    features = {key: _video_feature(episodes[0][key].shape[1:3], fps, codec) for key in keys}
+    features = {key: video_feature(episodes[0][key].shape[1:3], fps, codec) for key in keys}
     info = {
         "codebase_version": version,
         "robot_type": robot_type,
@@ -428,7 +333,7 @@ def write_dataset(
         "splits": {"train": f"0:{len(episodes)}"},
         "data_path": V2_DATA_PATH,
         "video_path": V2_VIDEO_PATH,
-        "features": features | _index_features(),
+        "features": features | index_features(),
     }
     (meta / "info.json").write_text(json.dumps(info, indent=4))
     return root
