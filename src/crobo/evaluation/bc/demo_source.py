@@ -118,8 +118,14 @@ def _dmc_fps(task: str, action_repeat: int) -> int:
     """Decisions per second of a DMC task (the plugin's render_fps): loads the task, no render."""
     from crobo.envs.dmc import DMCEnv
 
-    with DMCEnv(task, action_repeat=action_repeat, render=False) as env:
-        return round(1 / env.decision_seconds)
+    try:
+        with DMCEnv(task, action_repeat=action_repeat, render=False) as env:
+            return round(1 / env.decision_seconds)
+    except ModuleNotFoundError as err:
+        raise ConfigError(
+            f"exporting DMC demos reads the task's control timestep from {err.name}: pip "
+            "install 'crobo[sim]'"
+        ) from err
 
 
 def _shapes(path: Path) -> dict[str, tuple[int, ...]]:
