@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# The embedded default, end to end on a CPU with no download (its wall time on each kind of CPU
-# and its figures: docs/LEARNING.md, "The demo"):
+# The embedded default, end to end on a CPU with no download (its wall time and figures: the
+# README; how the recipe got here: docs/LEARNING.md, "The demo"):
 #   1. CLEVR-style videos rendered with MuJoCo (runs/demo/data) and a probe set of other scenes
 #      (runs/demo/probe_data: labelled positions, colours and counts),
-#   2. CroBo pre-training of a ViT-Ti/8 at 64 px on the videos (runs/demo/pretrain; its figure
-#      runs/demo/pretrain/reconstruction.png shows masked targets rebuilt from the source [CLS]),
+#   2. CroBo pre-training of a ViT-Ti/8 cut to 6 blocks, at 64 px, on the videos
+#      (runs/demo/pretrain; its figure runs/demo/pretrain/reconstruction.png shows masked targets
+#      rebuilt from the source [CLS]),
 #   3. the encoder exported alone (runs/demo/encoder.safetensors),
 #   4. what its [CLS] holds: the what-is-where probe beside a random ViT of the same architecture
 #      (runs/demo/probe), and the context gain of its decoder on held-out pairs (runs/demo/recon).
@@ -23,7 +24,7 @@ else
     $crobo pretrain --config crobo_demo "$@"
 fi
 $crobo export runs/demo/pretrain --out runs/demo/encoder.safetensors --force
-$crobo eval probe --encoder runs/demo/pretrain --encoder random:tiny/8@64 \
+$crobo eval probe --encoder runs/demo/pretrain --encoder random:tiny-6/8@64 \
     --data runs/demo/probe_data --out runs/demo/probe --stride 1 --gap 2 --force
 mapfile -t held_out < <(.venv/bin/python -c "import json; m = json.load(open('runs/demo/probe_data/meta.json')); print('\n'.join('runs/demo/probe_data/' + v['video'] for v in m['videos'] if v['split'] == 'test'))")
 $crobo eval recon --encoder runs/demo/pretrain --videos "${held_out[@]}" --out runs/demo/recon \

@@ -36,7 +36,7 @@ README = ROOT / "README.md"
 DOCS = [README, *sorted((ROOT / "docs").glob("*.md"))]
 SOURCES = sorted((ROOT / "src" / "crobo").rglob("*.py"))
 MARKER = re.compile(r"<!--\s*docs-test:\s*([\w-]+)\s*-->")
-RANDOM_GRAMMAR = "random:<size>[/<patch>@<side>][:<seed>]"
+RANDOM_GRAMMAR = "random:<size>[-<blocks>][/<patch>@<side>][:<seed>]"
 
 
 def rel(path: Path) -> str:

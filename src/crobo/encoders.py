@@ -251,8 +251,8 @@ def hub_vit(spec: str) -> tuple[VisionTransformer, str, dict]:
 
 def load_vit(spec: str | Path) -> tuple[VisionTransformer, str, dict]:
     """(ViT, name, info) for a spec: run folder, .pt checkpoint, .safetensors,
-    random:<size>[/<patch>@<side>][:<seed>], local-dir:PATH or hf-hub:ORG/NAME[@REVISION] (a
-    folder in timm's hub layout, `crobo.hub`)."""
+    random:<size>[-<blocks>][/<patch>@<side>][:<seed>], local-dir:PATH or
+    hf-hub:ORG/NAME[@REVISION] (a folder in timm's hub layout, `crobo.hub`)."""
     text = str(spec)
     if text.startswith("random:"):
         return random_vit(text)
@@ -312,8 +312,9 @@ def load_encoder(
     """A frozen encoder mapping uint8 RGB images to [CLS] features (see module docstring).
 
     Args:
-        spec: run folder, .pt checkpoint, .safetensors, random:<size>[/<patch>@<side>][:<seed>],
-            local-dir:PATH or hf-hub:ORG/NAME[@REVISION] (timm's hub layout, `crobo.hub`).
+        spec: run folder, .pt checkpoint, .safetensors,
+            random:<size>[-<blocks>][/<patch>@<side>][:<seed>], local-dir:PATH or
+            hf-hub:ORG/NAME[@REVISION] (timm's hub layout, `crobo.hub`).
         resolution: side of the centre crop the ViT sees; default: `default_resolution`.
         resize: short side before the crop; default: `protocol_resize(resolution)`.
     """
@@ -347,7 +348,7 @@ def export_encoder(source: str | Path, out: str | Path, force: bool = False) -> 
         "format": ENCODER_FORMAT,
         "source": "crobo" if info.get("crobo_made") else "external",
         "name": name,
-        "size": cfg.size,
+        "size": size_label(cfg.size, cfg.blocks),  # "tiny", or "tiny-6" for 6 blocks
         "patch_size": str(cfg.patch_size),
         "img_size": str(cfg.img_size),
         "embed_dim": str(cfg.embed_dim),

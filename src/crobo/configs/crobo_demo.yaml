@@ -1,6 +1,6 @@
-# CPU demo on the embedded CLEVR-style videos (crobo data clevr): a ViT-Ti/8 at 64 px with a
-# small decoder, a few minutes of training on 2 cores (run by scripts/demo.sh). Its figures and
-# wall time on each kind of CPU: docs/LEARNING.md, "The demo" (the one place that states them).
+# CPU demo on the embedded CLEVR-style videos (crobo data clevr): a ViT-Ti/8 cut to 6 blocks at
+# 64 px with a small decoder, trained on 2 cores (run by scripts/demo.sh). Its figures and wall
+# time: the README; how the recipe got here: docs/LEARNING.md, "The demo".
 # The recipe is CroBo's and the crobo_cpu preset's (lr 5e-4); only the sizes are small.
 # Patch 8 at 64 px gives an 8 x 8 grid, so a 90%-masked target keeps int(64 x 0.1) = 6 visible
 # patches (the official code's count; the paper's 14 x 14 keeps 19; a 96 px / patch 16 grid would
@@ -8,8 +8,10 @@
 extends: crobo_vits16
 # Plain-pixel loss (norm_pix_loss off) so the figure shows the decoder's own colours; with the
 # paper's per-patch normalised targets a reconstruction borrows each patch's true mean and std.
-model: {size: tiny, img_size: 64, patch_size: 8, decoder_dim: 192, decoder_depth: 3,
-        decoder_heads: 6, norm_pix_loss: false}
+# 6 of ViT-Ti's 12 blocks and a 2-block, 128-wide decoder: the step of the demo before
+# 2026-12-22 (12 blocks, 3 x 192) / 2.4, at the same figures (docs/LEARNING.md, "The demo").
+model: {size: tiny, depth: 6, img_size: 64, patch_size: 8, decoder_dim: 128, decoder_depth: 2,
+        decoder_heads: 4, norm_pix_loss: false}
 data: {source: video_folder, path: runs/demo/data/videos, repeats: 4, num_workers: 1}
 # lr set directly: the scaling rule gives 9.4e-6 at 16 clips, too slow for a few-minute run;
 # 5e-4 as crobo_cpu (1e-3, the demo's lr until 2026-12-18, collapses the [CLS]: feature rank 30

@@ -27,7 +27,7 @@ from crobo.evaluation.probe_metrics import PROBES
 
 SPEC_HELP = (
     "run folder, checkpoint, .safetensors, local-dir:PATH, hf-hub:ORG/NAME[@REVISION], "
-    "DINOv2/MAE file or random:<size>[/<patch>@<side>][:<seed>]"
+    "DINOv2/MAE file or random:<size>[-<blocks>][/<patch>@<side>][:<seed>]"
 )
 
 

@@ -22,6 +22,7 @@ import torch
 from crobo.encoders import FrozenEncoder, load_encoder
 from crobo.errors import CroboError
 from crobo.evaluation.clips import Chunk, Clip, iter_chunks, prefetch
+from crobo.models.vit import size_label
 
 
 def prepare_out(out: str | Path, force: bool) -> Path:
@@ -107,10 +108,11 @@ def describe(enc: FrozenEncoder) -> str:
         return f"encoder {enc.name} ({info.get('spec')}): random init, seed {seed}, {at}"
     ignored = info.get("ignored") or []
     shown = f" ({', '.join(ignored[:4])}{' ...' if len(ignored) > 4 else ''})" if ignored else ""
+    arch = f"{size_label(cfg['size'], cfg.get('blocks', 0))} ViT/{cfg['patch_size']}"
     return (
-        f"encoder {enc.name} ({info.get('spec')}): {info.get('used')} tensors as a {cfg['size']} "
-        f"ViT/{cfg['patch_size']} ({cfg['pos_embed']} positions, {cfg['num_registers']} "
-        f"registers, layer scale {cfg['layer_scale']}), {at}; ignored {len(ignored)}{shown}"
+        f"encoder {enc.name} ({info.get('spec')}): {info.get('used')} tensors as a {arch} "
+        f"({cfg['pos_embed']} positions, {cfg['num_registers']} registers, layer scale "
+        f"{cfg['layer_scale']}), {at}; ignored {len(ignored)}{shown}"
     )
 
 

@@ -212,3 +212,22 @@ def test_the_command_is_listed_with_its_help() -> None:
     assert "export" in listed.stdout
     helped = run_cli_here("demos", "export", "--help", check=False)
     assert "LeRobotDataset(repo_id, root=OUT)" in " ".join(helped.stdout.split())
+
+
+def test_a_forced_export_whose_last_rename_fails_puts_the_old_dataset_back(tmp_path, monkeypatch):
+    folders = _kitchen(tmp_path)
+    out = tmp_path / "ds"
+    export(folders, out, writer="crobo", count=1)
+    before = (out / "meta" / "info.json").read_text()
+    real = Path.rename
+
+    def refuse_the_new_one(self, target):
+        if self.name == "dataset":  # the staged dataset moving to --out
+            raise OSError("disk full")
+        return real(self, target)
+
+    monkeypatch.setattr(Path, "rename", refuse_the_new_one)
+    with pytest.raises(OSError, match="disk full"):
+        export(folders, out, writer="crobo", force=True)
+    assert (out / "meta" / "info.json").read_text() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "left", "right"]

@@ -33,7 +33,7 @@ class CroboConfig(PreTrainedConfig):
     Args:
         encoder: a crobo spec for `crobo.load_encoder`: a run folder, .pt, .safetensors,
             local-dir:PATH, hf-hub:ORG/NAME[@REVISION], a DINOv2 / MAE / ToBo file, or
-            random:<size>[/<patch>@<side>][:<seed>] (random:tiny for tests).
+            random:<size>[-<blocks>][/<patch>@<side>][:<seed>] (random:tiny for tests).
         resolution: side of the crop the ViT sees; None: the encoder's own (see load_encoder).
         pooling: "cls" ([CLS] after the final norm, as in the paper) or "mean" (mean of the patch
             tokens after the final norm).

@@ -190,7 +190,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         nargs="+",
         required=True,
         help="encoder specs (run dir, .pt, .safetensors, local-dir:PATH, hf-hub:ORG/NAME, "
-        "random:<size>[/<patch>@<side>][:<seed>], py:module:function, state)",
+        "random:<size>[-<blocks>][/<patch>@<side>][:<seed>], py:module:function, state)",
     )
     p.add_argument("--out", type=Path, required=True)
     p.add_argument(

@@ -118,9 +118,15 @@ def export(
             write_lerobot(root, demos, repo_id)
         else:
             write_crobo(root, demos)
+        replaced = staging / "replaced"
         if out.exists():
-            out.rename(staging / "replaced")  # an empty folder, or the dataset --force replaces
-        root.rename(out)
+            out.rename(replaced)  # an empty folder, or the dataset --force replaces
+        try:
+            root.rename(out)
+        except OSError:
+            if replaced.exists():  # put the old dataset back before the staging folder goes
+                replaced.rename(out)
+            raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return {
