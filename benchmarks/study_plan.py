@@ -180,11 +180,20 @@ def study_runs(
     return runs
 
 
+# Settings added to the configs after the study's ledger was written, with the value that is the
+# recipe as it was: at that value they stay out of the key, so the committed ledger and the
+# recipes kept beside finished stages still match (another value is another recipe).
+ADDED_LATER = (("model", "depth", 0),)
+
+
 def resolved_config(preset: str, overrides: tuple[str, ...] | list[str]) -> dict:
     """The built config of `preset` + `overrides` as a plain dict, without the WHERE settings."""
     cfg = to_dict(load_config(preset, list(overrides)))
     for section, key in WHERE:
         cfg[section].pop(key)
+    for section, key, default in ADDED_LATER:
+        if cfg[section].get(key) == default:
+            del cfg[section][key]
     return cfg
 
 
@@ -239,13 +248,14 @@ def controls_recipe(scale: Scale) -> dict:
     seeds), the ViT they build (recipe_arch, resolved to its config) and the ceiling's training
     recipe."""
     from crobo.evaluation.ceiling import CeilingRecipe
+    from crobo.evaluation.ceiling_cache import arch_record
     from crobo.evaluation.controls import parse_arch
 
     runs_own = ("overrides", "seeds", "mask_seeds")
     no_runs = {k: v for k, v in asdict(scale).items() if k not in runs_own}
     epochs = scale.ceiling_epochs
     ceiling = CeilingRecipe(epochs=epochs) if epochs else CeilingRecipe()
-    vit = asdict(parse_arch(recipe_arch(scale)))
+    vit = arch_record(parse_arch(recipe_arch(scale)))  # blocks only when set (ADDED_LATER)
     return {"scale": no_runs, "vit": vit, "ceiling": asdict(ceiling), "controls": True}
 
 

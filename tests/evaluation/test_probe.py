@@ -146,7 +146,7 @@ def test_bad_probe_inputs_fail_clearly(tmp_path):
     cases = [
         (["--data", str(tmp_path / "nowhere"), "--controls"], "meta.json: no such file"),
         (["--data", str(root), "--controls", "--arch", "tiny/7@16"], "not divisible"),
-        (["--data", str(root), "--controls", "--arch", "huge/8@64"], "SIZE/PATCH@SIDE"),
+        (["--data", str(root), "--controls", "--arch", "huge/8@64"], "SIZE[-BLOCKS]/PATCH@SIDE"),
         (["--data", str(root), "--encoder", "random:tiny", "--probe", "svm"], "choose from"),
         (["--data", str(root)], "nothing to probe"),
         (["--data", str(root), "--controls", "--ceiling-epochs", "0"], "--ceiling-epochs"),

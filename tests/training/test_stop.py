@@ -88,10 +88,15 @@ def test_slurms_sigusr1_asks_too_and_names_the_exit_code():
 
 
 def test_before_it_is_armed_a_signal_acts_as_usual():
-    with StopRequest() as stop, pytest.raises(KeyboardInterrupt):
-        os.kill(os.getpid(), signal.SIGINT)  # the data are still being listed: nothing to save
-        time.sleep(1)
-    assert not stop.requested
+    # Python's own handler as "usual": a shell's `cmd &` starts the tests with SIGINT ignored
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with StopRequest() as stop, pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)  # the data are still being listed: nothing to save
+            time.sleep(1)
+        assert not stop.requested
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def test_a_second_ctrl_c_stops_at_once():
