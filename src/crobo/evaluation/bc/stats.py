@@ -40,3 +40,15 @@ def mean_ci(values: list[float], confidence: float = 0.95) -> Interval:
     sem = x.std(ddof=1) / np.sqrt(x.size)
     t = stats.t.ppf(0.5 + confidence / 2, df=x.size - 1)
     return Interval(float(x.mean()), float(t * sem), int(x.size))
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a success rate k / n (95% at the default z): unlike the normal
+    approximation it stays inside [0, 1] and is not empty at k = 0 or k = n (Wilson 1927,
+    "Probable inference, the law of succession, and statistical inference")."""
+    if n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"a success rate needs 0 <= k <= n and n >= 1, got k={successes} n={n}")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
