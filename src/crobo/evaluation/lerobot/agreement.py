@@ -1,0 +1,409 @@
+"""Two harnesses, one answer: a crobo policy trained by `lerobot-train` on crobo's exported
+expert demonstrations, scored by `lerobot-eval` and by crobo's own rollout of the same seeds,
+episode by episode. Run in .venv-lerobot (scripts/lerobot_agreement.py):
+
+    .venv-lerobot/bin/python scripts/lerobot_agreement.py row --cache agreement \
+        --task reacher/easy --encoder random:tiny-6/8@64 --demos 5 --steps 100 --episodes 5
+    .venv-lerobot/bin/python scripts/lerobot_agreement.py row --cache agreement \
+        --task sdoor_open --camera left_cap2 --encoder runs/demo/pretrain --demos 25 \
+        --steps 20000 --episodes 50
+    .venv-lerobot/bin/python scripts/lerobot_agreement.py table --cache agreement
+
+One row, five stages, each skipped when its output exists (a killed row resumes where it
+stopped; the crobo rollout episode by episode):
+
+    demos/<suite>-<task>[-<camera>]-<size>px-seed<s>/   crobo demos kitchen|dmc (shared by rows)
+    datasets/<demos>-n<D>/                              crobo demos export --episodes D
+    runs/<dataset>-<encoder>-t<T>-b<B>/train/           lerobot-train --policy.type=crobo
+    runs/<...>/eval-seed<S>-n<N>/lerobot/               lerobot-eval --eval.batch_size=1
+    runs/<...>/eval-seed<S>-n<N>/crobo_rollout.json     KitchenSuite / DMCSuite.run_episode
+    runs/<...>/eval-seed<S>-n<N>/row.json, row.md       per-episode results, figures, times
+
+Batches of one env: with more, the head multiplies an (n, I) batch where crobo's rollout
+multiplies (1, I), the CPU rounds differently and the trajectories drift (docs/lerobot.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import importlib.util
+import json
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from crobo.errors import ConfigError, CroboError
+from crobo.evaluation.lerobot import report
+from crobo.evaluation.lerobot.stages import (
+    Progress,
+    fresh_partial,
+    into_place,
+    read_seconds,
+    run_logged,
+    tqdm_progress,
+    write_seconds,
+)
+
+WRITERS = ("auto", "lerobot", "crobo")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row: what is recorded, trained and scored (suite follows from the task)."""
+
+    task: str
+    encoder: str
+    demos: int
+    steps: int
+    episodes: int
+    seed: int | None = None  # lerobot-eval --seed; None: crobo eval bc's first rollout seed
+    camera: str | None = None  # kitchen only; None: left_cap2
+    size: int = 64  # rendered side, demos and evaluation alike
+    batch_size: int = 32
+    demo_seed: int = 0
+    demo_steps: int | None = None  # DMC only: cut each demo (tests); evaluation is full length
+    writer: str = "auto"
+    device: str = "cpu"
+
+    @property
+    def suite(self) -> str:
+        return "dmc" if "/" in self.task else "kitchen"
+
+
+def check(row: Row) -> Row:
+    """The row with its defaults filled in; a bad value is one ConfigError naming it."""
+    from crobo.envs import dmc, kitchen
+    from crobo.envs.kitchen import CAMERAS
+    from crobo.evaluation.bc.dmc import EVAL_SEED_BASE as DMC_SEED
+    from crobo.evaluation.bc.kitchen import EVAL_SEED_BASE as KITCHEN_SEED
+
+    if row.task not in kitchen.TASKS and row.task not in dmc.TASKS:
+        raise ConfigError(
+            f"--task {row.task!r} is neither a Franka Kitchen task ({', '.join(kitchen.TASKS)}) "
+            f"nor a DMC task ({', '.join(dmc.TASKS)})"
+        )
+    for name in ("demos", "steps", "episodes", "batch_size"):
+        if getattr(row, name) < 1:
+            raise ConfigError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(row, name)}")
+    if row.size < 8:
+        raise ConfigError(f"--size must be at least 8 pixels, got {row.size}")
+    if row.writer not in WRITERS:
+        raise ConfigError(f"--writer {row.writer!r} is not one of {', '.join(WRITERS)}")
+    check_encoder(row.encoder)
+    if row.suite == "dmc":
+        if row.camera is not None:
+            raise ConfigError(f"--camera is for kitchen tasks; {row.task} has one camera")
+        seed = DMC_SEED if row.seed is None else row.seed
+        return dataclasses.replace(row, seed=seed)
+    if row.demo_steps is not None:
+        raise ConfigError("--demo-steps is for DMC tasks; a kitchen demo is its 50 steps")
+    camera = row.camera or "left_cap2"
+    if camera not in CAMERAS:
+        raise ConfigError(f"--camera {camera!r} is not one of {', '.join(CAMERAS)}")
+    seed = KITCHEN_SEED if row.seed is None else row.seed
+    return dataclasses.replace(row, camera=camera, seed=seed)
+
+
+def check_encoder(spec: str) -> None:
+    """A random: spec in crobo's grammar, a hub or local-dir spec, or a path that exists (the
+    encoder is built by lerobot-train, later; a typo should not wait for it)."""
+    from crobo.encoders import RANDOM_SPEC
+
+    if spec.startswith("random:"):
+        if not RANDOM_SPEC.match(spec):
+            raise ConfigError(
+                f"--encoder {spec!r} is not random:<size>[-<blocks>][/<patch>@<side>][:<seed>], "
+                "e.g. random:tiny-6/8@64"
+            )
+    elif not spec.startswith(("hf-hub:", "local-dir:")) and not Path(spec).exists():
+        raise ConfigError(
+            f"--encoder {spec}: no such run folder or file (or give random:..., hf-hub:..., "
+            "local-dir:...)"
+        )
+
+
+def require_lerobot() -> Path:
+    """The bin folder of this Python's lerobot-train and lerobot-eval."""
+    missing = [
+        m
+        for m in ("lerobot", "lerobot_env_crobo", "lerobot_policy_crobo")
+        if importlib.util.find_spec(m) is None
+    ]
+    bin_dir = Path(sys.executable).parent
+    if missing or not (bin_dir / "lerobot-eval").exists():
+        raise ConfigError(
+            f"this Python ({sys.executable}) lacks {', '.join(missing) or 'lerobot-eval'}: run "
+            "with .venv-lerobot/bin/python (bash scripts/setup_lerobot_env.sh)"
+        )
+    return bin_dir
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._]+", "-", text).strip("-")
+
+
+@dataclass(frozen=True)
+class Paths:
+    demos: Path
+    dataset: Path
+    train: Path
+    lerobot_eval: Path
+    crobo_rollout: Path
+    row: Path
+
+    @property
+    def pretrained(self) -> Path:
+        return self.train / "checkpoints" / "last" / "pretrained_model"
+
+
+def paths(cache: Path, row: Row) -> Paths:
+    """Where each stage's output lives: named by what made it, so rows share what they can."""
+    cut = f"-{row.demo_steps}steps" if row.demo_steps else ""
+    where = f"-{row.camera}" if row.camera else ""
+    demos = f"{row.suite}-{slug(row.task)}{where}-{row.size}px-seed{row.demo_seed}{cut}"
+    dataset = f"{demos}-n{row.demos}"
+    digest = hashlib.sha1(encoder_arg(row.encoder).encode()).hexdigest()[:8]
+    run = (
+        cache
+        / "runs"
+        / f"{dataset}-{slug(row.encoder)[:40]}-{digest}-t{row.steps}-b{row.batch_size}"
+    )
+    scored = run / f"eval-seed{row.seed}-n{row.episodes}"
+    return Paths(
+        cache / "demos" / demos,
+        cache / "datasets" / dataset,
+        run / "train",
+        scored / "lerobot",
+        scored / "crobo_rollout.json",
+        scored / "row.json",
+    )
+
+
+def encoder_arg(spec: str) -> str:
+    """A path spec made absolute (lerobot-train resolves it; the run folder's name hashes it)."""
+    if spec.startswith(("random:", "hf-hub:", "local-dir:")):
+        return spec
+    return str(Path(spec).resolve())
+
+
+def demo_count(folder: Path) -> int:
+    index = folder / "index.json"
+    return len(json.loads(index.read_text())["episodes"]) if index.is_file() else 0
+
+
+def record_demos(row: Row, p: Paths, env: dict) -> None:
+    if demo_count(p.demos) >= row.demos:
+        return
+    cmd = [sys.executable, "-m", "crobo", "demos", row.suite, row.task]
+    if row.suite == "kitchen":
+        cmd += ["--camera", row.camera]
+    cmd += ["--episodes", str(row.demos), "--out", str(p.demos), "--size", str(row.size)]
+    cmd += ["--seed", str(row.demo_seed)]
+    if row.demo_steps:
+        cmd += ["--max-steps", str(row.demo_steps)]
+    seconds = timed("demos", cmd, p.demos.parent / "logs" / f"{p.demos.name}.log", env)
+    write_seconds(p.demos, seconds, cmd)
+
+
+def export(row: Row, p: Paths, env: dict) -> None:
+    if (p.dataset / "meta" / "info.json").is_file():
+        return
+    cmd = [sys.executable, "-m", "crobo", "demos", "export", str(p.demos), "--out", str(p.dataset)]
+    cmd += ["--episodes", str(row.demos), "--repo-id", f"crobo/{p.dataset.name}"]
+    cmd += ["--writer", row.writer, "--force"]  # --force: only a dataset, never a foreign folder
+    seconds = timed("export", cmd, p.dataset.parent / "logs" / f"{p.dataset.name}.log", env)
+    write_seconds(p.dataset, seconds, cmd)
+
+
+def train(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
+    if (p.pretrained / "model.safetensors").is_file():
+        return
+    partial = fresh_partial(p.train)
+    cmd = [
+        str(bin_dir / "lerobot-train"),
+        "--policy.type=crobo",
+        f"--policy.encoder={encoder_arg(row.encoder)}",
+        f"--policy.device={row.device}",
+        "--policy.push_to_hub=false",
+        f"--dataset.repo_id=crobo/{p.dataset.name}",
+        f"--dataset.root={p.dataset}",
+        f"--output_dir={partial}",
+        f"--steps={row.steps}",
+        f"--batch_size={row.batch_size}",
+        f"--log_freq={max(1, row.steps // 20)}",
+        f"--save_freq={row.steps}",
+        "--num_workers=0",
+        "--wandb.enable=false",
+    ]
+    seconds = timed("train", cmd, p.train.parent / "logs" / "train.log", env, train_progress(row))
+    into_place(partial, p.train)
+    write_seconds(p.train, seconds, cmd)
+
+
+def train_progress(row: Row):
+    units = {"": 1, "K": 1e3, "M": 1e6, "B": 1e9}
+
+    def parse(line: str) -> tuple[float, float] | None:
+        found = re.search(r"\bstep:([\d.]+)([KMB]?)\b", line)
+        return (float(found[1]) * units[found[2]], float(row.steps)) if found else None
+
+    return parse
+
+
+def lerobot_eval(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
+    if (p.lerobot_eval / "eval_info.json").is_file():
+        return
+    partial = fresh_partial(p.lerobot_eval)
+    kind = "crobo_dmc" if row.suite == "dmc" else "crobo_kitchen"
+    cmd = [
+        str(bin_dir / "lerobot-eval"),
+        f"--policy.path={p.pretrained}",
+        f"--env.type={kind}",
+        f"--env.task={row.task}",
+        f"--env.image_size={row.size}",
+        *([f"--env.camera={row.camera}"] if row.camera else []),
+        f"--eval.n_episodes={row.episodes}",
+        "--eval.batch_size=1",
+        f"--seed={row.seed}",
+        f"--output_dir={partial}",
+    ]
+    log = p.lerobot_eval.parent / "logs" / "lerobot_eval.log"
+    seconds = timed("lerobot_eval", cmd, log, env, eval_progress(row))
+    into_place(partial, p.lerobot_eval)
+    write_seconds(p.lerobot_eval, seconds, cmd)
+
+
+def eval_progress(row: Row):
+    """Episodes done from lerobot-eval's two bars: the batches (one episode each) and the steps
+    of the current rollout."""
+    state = {"episode": 0.0, "step": 0.0}
+
+    def parse(line: str) -> tuple[float, float] | None:
+        found = tqdm_progress(line)
+        if found is None:
+            return None
+        if "eval batches" in line:
+            state["episode"], state["step"] = found[0], 0.0
+        elif "rollout" in line:
+            state["step"] = found[0] / found[1]
+        return state["episode"] + state["step"], float(row.episodes)
+
+    return parse
+
+
+def timed(stage: str, cmd: list[str], log: Path, env: dict, parse=None) -> float:
+    """Run a stage's command; its wall time in seconds."""
+    start = time.perf_counter()
+    run_logged(stage, cmd, log, env, parse or tqdm_progress)
+    return time.perf_counter() - start
+
+
+def crobo_rollout(row: Row, p: Paths) -> list[dict]:
+    """crobo's rollout of the checkpoint, saved after every episode (a kill loses one)."""
+    from crobo.evaluation.lerobot.rollout import rollout
+
+    if p.crobo_rollout.is_file():
+        return json.loads(p.crobo_rollout.read_text())["episodes"]
+    partial = p.crobo_rollout.with_name("crobo_rollout.partial.json")
+    saved = json.loads(partial.read_text()) if partial.is_file() else {"episodes": [], "seconds": 0}
+    seeds = [row.seed + i for i in range(row.episodes)]
+    shown, start = Progress("crobo_rollout"), time.perf_counter()
+    print(f"[crobo_rollout] {row.episodes} episodes from seed {row.seed}", flush=True)
+
+    def save(episodes: list[dict]) -> None:
+        seconds = saved["seconds"] + time.perf_counter() - start
+        partial.write_text(json.dumps({"episodes": episodes, "seconds": seconds}) + "\n")
+        shown.update(len(episodes), row.episodes)
+
+    episodes = rollout(row.suite, row.task, row.size, p.pretrained, seeds, saved["episodes"], save)
+    seconds = saved["seconds"] + time.perf_counter() - start
+    p.crobo_rollout.write_text(json.dumps({"episodes": episodes, "seconds": seconds}) + "\n")
+    partial.unlink(missing_ok=True)
+    return episodes
+
+
+def run_row(cache: Path, row: Row, env: dict | None = None) -> dict:
+    """Every stage of one row that has no output yet, then its row.json and row.md."""
+    row = check(row)
+    bin_dir = require_lerobot()
+    env = dict(os.environ if env is None else env)
+    env.setdefault("MUJOCO_GL", "egl")
+    p = paths(Path(cache), row)
+    record_demos(row, p, env)
+    export(row, p, env)
+    train(row, p, bin_dir, env)
+    lerobot_eval(row, p, bin_dir, env)
+    crobo = crobo_rollout(row, p)
+    info = json.loads((p.lerobot_eval / "eval_info.json").read_text())
+    seeds = [row.seed + i for i in range(row.episodes)]
+    result = report.compare(row.suite, report.lerobot_episodes(row.suite, info), crobo, seeds)
+    out = {
+        "spec": dataclasses.asdict(row),
+        "paths": {k: str(v) for k, v in dataclasses.asdict(p).items()},
+        "seconds": {
+            "demos": read_seconds(p.demos),
+            "export": read_seconds(p.dataset),
+            "train": read_seconds(p.train),
+            "lerobot_eval": read_seconds(p.lerobot_eval),
+            "crobo_rollout": json.loads(p.crobo_rollout.read_text())["seconds"],
+        },
+        "lerobot_overall": info["overall"],
+        "result": result,
+    }
+    p.row.write_text(json.dumps(out, indent=1) + "\n")
+    p.row.with_suffix(".md").write_text(report.table([out]) + "\n")
+    return out
+
+
+def rows_in(cache: Path) -> list[dict]:
+    return [json.loads(f.read_text()) for f in sorted(Path(cache).glob("runs/*/eval-*/row.json"))]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="what", required=True)
+    r = sub.add_parser("row", help="make (or finish) one row; prints it as markdown")
+    t = sub.add_parser("table", help="print every finished row under --cache as one table")
+    for q in (r, t):
+        q.add_argument("--cache", type=Path, required=True, help="where every stage writes")
+    r.add_argument("--task", required=True, help="a kitchen task or a DMC domain/task")
+    r.add_argument("--camera", default=None, help="kitchen: left_cap2 (default) or right_cap2")
+    r.add_argument("--encoder", required=True, help="a crobo run folder or random:... spec")
+    r.add_argument("--demos", type=int, required=True, help="expert demonstrations to train on")
+    r.add_argument("--steps", type=int, required=True, help="lerobot-train steps")
+    r.add_argument("--episodes", type=int, required=True, help="evaluation episodes")
+    r.add_argument(
+        "--seed", type=int, default=None,
+        help="lerobot-eval --seed S: episode i is seeded S + i (default: crobo eval bc's first, "
+        "100000 kitchen, 1000 DMC)",
+    )  # fmt: skip
+    r.add_argument("--size", type=int, default=64, help="rendered side in pixels (default 64)")
+    r.add_argument("--batch-size", type=int, default=32, help="lerobot-train --batch_size")
+    r.add_argument("--demo-seed", type=int, default=0, help="crobo demos --seed")
+    r.add_argument("--demo-steps", type=int, default=None, help="DMC: cut each demo (tests)")
+    r.add_argument("--writer", default="auto", help="crobo demos export --writer")
+    r.add_argument("--device", default="cpu", help="lerobot-train --policy.device")
+    args = vars(p.parse_args(argv))
+    what, cache = args.pop("what"), args.pop("cache")
+    try:
+        if what == "table":
+            rows = rows_in(cache)
+            if not rows:
+                raise ConfigError(f"no finished rows under {cache}/runs/*/eval-*/row.json")
+            print(report.table(rows))
+            return 0
+        done = run_row(cache, Row(**args))
+    except ConfigError as err:
+        sys.stderr.write(f"lerobot_agreement: error: {err}\n")
+        return 2
+    except CroboError as err:  # a failed stage (its log is named) or a bad demo folder
+        sys.stderr.write(f"lerobot_agreement: error: {' '.join(str(err).split())}\n")
+        return 1
+    print(report.table([done]))
+    print(f"row: {Path(done['paths']['row'])}")
+    return 0
