@@ -32,6 +32,7 @@ import importlib.util
 import json
 import os
 import re
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -41,8 +42,7 @@ from crobo.errors import ConfigError, CroboError
 from crobo.evaluation.lerobot import report
 from crobo.evaluation.lerobot.stages import (
     Progress,
-    fresh_partial,
-    into_place,
+    StageFailed,
     read_seconds,
     run_logged,
     tqdm_progress,
@@ -222,8 +222,9 @@ def export(row: Row, p: Paths, env: dict) -> None:
 
 def train(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
     if (p.pretrained / "model.safetensors").is_file():
-        return
-    partial = fresh_partial(p.train)
+        return  # lerobot-train points checkpoints/last at a checkpoint once it is saved
+    if p.train.exists():  # a killed run's; lerobot-train refuses an existing folder
+        shutil.rmtree(p.train)
     cmd = [
         str(bin_dir / "lerobot-train"),
         "--policy.type=crobo",
@@ -232,7 +233,7 @@ def train(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
         "--policy.push_to_hub=false",
         f"--dataset.repo_id=crobo/{p.dataset.name}",
         f"--dataset.root={p.dataset}",
-        f"--output_dir={partial}",
+        f"--output_dir={p.train}",
         f"--steps={row.steps}",
         f"--batch_size={row.batch_size}",
         f"--log_freq={max(1, row.steps // 20)}",
@@ -241,7 +242,6 @@ def train(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
         "--wandb.enable=false",
     ]
     seconds = timed("train", cmd, p.train.parent / "logs" / "train.log", env, train_progress(row))
-    into_place(partial, p.train)
     write_seconds(p.train, seconds, cmd)
 
 
@@ -256,9 +256,10 @@ def train_progress(row: Row):
 
 
 def lerobot_eval(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
-    if (p.lerobot_eval / "eval_info.json").is_file():
+    if eval_info(p) is not None:
         return
-    partial = fresh_partial(p.lerobot_eval)
+    if p.lerobot_eval.exists():  # a killed run's videos
+        shutil.rmtree(p.lerobot_eval)
     kind = "crobo_dmc" if row.suite == "dmc" else "crobo_kitchen"
     cmd = [
         str(bin_dir / "lerobot-eval"),
@@ -270,12 +271,22 @@ def lerobot_eval(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
         f"--eval.n_episodes={row.episodes}",
         "--eval.batch_size=1",
         f"--seed={row.seed}",
-        f"--output_dir={partial}",
+        f"--output_dir={p.lerobot_eval}",  # in place: eval_info.json names its videos' paths
     ]
     log = p.lerobot_eval.parent / "logs" / "lerobot_eval.log"
     seconds = timed("lerobot_eval", cmd, log, env, eval_progress(row))
-    into_place(partial, p.lerobot_eval)
+    if eval_info(p) is None:
+        raise StageFailed(f"lerobot-eval wrote no complete {p.lerobot_eval / 'eval_info.json'}")
     write_seconds(p.lerobot_eval, seconds, cmd)
+
+
+def eval_info(p: Paths) -> dict | None:
+    """lerobot-eval's eval_info.json, written once at its end; None until it is complete."""
+    try:
+        info = eval_info(p)
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    return info if "overall" in info else None
 
 
 def eval_progress(row: Row):
@@ -339,7 +350,7 @@ def run_row(cache: Path, row: Row, env: dict | None = None) -> dict:
     train(row, p, bin_dir, env)
     lerobot_eval(row, p, bin_dir, env)
     crobo = crobo_rollout(row, p)
-    info = json.loads((p.lerobot_eval / "eval_info.json").read_text())
+    info = eval_info(p)
     seeds = [row.seed + i for i in range(row.episodes)]
     result = report.compare(row.suite, report.lerobot_episodes(row.suite, info), crobo, seeds)
     out = {

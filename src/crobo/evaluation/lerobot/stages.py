@@ -1,9 +1,10 @@
 """Running one stage of the agreement harness: a command whose output is logged to a file, read
 as it comes for a progress line with an ETA, and a stage's wall time kept beside its output.
 
-A stage's output is written under a `.partial` name and renamed into place when it is complete
-(lerobot-train and lerobot-eval write into a folder of their own), so a stage is done exactly
-when its output exists, and a killed run resumes at the first stage without one.
+A stage is done when the file its tool writes last exists (a demo folder's index with enough
+episodes, an export's meta/info.json (the export is renamed into place), lerobot-train's
+checkpoints/last link, lerobot-eval's eval_info.json), so a killed run resumes at the first
+stage without one and redoes that stage from the start.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -100,18 +100,3 @@ def run_logged(
 def tqdm_progress(line: str) -> tuple[float, float] | None:
     found = TQDM.findall(line)
     return (float(found[-1][0]), float(found[-1][1])) if found else None
-
-
-def into_place(partial: Path, output: Path) -> None:
-    """Rename a finished stage's `.partial` output to its name."""
-    if output.exists():
-        shutil.rmtree(output)
-    partial.rename(output)
-
-
-def fresh_partial(output: Path) -> Path:
-    """`<output>.partial`, emptied: what a killed earlier attempt left there is not trusted."""
-    partial = output.with_name(output.name + ".partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    return partial
