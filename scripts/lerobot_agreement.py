@@ -5,12 +5,12 @@ table per call (resumable), or the table of every finished row. Run with .venv-l
         --task reacher/easy --encoder random:tiny-6/8@64 --demos 5 --steps 100 --episodes 5
     .venv-lerobot/bin/python scripts/lerobot_agreement.py table --cache agreement
 
-The stages and their folders: crobo.evaluation.lerobot.agreement.
+The stages and their folders: crobo.evaluation.lerobot.agreement; the options: --help.
 """
 
 import sys
 
-from crobo.evaluation.lerobot.agreement import main
+from crobo.evaluation.lerobot.command import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -8,7 +8,8 @@ import pytest
 
 from crobo.errors import ConfigError
 from crobo.evaluation.lerobot import report
-from crobo.evaluation.lerobot.agreement import Row, check, main, paths
+from crobo.evaluation.lerobot.agreement import Row, check, paths
+from crobo.evaluation.lerobot.command import main
 from crobo.evaluation.lerobot.stages import Progress, tqdm_progress
 
 ENC = "random:tiny-6/8@64"

@@ -25,7 +25,6 @@ multiplies (1, I), the CPU rounds differently and the trajectories drift (docs/l
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import importlib.util
@@ -38,7 +37,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from crobo.errors import ConfigError, CroboError
+from crobo.errors import ConfigError
 from crobo.evaluation.lerobot import report
 from crobo.evaluation.lerobot.stages import (
     Progress,
@@ -191,6 +190,10 @@ def encoder_arg(spec: str) -> str:
     return str(Path(spec).resolve())
 
 
+def skipped(stage: str, output: Path) -> None:
+    print(f"[{stage}] done before: {output}", flush=True)
+
+
 def demo_count(folder: Path) -> int:
     index = folder / "index.json"
     return len(json.loads(index.read_text())["episodes"]) if index.is_file() else 0
@@ -198,7 +201,7 @@ def demo_count(folder: Path) -> int:
 
 def record_demos(row: Row, p: Paths, env: dict) -> None:
     if demo_count(p.demos) >= row.demos:
-        return
+        return skipped("demos", p.demos)
     cmd = [sys.executable, "-m", "crobo", "demos", row.suite, row.task]
     if row.suite == "kitchen":
         cmd += ["--camera", row.camera]
@@ -212,7 +215,7 @@ def record_demos(row: Row, p: Paths, env: dict) -> None:
 
 def export(row: Row, p: Paths, env: dict) -> None:
     if (p.dataset / "meta" / "info.json").is_file():
-        return
+        return skipped("export", p.dataset)
     cmd = [sys.executable, "-m", "crobo", "demos", "export", str(p.demos), "--out", str(p.dataset)]
     cmd += ["--episodes", str(row.demos), "--repo-id", f"crobo/{p.dataset.name}"]
     cmd += ["--writer", row.writer, "--force"]  # --force: only a dataset, never a foreign folder
@@ -222,7 +225,9 @@ def export(row: Row, p: Paths, env: dict) -> None:
 
 def train(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
     if (p.pretrained / "model.safetensors").is_file():
-        return  # lerobot-train points checkpoints/last at a checkpoint once it is saved
+        return skipped(
+            "train", p.train
+        )  # lerobot-train points checkpoints/last at a checkpoint once it is saved
     if p.train.exists():  # a killed run's; lerobot-train refuses an existing folder
         shutil.rmtree(p.train)
     cmd = [
@@ -257,7 +262,7 @@ def train_progress(row: Row):
 
 def lerobot_eval(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
     if eval_info(p) is not None:
-        return
+        return skipped("lerobot_eval", p.lerobot_eval)
     if p.lerobot_eval.exists():  # a killed run's videos
         shutil.rmtree(p.lerobot_eval)
     kind = "crobo_dmc" if row.suite == "dmc" else "crobo_kitchen"
@@ -319,6 +324,7 @@ def crobo_rollout(row: Row, p: Paths) -> list[dict]:
     from crobo.evaluation.lerobot.rollout import rollout
 
     if p.crobo_rollout.is_file():
+        skipped("crobo_rollout", p.crobo_rollout)
         return json.loads(p.crobo_rollout.read_text())["episodes"]
     partial = p.crobo_rollout.with_name("crobo_rollout.partial.json")
     saved = json.loads(partial.read_text()) if partial.is_file() else {"episodes": [], "seconds": 0}
@@ -369,52 +375,3 @@ def run_row(cache: Path, row: Row, env: dict | None = None) -> dict:
     p.row.write_text(json.dumps(out, indent=1) + "\n")
     p.row.with_suffix(".md").write_text(report.table([out]) + "\n")
     return out
-
-
-def rows_in(cache: Path) -> list[dict]:
-    return [json.loads(f.read_text()) for f in sorted(Path(cache).glob("runs/*/eval-*/row.json"))]
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="what", required=True)
-    r = sub.add_parser("row", help="make (or finish) one row; prints it as markdown")
-    t = sub.add_parser("table", help="print every finished row under --cache as one table")
-    for q in (r, t):
-        q.add_argument("--cache", type=Path, required=True, help="where every stage writes")
-    r.add_argument("--task", required=True, help="a kitchen task or a DMC domain/task")
-    r.add_argument("--camera", default=None, help="kitchen: left_cap2 (default) or right_cap2")
-    r.add_argument("--encoder", required=True, help="a crobo run folder or random:... spec")
-    r.add_argument("--demos", type=int, required=True, help="expert demonstrations to train on")
-    r.add_argument("--steps", type=int, required=True, help="lerobot-train steps")
-    r.add_argument("--episodes", type=int, required=True, help="evaluation episodes")
-    r.add_argument(
-        "--seed", type=int, default=None,
-        help="lerobot-eval --seed S: episode i is seeded S + i (default: crobo eval bc's first, "
-        "100000 kitchen, 1000 DMC)",
-    )  # fmt: skip
-    r.add_argument("--size", type=int, default=64, help="rendered side in pixels (default 64)")
-    r.add_argument("--batch-size", type=int, default=32, help="lerobot-train --batch_size")
-    r.add_argument("--demo-seed", type=int, default=0, help="crobo demos --seed")
-    r.add_argument("--demo-steps", type=int, default=None, help="DMC: cut each demo (tests)")
-    r.add_argument("--writer", default="auto", help="crobo demos export --writer")
-    r.add_argument("--device", default="cpu", help="lerobot-train --policy.device")
-    args = vars(p.parse_args(argv))
-    what, cache = args.pop("what"), args.pop("cache")
-    try:
-        if what == "table":
-            rows = rows_in(cache)
-            if not rows:
-                raise ConfigError(f"no finished rows under {cache}/runs/*/eval-*/row.json")
-            print(report.table(rows))
-            return 0
-        done = run_row(cache, Row(**args))
-    except ConfigError as err:
-        sys.stderr.write(f"lerobot_agreement: error: {err}\n")
-        return 2
-    except CroboError as err:  # a failed stage (its log is named) or a bad demo folder
-        sys.stderr.write(f"lerobot_agreement: error: {' '.join(str(err).split())}\n")
-        return 1
-    print(report.table([done]))
-    print(f"row: {Path(done['paths']['row'])}")
-    return 0
