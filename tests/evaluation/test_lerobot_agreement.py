@@ -8,7 +8,7 @@ import pytest
 
 from crobo.errors import ConfigError
 from crobo.evaluation.lerobot import report
-from crobo.evaluation.lerobot.agreement import Row, check, paths
+from crobo.evaluation.lerobot.agreement import Row, check, eval_info, paths
 from crobo.evaluation.lerobot.command import main
 from crobo.evaluation.lerobot.stages import Progress, tqdm_progress
 
@@ -120,3 +120,14 @@ def test_progress_reads_tqdm_and_shows_an_eta(capsys):
     assert tqdm_progress(line) == (2.0, 5.0) and tqdm_progress("no bar here") is None
     Progress("x", every=0).update(2, 5)
     assert capsys.readouterr().out.startswith("[x] 2/5 (40%) 0s, ETA 0s")
+
+
+def test_lerobot_eval_is_done_only_with_a_complete_eval_info(tmp_path: Path):
+    """A killed lerobot-eval leaves no file or a cut one: the stage runs again."""
+    p = paths(tmp_path, check(Row("reacher/easy", ENC, demos=5, steps=100, episodes=5)))
+    assert eval_info(p) is None
+    p.lerobot_eval.mkdir(parents=True)
+    (p.lerobot_eval / "eval_info.json").write_text('{"per_task": [')
+    assert eval_info(p) is None
+    (p.lerobot_eval / "eval_info.json").write_text('{"per_task": [], "overall": {}}')
+    assert eval_info(p) == {"per_task": [], "overall": {}}

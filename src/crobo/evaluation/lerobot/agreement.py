@@ -288,7 +288,7 @@ def lerobot_eval(row: Row, p: Paths, bin_dir: Path, env: dict) -> None:
 def eval_info(p: Paths) -> dict | None:
     """lerobot-eval's eval_info.json, written once at its end; None until it is complete."""
     try:
-        info = eval_info(p)
+        info = json.loads((p.lerobot_eval / "eval_info.json").read_text())
     except (FileNotFoundError, json.JSONDecodeError):
         return None
     return info if "overall" in info else None
