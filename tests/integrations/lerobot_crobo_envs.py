@@ -1,16 +1,11 @@
 """Run in .venv-lerobot (it imports lerobot and the env plugin): checks of the env plugin
-plugins/lerobot_env_crobo through LeRobot's own config parsing and make_env, a small dataset
-recorded in a plugin env for lerobot-train, and crobo's own rollout of a policy lerobot-train
-saved, to set beside lerobot-eval's. Driven by test_lerobot_env.py; by hand:
+plugins/lerobot_env_crobo through LeRobot's own config parsing and make_env, and crobo's
+scripted kitchen expert replayed through it. Driven by test_lerobot_env.py (whose
+lerobot-eval against crobo's rollout runs scripts/lerobot_agreement.py); by hand:
 
     .venv-lerobot/bin/python tests/integrations/lerobot_crobo_envs.py envs
-    .venv-lerobot/bin/python tests/integrations/lerobot_crobo_envs.py write --env dmc \
-        --task reacher/easy --root /tmp/ds --size 64
-    .venv-lerobot/bin/python tests/integrations/lerobot_crobo_envs.py rollout --env dmc \
-        --task reacher/easy --size 64 --policy OUT/checkpoints/last/pretrained_model \
-        --seed 1000 --episodes 2
 
-Each prints one JSON line last.
+It prints one JSON line last.
 """
 
 from __future__ import annotations
@@ -19,12 +14,8 @@ import argparse
 import json
 import sys
 from dataclasses import make_dataclass
-from pathlib import Path
 
 import numpy as np
-import torch
-
-REPO_ID = "crobo-test/env"
 
 
 def env_config(env: str, task: str, size: int, camera: str = "left_cap2"):
@@ -179,143 +170,11 @@ def replay_expert(task: str, seeds: list[int], size: int) -> dict:
     }
 
 
-def write(env: str, task: str, root: Path, size: int, episodes: int, frames: int) -> dict:
-    """A small LeRobot dataset recorded in the plugin's env with random actions (PNG frames):
-    the keys lerobot-eval will feed the policy, and the dataset's action size."""
-    import gymnasium as gym
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.envs.utils import env_to_policy_features
-
-    cfg = env_config(env, task, size)
-    kwargs = dict(cfg.gym_kwargs)
-    kwargs.pop("max_episode_steps")
-    sim = gym.make(cfg.gym_id, **kwargs)
-    features = {}
-    for key, ft in env_to_policy_features(cfg).items():
-        if ft.type.name == "VISUAL":
-            features[key] = {
-                "dtype": "image",
-                "shape": (size, size, 3),
-                "names": ["height", "width", "channels"],
-            }
-        else:
-            features[key] = {"dtype": "float32", "shape": tuple(ft.shape), "names": None}
-    ds = LeRobotDataset.create(REPO_ID, cfg.fps, features, root=root, use_videos=False)
-    rng = np.random.default_rng(0)
-    low, high = sim.action_space.low, sim.action_space.high
-    for episode in range(episodes):
-        obs, _ = sim.reset(seed=episode)
-        for _ in range(frames):
-            action = rng.uniform(low, high).astype(np.float32) * 0.5
-            frame = {"action": action, "task": sim.unwrapped.task_description}
-            if env == "kitchen":
-                for cam, img in obs["pixels"].items():
-                    frame[f"observation.images.{cam}"] = img
-                frame["observation.state"] = obs["agent_pos"].astype(np.float32)
-            else:
-                frame["observation.image"] = obs["pixels"]
-            ds.add_frame(frame)
-            obs, *_ = sim.step(action)
-        ds.save_episode()
-    ds.finalize()
-    sim.close()
-    return {"root": str(root), "frames": ds.meta.total_frames, "features": sorted(features)}
-
-
-class LeRobotImageFeaturizer:
-    """crobo's featurizer contract (`step(frame, state) -> (D,)`) on a LeRobot crobo policy's
-    encoder, the frame turned into a tensor by LeRobot's own preprocess_observation (uint8 HWC
-    -> float CHW / 255), as lerobot-eval does."""
-
-    uses_frames = True
-
-    def __init__(self, policy) -> None:
-        if len(policy.camera_keys) != 1:
-            raise ValueError(
-                f"crobo's rollouts use one camera; the policy has {policy.camera_keys}"
-            )
-        self.policy, self.key = policy, policy.camera_keys[0]
-
-    @torch.no_grad()
-    def step(self, frame: np.ndarray, state) -> np.ndarray:
-        from lerobot.envs.utils import preprocess_observation
-
-        pixels = frame[None]  # (1, H, W, 3) uint8
-        if self.key.startswith("observation.images."):
-            pixels = {self.key.removeprefix("observation.images."): pixels}
-        image = preprocess_observation({"pixels": pixels})[self.key]  # (1, 3, H, W)
-        return self.policy.image_features(image)[0].numpy()  # (D,)
-
-
-class HeadThenUnnormalize(torch.nn.Module):
-    """crobo's policy contract (`(1, I) -> (1, A)`): the LeRobot policy's head, then its saved
-    postprocessor (MEAN_STD unnormalisation of the action)."""
-
-    def __init__(self, policy, post) -> None:
-        super().__init__()
-        self.policy, self.post = policy, post
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.post(self.policy.head(x))
-
-
-def rollout(env: str, task: str, size: int, policy_dir: Path, seed: int, episodes: int) -> dict:
-    """crobo's own rollouts (KitchenSuite / DMCSuite.run_episode, the code `crobo eval bc` runs)
-    of a LeRobot crobo policy on seeds seed, seed + 1, ...: lerobot-eval's per-episode seeds."""
-    import lerobot_policy_crobo  # noqa: F401  registers the policy type
-    from lerobot.policies.factory import make_pre_post_processors
-    from lerobot_policy_crobo import CroboPolicy
-
-    import crobo.envs.kitchen as crobo_kitchen
-    from crobo.evaluation.bc.dmc import DMCSuite
-    from crobo.evaluation.bc.kitchen import KitchenSuite
-
-    policy = CroboPolicy.from_pretrained(policy_dir).eval()
-    _, post = make_pre_post_processors(policy.config, pretrained_path=str(policy_dir))
-    featurizer, head = LeRobotImageFeaturizer(policy), HeadThenUnnormalize(policy, post)
-    seeds = [seed + i for i in range(episodes)]
-    if env == "dmc":
-        suite = DMCSuite(history=1)  # the LeRobot policy sees one frame, no flare history
-        settings = {"size": size, "action_repeat": 2, "max_steps": None}
-        returns = [suite.run_episode(task, s, featurizer, head, settings) for s in seeds]
-        return {"seeds": seeds, "returns": returns, "mean_return": suite.aggregate(returns)}
-    made = []  # the envs run_episode makes, to read their solved-step counts afterwards
-    crobo_make = crobo_kitchen.make
-
-    def spy(*args, **kwargs):
-        made.append(crobo_make(*args, **kwargs))
-        return made[-1]
-
-    crobo_kitchen.make = spy
-    camera = featurizer.key.removeprefix("observation.images.")
-    settings = {"camera": camera, "size": size}
-    scores = [KitchenSuite().run_episode(task, s, featurizer, head, settings) for s in seeds]
-    return {
-        "seeds": seeds,
-        "successes": [score == 100.0 for score in scores],
-        "solved_steps": [sim.solved_steps for sim in made],
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("what", choices=("envs", "write", "rollout"))
-    p.add_argument("--env", choices=("kitchen", "dmc"), default="dmc")
-    p.add_argument("--task", default="reacher/easy")
-    p.add_argument("--size", type=int, default=64)
-    p.add_argument("--root", type=Path, help="write: the dataset folder")
-    p.add_argument("--episodes", type=int, default=2)
-    p.add_argument("--frames", type=int, default=20)
-    p.add_argument("--policy", type=Path, help="rollout: a pretrained_model folder")
-    p.add_argument("--seed", type=int, default=1000)
-    args = p.parse_args(argv)
-    if args.what == "envs":
-        out = check_envs()
-    elif args.what == "write":
-        out = write(args.env, args.task, args.root, args.size, args.episodes, args.frames)
-    else:
-        out = rollout(args.env, args.task, args.size, args.policy, args.seed, args.episodes)
-    print(json.dumps(out))
+    p.add_argument("what", choices=("envs",))
+    p.parse_args(argv)
+    print(json.dumps(check_envs()))
     return 0
 
 

@@ -1,6 +1,6 @@
 """What the LeRobot integration tests share: `.venv-lerobot`'s commands, the environment they
-run in, a `lerobot-train` of crobo's policy, a command that must succeed and the JSON answer a
-helper prints as its last line."""
+run in, a `lerobot-train` of crobo's policy, a row of scripts/lerobot_agreement.py, a command
+that must succeed and the JSON answer a helper prints as its last line."""
 
 import json
 import os
@@ -11,13 +11,34 @@ REPO = Path(__file__).resolve().parents[2]
 LEROBOT_BIN = REPO / ".venv-lerobot" / "bin"
 
 
+# this checkout's crobo and plugins, whatever checkout .venv-lerobot's editable installs name
+SOURCES = [REPO / "src", *sorted((REPO / "plugins").glob("lerobot_*/src"))]
+AGREEMENT = REPO / "scripts" / "lerobot_agreement.py"
+
+
 def lerobot_env(tmp_path: Path) -> dict:
-    """Offline, a LeRobot home of the test's own, headless MuJoCo, and none of this process's
-    PYTHONPATH (the other environment imports its own crobo)."""
+    """Offline, a LeRobot home of the test's own, headless MuJoCo, and this checkout's crobo and
+    plugins first on the path (not this process's PYTHONPATH: the other environment has its own
+    packages)."""
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_LEROBOT_HOME": str(tmp_path / "home")}
     env.setdefault("MUJOCO_GL", "egl")
-    env.pop("PYTHONPATH", None)
+    env["PYTHONPATH"] = os.pathsep.join(str(p) for p in SOURCES)
     return env
+
+
+def agreement_row(tmp_path: Path, *args: str) -> dict:
+    """One row of scripts/lerobot_agreement.py (demos, export, lerobot-train, lerobot-eval,
+    crobo's rollout) in tmp_path/agreement: its row.json."""
+    cmd = [
+        str(LEROBOT_BIN / "python"),
+        str(AGREEMENT),
+        "row",
+        "--cache",
+        str(tmp_path / "agreement"),
+    ]
+    proc = run([*cmd, *args], lerobot_env(tmp_path), timeout=1800)
+    row = Path(proc.stdout.strip().splitlines()[-1].removeprefix("row: "))
+    return json.loads(row.read_text())
 
 
 def train_command(root: Path, out: Path, repo_id: str, steps: int, batch: int, *extra: str):

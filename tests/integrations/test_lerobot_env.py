@@ -4,8 +4,9 @@ The quick tests read the plugin's files for what LeRobot's discovery relies on, 
 importing LeRobot or the plugin, and check that the plugin refuses to load without LeRobot in
 one line. The slow ones run real LeRobot 0.6.1 in .venv-lerobot (scripts/setup_lerobot_env.sh):
 the env types through LeRobot's config parsing and make_env, and for reacher/easy and
-sdoor_open a crobo policy trained by lerobot-train, scored by lerobot-eval and by crobo's own
-rollout of the same seeds, episode by episode.
+sdoor_open a tiny row of scripts/lerobot_agreement.py: a crobo policy trained by lerobot-train
+on crobo's exported expert demos, scored by lerobot-eval and by crobo's own rollout of the same
+seeds, episode by episode.
 """
 
 import ast
@@ -14,11 +15,10 @@ import os
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from lerobot_harness import LEROBOT_BIN, REPO, last_json, lerobot_env, run, train_command
+from lerobot_harness import LEROBOT_BIN, REPO, agreement_row, last_json, lerobot_env, run
 
 PLUGIN = REPO / "plugins" / "lerobot_env_crobo"
 PACKAGE = PLUGIN / "src" / "lerobot_env_crobo"
@@ -141,73 +141,49 @@ def test_env_types_through_lerobots_parser_and_make_env(tmp_path):
         assert "needs mujoco: pip install 'crobo[sim]'" in missing and "\n" not in missing
 
 
-def train_and_eval(
-    tmp_path: Path, env_args: list[str], helper_args: list[str], seed: int, episodes: int
-):
-    """A dataset recorded in the plugin env, lerobot-train --policy.type=crobo for a few steps,
-    lerobot-eval of `episodes` episodes from --seed, one env at a time (--eval.batch_size=1: in
-    a batch of n the head's matmuls on (n, I) round differently from crobo's (1, I), ~3e-8, and
-    the trajectories drift apart; see docs/lerobot.md), and crobo's rollout of the same seeds:
-    (eval_info.json, crobo's answer)."""
-    env = lerobot_env(tmp_path)
-    py = str(LEROBOT_BIN / "python")
-    root, out, scored = tmp_path / "ds", tmp_path / "train", tmp_path / "eval"
-    t0 = time.perf_counter()
-    written = last_json(run([py, str(HELPER), "write", "--root", str(root), *helper_args], env))
-    assert written["frames"] == 40
-    run(train_command(root, out, "crobo-test/env", 20, 8), env)
-    pretrained = out / "checkpoints" / "last" / "pretrained_model"
-    t1 = time.perf_counter()
-    run(
-        [
-            str(LEROBOT_BIN / "lerobot-eval"),
-            f"--policy.path={pretrained}",
-            *env_args,
-            f"--eval.n_episodes={episodes}",
-            "--eval.batch_size=1",
-            f"--seed={seed}",
-            f"--output_dir={scored}",
-        ],
-        env,
-    )
-    t2 = time.perf_counter()
-    info = json.loads((scored / "eval_info.json").read_text())
-    crobo = last_json(
-        run(
-            [py, str(HELPER), "rollout", "--policy", str(pretrained), "--seed", str(seed),
-             "--episodes", str(episodes), *helper_args],
-            env,
-        )
-    )  # fmt: skip
-    print(
-        f"data + train {t1 - t0:.0f} s, lerobot-eval {t2 - t1:.0f} s, "
-        f"crobo rollout {time.perf_counter() - t2:.0f} s"
-    )
-    print("lerobot-eval", json.dumps(info["per_task"][0]["metrics"]), "crobo", json.dumps(crobo))
+def agree(tmp_path: Path, *args: str) -> dict:
+    """A tiny row of scripts/lerobot_agreement.py: 2 expert demos, lerobot-train
+    --policy.type=crobo for 20 steps on a random ViT-Ti/16 at 64 px, lerobot-eval one env at a
+    time (--eval.batch_size=1: in a batch of n the head's matmuls on (n, I) round differently
+    from crobo's (1, I), ~3e-8, and the trajectories drift apart; see docs/lerobot.md), and
+    crobo's rollout of the same seeds: its row.json, after checks of lerobot-eval's own files."""
+    common = [
+        "--encoder",
+        "random:tiny/16@64",
+        "--demos",
+        "2",
+        "--steps",
+        "20",
+        "--batch-size",
+        "8",
+    ]
+    row = agreement_row(tmp_path, *args, *common)
+    print(json.dumps(row["seconds"]), json.dumps(row["result"]))
+    info = json.loads((Path(row["paths"]["lerobot_eval"]) / "eval_info.json").read_text())
+    episodes = row["spec"]["episodes"]
     assert len(info["per_task"]) == 1 and info["overall"]["n_episodes"] == episodes
     assert len(info["per_task"][0]["metrics"]["video_paths"]) == episodes
     assert all(Path(p).is_file() for p in info["per_task"][0]["metrics"]["video_paths"])
-    return info, crobo
+    assert all(isinstance(row["seconds"][s], float) for s in row["seconds"])  # every stage ran
+    return row
 
 
 @pytest.mark.slow
 @needs_lerobot
 def test_lerobot_eval_on_reacher_equals_crobos_rollout(tmp_path):
     """reacher/easy: lerobot-eval's per-episode returns are crobo's own rollout's, bit for bit
-    (the simulator is deterministic per seed), and so is the mean; is_success stays False."""
-    info, crobo = train_and_eval(
+    (the simulator is deterministic per seed), and so is the mean."""
+    row = agree(
         tmp_path,
-        ["--env.type=crobo_dmc", "--env.task=reacher/easy", "--env.image_size=64"],
-        ["--env", "dmc", "--task", "reacher/easy", "--size", "64", "--frames", "20"],
-        seed=1000,  # crobo eval bc's DMC rollout seeds are 1000, 1001, ...
-        episodes=2,  # 500 decisions each, ~55 ms apiece on 2 CPU cores (render + ViT)
+        *["--task", "reacher/easy", "--demo-steps", "20"],  # 20 frames a demo; eval is 500 steps
+        *["--episodes", "2"],  # 500 decisions each, ~55 ms apiece on 2 CPU cores (render + ViT)
     )
-    metrics = info["per_task"][0]["metrics"]
-    assert crobo["seeds"] == [1000, 1001]
-    assert metrics["sum_rewards"] == crobo["returns"]
-    assert info["overall"]["avg_sum_reward"] == crobo["mean_return"]
-    assert metrics["successes"] == [False] * 2
-    assert len(set(crobo["returns"])) > 1  # the seeds differ, so a mix-up would show
+    result = row["result"]
+    assert [e["seed"] for e in result["episodes"]] == [1000, 1001]  # crobo eval bc's DMC seeds
+    assert result["equal"] == result["n"] == 2
+    assert result["max_abs_return_difference"] == 0.0
+    assert row["lerobot_overall"]["avg_sum_reward"] == result["crobo"]["mean_return"]
+    assert len({e["crobo_return"] for e in result["episodes"]}) > 1  # a seed mix-up would show
 
 
 @pytest.mark.slow
@@ -215,15 +191,8 @@ def test_lerobot_eval_on_reacher_equals_crobos_rollout(tmp_path):
 def test_lerobot_eval_on_sdoor_open_equals_crobos_rollout(tmp_path):
     """sdoor_open (left_cap2): lerobot-eval's per-episode successes and solved-step counts
     (its sum_rewards) are crobo's own rollout's on the same seeds (crobo's kitchen seeds)."""
-    seed = 100_000  # crobo eval bc's first rollout seed for run seed 0 at evaluation 0
-    info, crobo = train_and_eval(
-        tmp_path,
-        ["--env.type=crobo_kitchen", "--env.task=sdoor_open", "--env.image_size=64"],
-        ["--env", "kitchen", "--task", "sdoor_open", "--size", "64", "--frames", "20"],
-        seed=seed,
-        episodes=4,
-    )
-    metrics = info["per_task"][0]["metrics"]
-    assert crobo["seeds"] == [seed + i for i in range(4)]
-    assert metrics["successes"] == crobo["successes"]
-    assert metrics["sum_rewards"] == [float(n) for n in crobo["solved_steps"]]
+    row = agree(tmp_path, "--task", "sdoor_open", "--camera", "left_cap2", "--episodes", "4")
+    result = row["result"]
+    assert [e["seed"] for e in result["episodes"]] == [100_000 + i for i in range(4)]
+    assert result["equal"] == result["n"] == 4
+    assert result["lerobot"]["successes"] == result["crobo"]["successes"]
