@@ -5,6 +5,7 @@ tests/integrations/test_lerobot_export.py (slow, .venv-lerobot)."""
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from crobo.data.lerobot import LeRobotSource
 from crobo.data.lerobot_writer import V3Writer
 from crobo.data.sources import DataConfig, build_source
 from crobo.errors import ConfigError, DataError
-from crobo.evaluation.bc.demo_export import export, pick_writer
+from crobo.evaluation.bc.demo_export import OWNER, export, pick_writer
 from crobo.evaluation.bc.demos import NpzDemo
 
 pq = pytest.importorskip("pyarrow.parquet")
@@ -158,6 +159,27 @@ def test_an_export_that_fails_half_way_leaves_no_dataset(tmp_path: Path, monkeyp
         export(folders, out, writer="crobo", force=True)
     assert (out / "meta" / "info.json").read_text() == before
     assert len(LeRobotSource(out)) == 2  # one episode, two cameras
+
+
+def test_a_killed_exports_staging_folder_goes_with_the_next_export(tmp_path: Path) -> None:
+    folders = _kitchen(tmp_path)
+    out = tmp_path / "ds"
+    dead = tmp_path / ".ds.partial-dead"  # as kill -9 leaves it: its process is gone
+    (dead / "dataset").mkdir(parents=True)
+    (dead / OWNER).write_text("999999999")
+    old = tmp_path / ".ds.partial-old"  # from before owner.pid was written
+    old.mkdir()
+    running = tmp_path / ".ds.partial-running"  # an export still writing: kept
+    running.mkdir()
+    (running / OWNER).write_text(str(os.getpid()))
+    other = tmp_path / ".other.partial-x"  # another --out's: kept
+    other.mkdir()
+    export(folders, out, writer="crobo", count=1)
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == [
+        ".ds.partial-running",
+        ".other.partial-x",
+    ]
+    assert len(LeRobotSource(out)) == 2
 
 
 def test_missing_and_corrupt_demo_folders_are_one_line_errors(tmp_path: Path) -> None:

@@ -13,13 +13,16 @@ where lerobot is importable, else crobo's (`crobo.data.lerobot_writer.V3Writer`,
 v3.0 layout: AV1 at crf 30 and a keyframe every 2 frames, LeRobot's defaults); `--writer`
 picks one. Either writes into a hidden sibling of `--out` that is renamed into place once the
 dataset is complete, so an interrupted export leaves no dataset at `--out` (and the one that
-was there, with `--force`, untouched).
+was there, with `--force`, untouched). A hidden sibling left by a killed export (`kill -9`, a
+power cut: no `finally` ran) is removed by the next export to the same `--out`, once the process
+named in it is gone.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -29,6 +32,7 @@ from crobo.errors import ConfigError
 from crobo.evaluation.bc.demo_source import DemoSet, open_demos
 
 WRITERS = ("auto", "lerobot", "crobo")
+OWNER = "owner.pid"  # in a staging folder: the pid of the export writing it
 
 
 def pick_writer(name: str) -> str:
@@ -111,7 +115,9 @@ def export(
     demos = open_demos([Path(f) for f in folders], count, with_state)
     repo_id = repo_id or f"crobo/{out.name}"
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    sweep_stale(out)
+    staging = Path(tempfile.mkdtemp(prefix=staging_prefix(out), dir=out.parent))
+    (staging / OWNER).write_text(str(os.getpid()))
     try:
         root = staging / "dataset"  # LeRobot's create wants a folder that does not exist
         if writer == "lerobot":
@@ -138,6 +144,34 @@ def export(
         "fps": demos.fps,
         "features": [*demos.cameras, *demos.vectors],
     }
+
+
+def staging_prefix(out: Path) -> str:
+    return f".{out.name}.partial-"
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def sweep_stale(out: Path) -> list[Path]:
+    """Remove the staging folders of exports to `out` whose process is gone; returns them."""
+    gone = []
+    for folder in out.parent.glob(staging_prefix(out) + "*"):
+        try:
+            pid = int((folder / OWNER).read_text())
+        except (OSError, ValueError):
+            pid = None  # written before owner.pid existed, or killed before writing it
+        if folder.is_dir() and (pid is None or not alive(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
+            gone.append(folder)
+    return gone
 
 
 def main(argv: list[str]) -> int:

@@ -36,7 +36,7 @@ import numpy as np
 from crobo.data.lerobot_writer import VectorFeature
 from crobo.errors import ConfigError, DataError
 from crobo.evaluation.bc.demos import Episode, NpzDemo, first_entries, read_index
-from crobo.evaluation.bc.kitchen_files import N_PROPRIO, _load_npz
+from crobo.evaluation.bc.kitchen_files import N_PROPRIO, load_npz
 
 KITCHEN_FPS = 12
 KITCHEN_FRAME_SKIP = 40  # the fps above holds for R3M's 40 x 2 ms control step only
@@ -67,7 +67,7 @@ class DemoSet:
 
     def _load(self, folder: Path, entry: dict) -> Episode:
         if self.suite == "kitchen":
-            return _load_npz(folder / entry["file"], entry)
+            return load_npz(folder / entry["file"], entry)
         return NpzDemo.open(folder / entry["file"]).load()
 
     def episodes(self) -> Iterator[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:

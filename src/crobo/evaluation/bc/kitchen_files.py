@@ -24,7 +24,7 @@ R3M_FOLDER = "final_paths_multiview_rb_200"
 N_PROPRIO = 9
 
 
-def _load_npz(path: Path, entry: dict) -> Episode:
+def load_npz(path: Path, entry: dict) -> Episode:
     """A crobo kitchen episode file with its index entry's seed and success flag."""
     episode = NpzDemo.open(path).load()
     if episode.proprio is None or episode.proprio.shape[1:] != (N_PROPRIO,):
@@ -83,9 +83,7 @@ def load_demos(
     if path.is_file():
         return read_r3m_pickle(path, count)
     if (path / INDEX).exists():
-        return [
-            _load_npz(path / e["file"], e) for e in first_entries(read_index(path), path, count)
-        ]
+        return [load_npz(path / e["file"], e) for e in first_entries(read_index(path), path, count)]
     if path.is_dir() and (path / R3M_FOLDER).is_dir():
         if task is None or camera is None:
             raise DataError(f"{path} is an R3M demo release: say which task and camera to read")
