@@ -1,4 +1,5 @@
-"""Files on disk: finding them and reading still images (shared by the sources and analyses)."""
+"""Files on disk: finding them, reading still images, and telling a dead writer's leftovers from a
+live one's (shared by the sources, analyses and writers)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,17 @@ def list_files(root: str | Path, extensions: tuple[str, ...]) -> list[Path]:
             if not n.startswith(".") and n.lower().endswith(extensions)
         ]
     return sorted(found)
+
+
+def process_alive(pid: int) -> bool:
+    """Whether a process with this id runs (another user's counts): whose temporaries to keep."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def is_image(path: str | Path) -> bool:

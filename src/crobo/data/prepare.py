@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
-from crobo.data.files import list_files
+from crobo.data.files import list_files, process_alive
 from crobo.data.video import VIDEO_EXTENSIONS, BadClipError, VideoReader
 from crobo.errors import ConfigError, DataError
 
@@ -134,21 +134,11 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
     return frames
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _remove_stale_partials(final: Path) -> None:
     """Delete temporary outputs for ``final`` left by processes that no longer run."""
     for leftover in final.parent.glob(f".{glob.escape(final.stem)}.*.partial.mp4"):
         pid = leftover.name[len(final.stem) + 2 :].split(".")[0]
-        if not pid.isdigit() or not _alive(int(pid)):
+        if not pid.isdigit() or not process_alive(int(pid)):
             leftover.unlink(missing_ok=True)
 
 

@@ -21,12 +21,14 @@ named in it is gone.
 from __future__ import annotations
 
 import argparse
+import glob
 import importlib.util
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
+from crobo.data.files import process_alive
 from crobo.data.lerobot_writer import V3Writer
 from crobo.errors import ConfigError
 from crobo.evaluation.bc.demo_source import DemoSet, open_demos
@@ -150,25 +152,15 @@ def staging_prefix(out: Path) -> str:
     return f".{out.name}.partial-"
 
 
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
-
-
 def sweep_stale(out: Path) -> list[Path]:
     """Remove the staging folders of exports to `out` whose process is gone; returns them."""
     gone = []
-    for folder in out.parent.glob(staging_prefix(out) + "*"):
+    for folder in out.parent.glob(glob.escape(staging_prefix(out)) + "*"):
         try:
             pid = int((folder / OWNER).read_text())
         except (OSError, ValueError):
             pid = None  # written before owner.pid existed, or killed before writing it
-        if folder.is_dir() and (pid is None or not alive(pid)):
+        if folder.is_dir() and (pid is None or not process_alive(pid)):
             shutil.rmtree(folder, ignore_errors=True)
             gone.append(folder)
     return gone
