@@ -1,3 +1,4 @@
+import os
 from pathlib import Path
 
 import av
@@ -5,7 +6,7 @@ import pytest
 from conftest import run_cli
 from synthetic_videos import frame_level, write_video
 
-from crobo.data.prepare import EncodeSettings, output_size, prepare
+from crobo.data.prepare import EncodeSettings, _remove_stale_partials, output_size, prepare
 from crobo.data.video import VideoReader
 from crobo.errors import ConfigError
 
@@ -71,6 +72,20 @@ def test_prepare_resumes_and_reports_broken_inputs(tmp_path: Path) -> None:
     with VideoReader(dst / "b.mp4") as video:
         assert video.num_frames == 10
     assert not list(dst.glob(".*partial*"))
+
+
+def test_stale_sweep_keeps_a_longer_names_live_temporary(tmp_path: Path) -> None:
+    """`a.mp4`'s sweep globs `.a.*.partial.mp4`, which also matches `a.b.mp4`'s temporary."""
+    ours_dead = tmp_path / ".a.999999999.partial.mp4"
+    longer_live = tmp_path / f".a.b.{os.getpid()}.partial.mp4"
+    longer_dead = tmp_path / ".a.b.999999999.partial.mp4"
+    for path in (ours_dead, longer_live, longer_dead):
+        path.write_bytes(b"x")
+    _remove_stale_partials(tmp_path / "a.mp4")
+    assert not ours_dead.exists()
+    assert longer_live.exists() and longer_dead.exists()  # a.b.mp4's own sweep decides those
+    _remove_stale_partials(tmp_path / "a.b.mp4")
+    assert longer_live.exists() and not longer_dead.exists()
 
 
 def test_prepare_refuses_output_inside_source(tmp_path: Path) -> None:

@@ -135,10 +135,14 @@ def encode(src: str | Path, dst: str | Path, settings: EncodeSettings) -> int:
 
 
 def _remove_stale_partials(final: Path) -> None:
-    """Delete temporary outputs for ``final`` left by processes that no longer run."""
+    """Delete temporary outputs for ``final`` left by processes that no longer run.
+
+    Only ``.{stem}.{pid}.partial.mp4`` is ``final``'s: the glob also matches the temporaries of a
+    longer name (``.a.b.123.partial.mp4`` is ``a.b.mp4``'s, not ``a.mp4``'s), which are left.
+    """
     for leftover in final.parent.glob(f".{glob.escape(final.stem)}.*.partial.mp4"):
-        pid = leftover.name[len(final.stem) + 2 :].split(".")[0]
-        if not pid.isdigit() or not process_alive(int(pid)):
+        pid = leftover.name[len(final.stem) + 2 : -len(".partial.mp4")]
+        if pid.isdigit() and not process_alive(int(pid)):
             leftover.unlink(missing_ok=True)
 
 
