@@ -66,6 +66,18 @@ def test_rows_share_demos_and_training_but_not_evaluations(tmp_path: Path):
     assert a.lerobot_eval.parent.name == "eval-seed100000-n5"
 
 
+def test_one_encoder_typed_two_ways_is_one_run_folder(tmp_path: Path, monkeypatch):
+    """A run folder given relative, absolute or with ./ and a trailing slash trains once."""
+    (tmp_path / "runs" / "demo" / "pretrain").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+    typed = ["runs/demo/pretrain", str(tmp_path / "runs/demo/pretrain"), "./runs/demo/pretrain/"]
+    trains = {paths(tmp_path, check(Row("sdoor_open", e, 5, 100, 5))).train for e in typed}
+    assert len(trains) == 1
+    assert next(iter(trains)).parent.name.startswith(
+        "kitchen-sdoor_open-left_cap2-64px-seed0-n5-demo-pretrain-"
+    )
+
+
 def test_compare_counts_equal_episodes_and_states_each_harness_figure():
     seeds = [100_000, 100_001, 100_002]
     lerobot = [

@@ -166,12 +166,13 @@ def paths(cache: Path, row: Row) -> Paths:
     where = f"-{row.camera}" if row.camera else ""
     demos = f"{row.suite}-{slug(row.task)}{where}-{row.size}px-seed{row.demo_seed}{cut}"
     dataset = f"{demos}-n{row.demos}"
-    digest = hashlib.sha1(encoder_arg(row.encoder).encode()).hexdigest()[:8]
-    run = (
-        cache
-        / "runs"
-        / f"{dataset}-{slug(row.encoder)[:40]}-{digest}-t{row.steps}-b{row.batch_size}"
-    )
+    encoder = encoder_arg(row.encoder)
+    digest = hashlib.sha1(encoder.encode()).hexdigest()[:8]
+    # a path is named by its last two parts, however it was typed (runs/demo/pretrain, its
+    # absolute path and ./runs/demo/pretrain/ are one encoder, one folder); the digest tells
+    # apart two encoders whose names agree
+    name = encoder if ":" in encoder else "/".join(Path(encoder).parts[-2:])
+    run = cache / "runs" / f"{dataset}-{slug(name)[:40]}-{digest}-t{row.steps}-b{row.batch_size}"
     scored = run / f"eval-seed{row.seed}-n{row.episodes}"
     return Paths(
         cache / "demos" / demos,
