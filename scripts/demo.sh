@@ -16,7 +16,7 @@ bash scripts/setup.sh
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 crobo=.venv/bin/crobo
 $crobo data clevr --out runs/demo/data --videos 128 --frames 48 --size 64 --workers 2
-$crobo data clevr --out runs/demo/probe_data --videos 600 --frames 4 --size 64 --seed 11 \
+$crobo data clevr --out runs/demo/probe_data --videos 1200 --frames 4 --size 64 --seed 11 \
     --workers 2
 if [ -f runs/demo/pretrain/checkpoints/last.pt ]; then
     $crobo pretrain --resume runs/demo/pretrain "$@"
@@ -24,7 +24,9 @@ else
     $crobo pretrain --config crobo_demo "$@"
 fi
 $crobo export runs/demo/pretrain --out runs/demo/encoder.safetensors --force
-$crobo eval probe --encoder runs/demo/pretrain --encoder random:tiny-6/8@64 \
+# the floor: a random ViT of the run's architecture, initialised from the run's own seed
+seed=$(.venv/bin/python -c "import yaml; print(yaml.safe_load(open('runs/demo/pretrain/config.yaml'))['run']['seed'])")
+$crobo eval probe --encoder runs/demo/pretrain --encoder "random:tiny-6/8@64:$seed" \
     --data runs/demo/probe_data --out runs/demo/probe --stride 1 --gap 2 --force
 mapfile -t held_out < <(.venv/bin/python -c "import json; m = json.load(open('runs/demo/probe_data/meta.json')); print('\n'.join('runs/demo/probe_data/' + v['video'] for v in m['videos'] if v['split'] == 'test'))")
 $crobo eval recon --encoder runs/demo/pretrain --videos "${held_out[@]}" --out runs/demo/recon \
