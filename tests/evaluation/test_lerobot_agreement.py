@@ -66,7 +66,7 @@ def test_rows_share_demos_and_training_but_not_evaluations(tmp_path: Path):
     assert a.lerobot_eval.parent.name == "eval-seed100000-n5"
 
 
-def test_one_encoder_typed_two_ways_is_one_run_folder(tmp_path: Path, monkeypatch):
+def test_one_encoder_typed_three_ways_is_one_run_folder(tmp_path: Path, monkeypatch):
     """A run folder given relative, absolute or with ./ and a trailing slash trains once."""
     (tmp_path / "runs" / "demo" / "pretrain").mkdir(parents=True)
     monkeypatch.chdir(tmp_path)

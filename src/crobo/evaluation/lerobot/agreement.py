@@ -119,7 +119,7 @@ def check_encoder(spec: str) -> None:
                 f"--encoder {spec!r} is not random:<size>[-<blocks>][/<patch>@<side>][:<seed>], "
                 "e.g. random:tiny-6/8@64"
             )
-    elif not spec.startswith(("hf-hub:", "local-dir:")) and not Path(spec).exists():
+    elif is_path_spec(spec) and not Path(spec).exists():
         raise ConfigError(
             f"--encoder {spec}: no such run folder or file (or give random:..., hf-hub:..., "
             "local-dir:...)"
@@ -171,7 +171,7 @@ def paths(cache: Path, row: Row) -> Paths:
     # a path is named by its last two parts, however it was typed (runs/demo/pretrain, its
     # absolute path and ./runs/demo/pretrain/ are one encoder, one folder); the digest tells
     # apart two encoders whose names agree
-    name = encoder if ":" in encoder else "/".join(Path(encoder).parts[-2:])
+    name = "/".join(Path(encoder).parts[-2:]) if is_path_spec(encoder) else encoder
     run = cache / "runs" / f"{dataset}-{slug(name)[:40]}-{digest}-t{row.steps}-b{row.batch_size}"
     scored = run / f"eval-seed{row.seed}-n{row.episodes}"
     return Paths(
@@ -184,11 +184,14 @@ def paths(cache: Path, row: Row) -> Paths:
     )
 
 
+def is_path_spec(spec: str) -> bool:
+    """Whether an encoder spec names a file or run folder (not random:, hf-hub: or local-dir:)."""
+    return not spec.startswith(("random:", "hf-hub:", "local-dir:"))
+
+
 def encoder_arg(spec: str) -> str:
     """A path spec made absolute (lerobot-train resolves it; the run folder's name hashes it)."""
-    if spec.startswith(("random:", "hf-hub:", "local-dir:")):
-        return spec
-    return str(Path(spec).resolve())
+    return str(Path(spec).resolve()) if is_path_spec(spec) else spec
 
 
 def skipped(stage: str, output: Path) -> None:
